@@ -1,0 +1,172 @@
+"""Quarter-vehicle braking plant with lumped LuGre friction (DESIGN.md §2).
+
+    m*v_dot     = F
+    I*omega_dot = -R*F - K_b*P - delta_w*omega      (omega >= 0: the brake holds a stopped wheel)
+    z_dot       = v_r - theta*sigma0*|v_r|/g(v_r)*z - kappa*R*|omega|*z,   v_r = R*omega - v
+    F           = F_z*(sigma0*z + sigma1*z_dot + sigma2*v_r)
+    P_dot       = u,  u clipped to [-U_max, U_max], P clipped to [0, P_max]
+    x_dot       = v
+
+One control period is integrated in ``substeps`` equal sub-steps.  In each sub-step v_r and omega
+are frozen, the bristle state gets its exact exponential update (stable however stiff it is), and
+v and omega receive the exact impulse of the friction force over the sub-step (the integral of z
+from the exponential solution, sigma1 times the change in z, sigma2 times v_r*dt).  Halving the
+sub-step changes stopping distances by far less than 0.05 % (tests/test_plant_convergence.py).
+
+No ROS import: the node, the one-process loop, the estimator and the mapping share this code.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, asdict, replace
+
+from abs_plant.tire import LuGreParameters, bristle_decay_rate, bristle_step
+
+GRAVITY_M_S2 = 9.8
+
+
+@dataclass(frozen=True)
+class VehicleParameters:
+    """Pinned quarter-vehicle parameters of DESIGN.md §2 (Table 1 of the report plus limits).
+
+    Attributes:
+        mass_kg: quarter-vehicle mass m, kg.
+        wheel_radius_m: rolling radius R, m.
+        wheel_inertia_kg_m2: wheel moment of inertia I, kg*m^2 (as printed: about ten times a
+            real car wheel; kept because every benchmark uses it).
+        normal_force_n: F_z = m*g with g = 9.8, N.
+        brake_gain_nm_per_bar: K_b, brake torque per brake pressure, N*m/bar.
+        wheel_viscous_damping_nms: delta_w, N*m*s (0: not given in the report).
+        pressure_max_bar: P_max, bar.
+        pressure_rate_max_bar_s: U_max, bar/s.
+        tire: lumped LuGre parameters.
+    """
+
+    mass_kg: float = 275.0
+    wheel_radius_m: float = 0.25
+    wheel_inertia_kg_m2: float = 12.891
+    normal_force_n: float = 2695.0
+    brake_gain_nm_per_bar: float = 25.0
+    wheel_viscous_damping_nms: float = 0.0
+    pressure_max_bar: float = 200.0
+    pressure_rate_max_bar_s: float = 2000.0
+    tire: LuGreParameters = field(default_factory=LuGreParameters)
+
+    def as_dict(self) -> dict:
+        """Flat dict of every parameter (tyre parameters prefixed ``tire.``)."""
+        flat = {k: v for k, v in asdict(self).items() if k != "tire"}
+        flat.update({f"tire.{k}": v for k, v in self.tire.as_dict().items()})
+        return flat
+
+    def with_overrides(self, **overrides) -> "VehicleParameters":
+        """Copy with some fields replaced; keys ``tire.<name>`` replace tyre fields."""
+        tire_changes = {k[5:]: v for k, v in overrides.items() if k.startswith("tire.")}
+        own = {k: v for k, v in overrides.items() if not k.startswith("tire.")}
+        return replace(self, tire=replace(self.tire, **tire_changes), **own)
+
+
+@dataclass
+class PlantState:
+    """State of the quarter vehicle.
+
+    Attributes:
+        vehicle_speed_m_s: v, m/s.
+        omega_rad_s: wheel speed, rad/s (never negative).
+        bristle_deflection_m: lumped bristle state z, m.
+        brake_pressure_bar: P, bar.
+        distance_m: travelled distance x, m.
+        friction_force_n: mean friction force F over the last sub-step, N (negative while
+            braking); 0 before the first step.
+    """
+
+    vehicle_speed_m_s: float = 33.33
+    omega_rad_s: float = 133.33
+    bristle_deflection_m: float = 0.0
+    brake_pressure_bar: float = 0.0
+    distance_m: float = 0.0
+    friction_force_n: float = 0.0
+
+    def copy(self) -> "PlantState":
+        return replace(self)
+
+
+def free_rolling_state(vehicle_speed_m_s: float, params: VehicleParameters) -> PlantState:
+    """Wheel rolling freely at speed v: omega = v/R, z = 0, P = 0 (the pinned initial state)."""
+    return PlantState(vehicle_speed_m_s=vehicle_speed_m_s,
+                      omega_rad_s=vehicle_speed_m_s / params.wheel_radius_m)
+
+
+def slip_ratio(vehicle_speed_m_s: float, omega_rad_s: float, wheel_radius_m: float) -> float:
+    """lambda = (v - R*omega)/v for v > 0; 0 at standstill (slip is undefined there)."""
+    if vehicle_speed_m_s <= 0.0:
+        return 0.0
+    return (vehicle_speed_m_s - wheel_radius_m * omega_rad_s) / vehicle_speed_m_s
+
+
+def clip_pressure_rate(pressure_rate_bar_s: float, params: VehicleParameters) -> float:
+    """Clip a commanded pressure rate u to [-U_max, U_max], bar/s."""
+    limit = params.pressure_rate_max_bar_s
+    return min(max(pressure_rate_bar_s, -limit), limit)
+
+
+class QuarterCar:
+    """Integrates the quarter vehicle one control period at a time.
+
+    Args:
+        params: vehicle and tyre parameters.
+        substeps: sub-steps per control period (>= 1).
+    """
+
+    def __init__(self, params: VehicleParameters, substeps: int = 10):
+        if substeps < 1:
+            raise ValueError(f"substeps must be >= 1, got {substeps}")
+        self.params = params
+        self.substeps = int(substeps)
+
+    def step(self, state: PlantState, pressure_rate_bar_s: float, theta_of_distance,
+             period_s: float) -> PlantState:
+        """Advance ``state`` by ``period_s`` holding the pressure rate u; returns a new state.
+
+        Args:
+            state: state at the start of the period.
+            pressure_rate_bar_s: commanded dP/dt, bar/s (clipped to +-U_max; must be finite).
+            theta_of_distance: callable x_m -> theta (road parameter at that distance).
+            period_s: control period, s.
+        """
+        if not math.isfinite(pressure_rate_bar_s):
+            raise ValueError(f"pressure rate must be finite, got {pressure_rate_bar_s}")
+        p = self.params
+        tire = p.tire
+        u = clip_pressure_rate(pressure_rate_bar_s, p)
+        h = period_s / self.substeps
+        m, radius, inertia, fz = p.mass_kg, p.wheel_radius_m, p.wheel_inertia_kg_m2, p.normal_force_n
+        kb, damping, p_max = p.brake_gain_nm_per_bar, p.wheel_viscous_damping_nms, p.pressure_max_bar
+
+        v, omega, z = state.vehicle_speed_m_s, state.omega_rad_s, state.bristle_deflection_m
+        pressure, x = state.brake_pressure_bar, state.distance_m
+        force = state.friction_force_n
+        for _ in range(self.substeps):
+            theta = theta_of_distance(x)
+            v_r = radius * omega - v
+            rate = bristle_decay_rate(v_r, omega, theta, radius, tire)
+            z_new, z_integral = bristle_step(z, v_r, rate, h)
+            impulse = fz * (tire.sigma0_per_m * z_integral + tire.sigma1_s_per_m * (z_new - z)
+                            + tire.sigma2_s_per_m * v_r * h)
+            force = impulse / h
+            # Pressure is linear in time within the sub-step unless it hits a limit.
+            pressure_new = min(max(pressure + u * h, 0.0), p_max)
+            brake_impulse = kb * 0.5 * (pressure + pressure_new) * h
+            v_new = max(v + impulse / m, 0.0)
+            omega_new = omega + (-radius * impulse - brake_impulse - damping * omega * h) / inertia
+            # The brake is a friction torque: it stops the wheel but never turns it backwards,
+            # and holds it locked while K_b*P exceeds the tyre torque.
+            omega_new = max(omega_new, 0.0)
+            x += 0.5 * (v + v_new) * h
+            v, omega, z, pressure = v_new, omega_new, z_new, pressure_new
+        return PlantState(vehicle_speed_m_s=v, omega_rad_s=omega, bristle_deflection_m=z,
+                          brake_pressure_bar=pressure, distance_m=x, friction_force_n=force)
+
+    def friction_coefficient(self, state: PlantState) -> float:
+        """mu = -F/F_z from the mean force of the last sub-step (0 before any step)."""
+        return -state.friction_force_n / self.params.normal_force_n
