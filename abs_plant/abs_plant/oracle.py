@@ -1,0 +1,87 @@
+"""Reference controllers with full state knowledge (for tests and benchmarks, not for the graph).
+
+:class:`FullStateSlipTracker` is the "oracle" of the benchmarks: it knows v, omega, P, the tyre
+force and the true road, and tracks a slip reference (by default the true lambda*(theta, v)) as
+closely as the actuator limits allow.  Its law inverts the slip dynamics
+
+    lambda_dot = R*(R*F + K_b*P)/(I*v) + (1 - lambda)*F/(m*v)
+
+for the pressure that makes lambda_dot = -k_slip*(lambda - lambda_d), and drives P there with a
+first-order pressure loop of bandwidth k_pressure (the command is the pressure rate u).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from abs_plant.quarter_car import PlantState, VehicleParameters, slip_ratio
+from abs_plant.road import Scenario
+from abs_plant.sensors import WheelMeasurement
+from abs_plant.tire import optimal_slip
+
+
+class OptimalSlipTable:
+    """lambda*(theta, v) of the lumped model for the few theta values of one scenario.
+
+    The peak finder is vectorised but too slow to call every millisecond; the table samples it
+    on a fine speed grid per road theta and interpolates linearly in v.
+    """
+
+    def __init__(self, thetas, params: VehicleParameters, max_speed_m_s: float,
+                 speed_step_m_s: float = 0.05):
+        self.speeds_m_s = np.arange(0.2, max_speed_m_s + 2.0, speed_step_m_s)
+        self._slip = {}
+        for theta in sorted(set(float(t) for t in thetas)):
+            self._slip[theta], _ = optimal_slip(theta, self.speeds_m_s, params.tire)
+
+    def __call__(self, theta: float, vehicle_speed_m_s: float) -> float:
+        return float(np.interp(vehicle_speed_m_s, self.speeds_m_s, self._slip[float(theta)]))
+
+
+class FullStateSlipTracker:
+    """Tracks a slip reference with full knowledge of the plant state and the road.
+
+    Args:
+        scenario: the road (theta(x) is read at the true distance).
+        params: the plant's parameters (exact, it is an oracle).
+        slip_reference: None for the true lambda*(theta, v), or a constant slip ratio.
+        slip_bandwidth_per_s: k_slip, 1/s.
+        pressure_bandwidth_per_s: k_pressure, 1/s.
+    """
+
+    def __init__(self, scenario: Scenario, params: VehicleParameters | None = None,
+                 slip_reference: float | None = None, slip_bandwidth_per_s: float = 60.0,
+                 pressure_bandwidth_per_s: float = 400.0):
+        self.params = params or VehicleParameters()
+        self.scenario = scenario
+        self.constant_slip = slip_reference
+        self.table = None if slip_reference is not None else OptimalSlipTable(
+            [segment.theta for segment in scenario.road], self.params,
+            scenario.initial_speed_m_s)
+        self.slip_bandwidth_per_s = slip_bandwidth_per_s
+        self.pressure_bandwidth_per_s = pressure_bandwidth_per_s
+
+    def slip_target(self, state: PlantState) -> float:
+        if self.table is None:
+            return self.constant_slip
+        return self.table(self.scenario.theta_at(state.distance_m), state.vehicle_speed_m_s)
+
+    def __call__(self, time_s: float, measured: WheelMeasurement, state: PlantState) -> float:
+        p = self.params
+        v = max(state.vehicle_speed_m_s, 0.1)
+        slip = slip_ratio(v, state.omega_rad_s, p.wheel_radius_m)
+        force = state.friction_force_n
+        wanted_slip_rate = -self.slip_bandwidth_per_s * (slip - self.slip_target(state))
+        # Solve lambda_dot = wanted for P (see the module docstring).
+        brake_torque = (p.wheel_inertia_kg_m2 * v / p.wheel_radius_m
+                        * (wanted_slip_rate - (1.0 - slip) * force / (p.mass_kg * v))
+                        - p.wheel_radius_m * force)
+        wanted_pressure = min(max(brake_torque / p.brake_gain_nm_per_bar, 0.0), p.pressure_max_bar)
+        return self.pressure_bandwidth_per_s * (wanted_pressure - state.brake_pressure_bar)
+
+
+def constant_pressure_rate(pressure_rate_bar_s: float):
+    """Open-loop controller that always commands the same pressure rate (e.g. +U_max: lock)."""
+    def controller(time_s: float, measured: WheelMeasurement, state: PlantState) -> float:
+        return pressure_rate_bar_s
+    return controller

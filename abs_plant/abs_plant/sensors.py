@@ -1,0 +1,95 @@
+"""Wheel-speed and vehicle-speed measurement models of the plant's wheel_state output.
+
+Everything is off by default (ideal sensors).  The noise generator is seeded by the scenario, so
+a run with noise is as repeatable as one without.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from abs_plant.road import SensorModel
+
+
+@dataclass(frozen=True)
+class WheelMeasurement:
+    """What the plant publishes on wheel_state.
+
+    Attributes:
+        omega_rad_s: measured wheel speed, rad/s.
+        brake_pressure_bar: measured brake pressure, bar.
+        vehicle_speed_m_s: measured (reference) vehicle speed, m/s.
+    """
+
+    omega_rad_s: float
+    brake_pressure_bar: float
+    vehicle_speed_m_s: float
+
+
+class WheelSensor:
+    """Turns the true state at each sample into a :class:`WheelMeasurement`.
+
+    With ``encoder_teeth = N > 0`` omega comes from a toothed wheel: the wheel angle is integrated
+    between samples, the time of each tooth edge is interpolated inside the period, and the
+    measurement is (2*pi/N) / (time between the last two edges), held until the next edge.
+
+    Args:
+        model: the scenario's sensor model.
+        period_s: sample period, s.
+    """
+
+    def __init__(self, model: SensorModel, period_s: float):
+        self.model = model
+        self.period_s = period_s
+        self._rng = np.random.default_rng(model.seed)
+        self._tooth_angle_rad = 2.0 * math.pi / model.encoder_teeth if model.encoder_teeth else 0.0
+        self._angle_rad = 0.0
+        self._time_s = 0.0
+        self._last_edge_s: float | None = None
+        self._held_omega_rad_s: float | None = None
+        self._previous_omega_rad_s: float | None = None
+
+    def measure(self, omega_rad_s: float, brake_pressure_bar: float,
+                vehicle_speed_m_s: float) -> WheelMeasurement:
+        """Measurement of the sample whose true values are given (call once per sample)."""
+        omega = self._encoder(omega_rad_s) if self.model.encoder_teeth else omega_rad_s
+        if self.model.omega_noise_std_rad_s > 0.0:
+            omega = omega + self.model.omega_noise_std_rad_s * self._rng.standard_normal()
+        speed = vehicle_speed_m_s
+        if self.model.vehicle_speed_noise_std_m_s > 0.0:
+            speed = speed + self.model.vehicle_speed_noise_std_m_s * self._rng.standard_normal()
+        return WheelMeasurement(omega_rad_s=omega, brake_pressure_bar=brake_pressure_bar,
+                                vehicle_speed_m_s=speed)
+
+    def _encoder(self, omega_rad_s: float) -> float:
+        if self._previous_omega_rad_s is None:
+            # First sample: no edge seen yet; report the true speed (sensor initialised rolling).
+            self._previous_omega_rad_s = omega_rad_s
+            self._held_omega_rad_s = omega_rad_s
+            return omega_rad_s
+        start_angle = self._angle_rad
+        mean_omega = 0.5 * (self._previous_omega_rad_s + omega_rad_s)
+        end_angle = start_angle + mean_omega * self.period_s
+        tooth = self._tooth_angle_rad
+        first_edge = math.floor(start_angle / tooth) + 1
+        last_edge = math.floor(end_angle / tooth)
+        if last_edge >= first_edge and mean_omega > 0.0:
+            for edge in (last_edge - 1, last_edge):
+                if edge < first_edge:
+                    continue
+                edge_time = self._time_s + (edge * tooth - start_angle) / mean_omega
+                if self._last_edge_s is not None and edge_time > self._last_edge_s:
+                    self._held_omega_rad_s = tooth / (edge_time - self._last_edge_s)
+                self._last_edge_s = edge_time
+        self._angle_rad = end_angle
+        self._time_s += self.period_s
+        self._previous_omega_rad_s = omega_rad_s
+        if self._last_edge_s is not None and self._time_s > self._last_edge_s:
+            # No edge for a while: the wheel is at most as fast as one tooth in that time
+            # (a stopping wheel reads as slowing down instead of holding a stale speed).
+            bound = tooth / (self._time_s - self._last_edge_s)
+            self._held_omega_rad_s = min(self._held_omega_rad_s, bound)
+        return self._held_omega_rad_s
