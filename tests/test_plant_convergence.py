@@ -1,0 +1,39 @@
+"""Sub-step convergence of the plant integrator (issue: halving the sub-step changes the stopping
+distance by < 0.05 % on dry and on ice, under a fixed-pressure and a slip-tracking input)."""
+
+import pytest
+
+from abs_plant.metrics import stop_metrics
+from abs_plant.oracle import FullStateSlipTracker
+from abs_plant.road import load_scenario
+from abs_plant.simulation import simulate
+
+
+def pressure_ramp_then_hold(target_bar: float, rate_bar_s: float = 2000.0):
+    """Ramp the brake pressure to a fixed value at the given rate, then hold it."""
+    def controller(time_s, measured, state):
+        return rate_bar_s if state.brake_pressure_bar < target_bar else 0.0
+    return controller
+
+
+def stop_distance(scenario, controller, substeps):
+    run = simulate(scenario, controller, substeps=substeps)
+    assert run.stop_reason == "stopped"
+    return stop_metrics(run.time_s, run.vehicle_speed_m_s, run.slip_ratio,
+                        run.distance_m).stop_distance_m
+
+
+@pytest.mark.parametrize("road", ["dry", "ice"])
+@pytest.mark.parametrize("input_kind", ["fixed_pressure", "slip_tracking"])
+def test_halving_the_substep_changes_stop_distance_below_0_05_percent(road, input_kind):
+    scenario = load_scenario(road)
+
+    def make_controller():
+        if input_kind == "fixed_pressure":
+            # 40 bar holds the dry wheel below lock; on ice it locks: both regimes are covered.
+            return pressure_ramp_then_hold(40.0)
+        return FullStateSlipTracker(scenario)
+
+    coarse = stop_distance(scenario, make_controller(), substeps=10)
+    fine = stop_distance(scenario, make_controller(), substeps=20)
+    assert abs(coarse - fine) / fine < 5e-4
