@@ -60,34 +60,115 @@ class Trajectory:
         return int(self.time_s.size)
 
 
+@dataclass(frozen=True)
+class Sample:
+    """Everything the plant knows at sample k (what the node publishes at t_k).
+
+    Attributes:
+        step_index: k.
+        time_ns: t_k = k*T_s, integer nanoseconds.
+        measurement: what wheel_state carries.
+        state: the true state at t_k.
+        slip_ratio, theta, friction_coefficient: ground truth at t_k.
+        end_reason: None while the run goes on; "stopped" (v <= stop speed) or "time_limit"
+            when this is the last sample of the run.
+    """
+
+    step_index: int
+    time_ns: int
+    measurement: WheelMeasurement
+    state: PlantState
+    slip_ratio: float
+    theta: float
+    friction_coefficient: float
+    end_reason: str | None
+
+
+class PlantRun:
+    """A braking run of the quarter car, one sample and one command at a time.
+
+    The graph's plant node and :func:`simulate` both drive this object, so the two give the same
+    numbers.  Call :meth:`sample` once per step (the sensor models are stateful), then
+    :meth:`advance` with the command for that sample, unless the sample ended the run.
+
+    Args:
+        scenario: road, initial speed and sensor models.
+        params: vehicle parameters.
+        period_ns: control period T_s in integer nanoseconds.
+        substeps: integration sub-steps per period.
+        stop_speed_m_s: the run ends at the first sample with v <= this.
+        time_limit_s: the run ends at the first sample with t_k >= this.
+    """
+
+    def __init__(self, scenario: Scenario, params: VehicleParameters | None = None,
+                 period_ns: int = 1_000_000, substeps: int = DEFAULT_SUBSTEPS,
+                 stop_speed_m_s: float = DEFAULT_STOP_SPEED_M_S,
+                 time_limit_s: float = DEFAULT_TIME_LIMIT_S):
+        if period_ns <= 0:
+            raise ValueError(f"period_ns must be > 0, got {period_ns}")
+        self.scenario = scenario
+        self.params = params or VehicleParameters()
+        self.period_ns = int(period_ns)
+        self.period_s = self.period_ns * 1e-9
+        self.stop_speed_m_s = stop_speed_m_s
+        self.last_step_index = int(time_limit_s * 1e9) // self.period_ns
+        self.car = QuarterCar(self.params, substeps=substeps)
+        self.sensor = WheelSensor(scenario.sensors, self.period_s)
+        self.state = free_rolling_state(scenario.initial_speed_m_s, self.params)
+        self.step_index = 0
+
+    def sample(self) -> Sample:
+        """Measure the current state (once per step) and say whether the run ends here."""
+        state = self.state
+        end_reason = None
+        if state.vehicle_speed_m_s <= self.stop_speed_m_s:
+            end_reason = "stopped"
+        elif self.step_index >= self.last_step_index:
+            end_reason = "time_limit"
+        return Sample(
+            step_index=self.step_index, time_ns=self.step_index * self.period_ns,
+            measurement=self.sensor.measure(state.omega_rad_s, state.brake_pressure_bar,
+                                            state.vehicle_speed_m_s),
+            state=state,
+            slip_ratio=slip_ratio(state.vehicle_speed_m_s, state.omega_rad_s,
+                                  self.params.wheel_radius_m),
+            theta=self.scenario.theta_at(state.distance_m),
+            friction_coefficient=self.car.friction_coefficient(state), end_reason=end_reason)
+
+    def advance(self, pressure_rate_bar_s: float) -> float:
+        """Hold the command over [t_k, t_k + T_s) and integrate; returns the clipped command.
+
+        Raises ValueError for a non-finite command (the caller decides what to apply instead).
+        """
+        command = clip_pressure_rate(pressure_rate_bar_s, self.params)
+        self.state = self.car.step(self.state, command, self.scenario.theta_at, self.period_s)
+        self.step_index += 1
+        return command
+
+
 def simulate(scenario: Scenario, controller: Controller,
              params: VehicleParameters | None = None, period_s: float = DEFAULT_PERIOD_S,
              substeps: int = DEFAULT_SUBSTEPS, stop_speed_m_s: float = DEFAULT_STOP_SPEED_M_S,
              time_limit_s: float = DEFAULT_TIME_LIMIT_S) -> Trajectory:
-    """Run ``controller`` against the plant on ``scenario`` until the stop or the time limit."""
-    params = params or VehicleParameters()
-    car = QuarterCar(params, substeps=substeps)
-    sensor = WheelSensor(scenario.sensors, period_s)
-    state = free_rolling_state(scenario.initial_speed_m_s, params)
+    """Run ``controller`` against the plant on ``scenario`` until the stop or the time limit.
+
+    The controller is not asked for the last sample (the run has ended there); its command
+    column holds 0 for it.
+    """
+    run = PlantRun(scenario, params, period_ns=int(round(period_s * 1e9)), substeps=substeps,
+                   stop_speed_m_s=stop_speed_m_s, time_limit_s=time_limit_s)
     rows: list[tuple] = []
-    max_steps = int(round(time_limit_s / period_s))
-    stop_reason = "time_limit"
-    for k in range(max_steps + 1):
-        time_s = k * period_s
-        measured = sensor.measure(state.omega_rad_s, state.brake_pressure_bar,
-                                  state.vehicle_speed_m_s)
-        stopped = state.vehicle_speed_m_s <= stop_speed_m_s
-        command = 0.0 if stopped else clip_pressure_rate(
-            float(controller(time_s, measured, state)), params)
-        rows.append((time_s, state.vehicle_speed_m_s, state.omega_rad_s,
-                     slip_ratio(state.vehicle_speed_m_s, state.omega_rad_s, params.wheel_radius_m),
-                     state.bristle_deflection_m, state.brake_pressure_bar,
-                     scenario.theta_at(state.distance_m), car.friction_coefficient(state),
-                     state.distance_m, measured.omega_rad_s, measured.vehicle_speed_m_s, command))
-        if stopped:
-            stop_reason = "stopped"
+    while True:
+        sample = run.sample()
+        state, measured = sample.state, sample.measurement
+        command = 0.0
+        if sample.end_reason is None:
+            command = run.advance(float(controller(sample.time_ns * 1e-9, measured, state)))
+        rows.append((sample.time_ns * 1e-9, state.vehicle_speed_m_s, state.omega_rad_s,
+                     sample.slip_ratio, state.bristle_deflection_m, state.brake_pressure_bar,
+                     sample.theta, sample.friction_coefficient, state.distance_m,
+                     measured.omega_rad_s, measured.vehicle_speed_m_s, command))
+        if sample.end_reason is not None:
             break
-        if k < max_steps:
-            state = car.step(state, command, scenario.theta_at, period_s)
     columns = [np.array(column) for column in zip(*rows)]
-    return Trajectory(*columns, stop_reason=stop_reason)
+    return Trajectory(*columns, stop_reason=sample.end_reason)
