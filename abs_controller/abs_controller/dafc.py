@@ -1,0 +1,285 @@
+"""Observer-based direct adaptive fuzzy-neural slip controller (DAFC), DESIGN.md section 5.
+
+The slip obeys lambda_ddot = f + b(v)*u + d with b(v) = R*K_b/(I*v) > 0 and u = dP/dt.  With
+the tracking error e = lambda_d - lambda and e = [e, e_dot], the ideal law (report eq. 19)
+
+    u* = (1/b) * (-f + y_m_ddot + K_c^T e_hat)
+
+would give e_ddot = -K_c^T e_hat.  f is unknown and only e is measured, so (eqs. 20-23):
+
+* error observer  e_hat_dot = A e_hat - B K_c^T e_hat + K_o (e1 - e_hat1) + B w,
+  A = [[0, 1], [0, 0]], B = [0, 1]^T, C = [1, 0]^T; K_c = [k2, k1] makes A - B K_c^T Hurwitz
+  (s^2 + k1 s + k2), K_o = [ko1, ko2] makes A - K_o C^T Hurwitz (s^2 + ko1 s + ko2).
+  w = b*(u_wanted - u_effective) is the known part of the closed-loop error the model would
+  otherwise miss while the actuator saturates (an extension of the report: without it the
+  observer's model "e_ddot = -K_c^T e_hat" is wrong exactly when the brake is at a limit);
+* fuzzy part  u_f = (1/b) * theta_c^T phi(e_hat): Gaussian membership functions of e_hat1 and
+  e_hat2, product inference, centre-average defuzzification (eq. 21).  theta_c is a slip
+  acceleration (1/s^2) per rule, so the 1/b(v) = I*v/(R*K_b) scaling is the only vehicle
+  dependence; theta_c starts at K_c^T e sampled at the rule centres;
+* supervisory part  u_sv = (1/b) * rho * sat(e_tilde1/alpha), e_tilde = e - e_hat (eq. 22);
+* adaptive law  theta_c_dot = kappa * e_tilde1 * phi(e_hat) (eq. 23), with e_tilde1 bounded to
+  the boundary layer [-alpha, alpha] (identical to eq. 23 inside the layer, where the steady
+  observer error lives; outside it -- the brake-onset transient, where e_tilde1 is ten times
+  larger and is not an approximation error of a function of e_hat -- the step is capped, which
+  is what lets kappa be large enough to learn within one stop), projected onto the ball
+  ||theta_c|| <= M: when ||theta_c|| >= M and e_tilde1 * theta_c^T phi > 0 (the plain law would
+  grow the norm; the report prints both conditions with "<"), the radial component is removed;
+  after each discrete step the estimate is put back on the ball if the step left it (the exact
+  discrete projection), so ||theta_c|| <= M holds at every sample, not only in the limit;
+* u = u_f + u_sv, clipped to the actuator limits; while saturated the adaptation is frozen
+  (the error then says nothing about the approximation).
+
+Discretisation uses the actual time step dt between samples: the observer is linear with
+constant matrices, so it is propagated exactly over dt (zero-order hold on e1 and w, matrix
+exponential cached per dt); the adaptation is a forward-Euler step.  The innovation
+e_tilde1 = e1(t_k) - e_hat1(t_k) compares the new measurement with the observer's prediction.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import expm
+
+from abs_controller.slip_control import ActuatorLimits, VehicleConstants, limit_pressure_rate
+
+
+@dataclass(frozen=True)
+class DafcGains:
+    """Gains of the DAFC; the defaults are the package defaults (README "Gains").
+
+    Everything is in slip-acceleration units (1/s^2 for a wanted lambda_ddot), so the same gains
+    serve any vehicle once its R, K_b and I set b(v).
+
+    Attributes:
+        slip_error_gain_per_s2: k2 of K_c = [k2, k1] (weight of e_hat1).
+        slip_rate_error_gain_per_s: k1 (weight of e_hat2).
+        observer_gain_1_per_s: ko1 of K_o = [ko1, ko2].
+        observer_gain_2_per_s2: ko2.
+        slip_error_centres: centres of the membership functions of e_hat1 (slip), sorted.
+        slip_rate_error_centres: centres of the membership functions of e_hat2, 1/s, sorted.
+        membership_width_ratio: the Gaussian of a centre has a standard deviation of this ratio
+            times the mean distance to its neighbours.
+        adaptation_rate_per_s3: kappa, 1/s^3 per unit e_tilde1 (the innovation is bounded to
+            +-boundary_layer before it is used).
+        adaptation_bound_ratio: M = this ratio times the initial ||theta_c||.
+        supervisory_gain_per_s2: rho, 1/s^2.
+        boundary_layer: alpha, slip.
+    """
+
+    slip_error_gain_per_s2: float = 2500.0
+    slip_rate_error_gain_per_s: float = 100.0
+    observer_gain_1_per_s: float = 400.0
+    observer_gain_2_per_s2: float = 40000.0
+    slip_error_centres: tuple[float, ...] = (-0.2, -0.08, -0.03, -0.01, 0.0, 0.01, 0.03, 0.08,
+                                             0.2)
+    slip_rate_error_centres: tuple[float, ...] = (-3.0, -1.0, -0.3, 0.0, 0.3, 1.0, 3.0)
+    membership_width_ratio: float = 0.6
+    adaptation_rate_per_s3: float = 1.0e7
+    adaptation_bound_ratio: float = 1.5
+    supervisory_gain_per_s2: float = 5.0
+    boundary_layer: float = 1.0e-4
+
+    def __post_init__(self):
+        positive = ("slip_error_gain_per_s2", "slip_rate_error_gain_per_s", "observer_gain_1_per_s",
+                    "observer_gain_2_per_s2", "membership_width_ratio", "boundary_layer")
+        for name in positive:
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"{name} must be finite and > 0, got {value}")
+        for name in ("adaptation_rate_per_s3", "supervisory_gain_per_s2"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"{name} must be finite and >= 0, got {value}")
+        if not self.adaptation_bound_ratio >= 1.0:
+            raise ValueError("adaptation_bound_ratio must be >= 1 (the bound must contain the "
+                             f"initial consequents), got {self.adaptation_bound_ratio}")
+        for name in ("slip_error_centres", "slip_rate_error_centres"):
+            centres = np.asarray(getattr(self, name), float)
+            if centres.size < 2 or not np.all(np.isfinite(centres)) \
+                    or not np.all(np.diff(centres) > 0.0):
+                raise ValueError(f"{name} needs >= 2 finite, strictly increasing centres")
+
+
+def gaussian_memberships(value: float, centres: np.ndarray, widths: np.ndarray) -> np.ndarray:
+    """Membership grades exp(-((value - c)/w)^2 / 2) of one input, shape (len(centres),).
+
+    Outside the outermost centres the grades are evaluated at that centre, so the fuzzy output
+    stays at its edge value however large the error (and never underflows to 0/0)."""
+    clipped = min(max(value, centres[0]), centres[-1])
+    return np.exp(-0.5 * ((clipped - centres) / widths) ** 2)
+
+
+def membership_widths(centres: np.ndarray, width_ratio: float) -> np.ndarray:
+    """Standard deviation of each centre's Gaussian: width_ratio * mean neighbour distance."""
+    gaps = np.diff(centres)
+    left = np.concatenate(([gaps[0]], gaps))
+    right = np.concatenate((gaps, [gaps[-1]]))
+    return width_ratio * 0.5 * (left + right)
+
+
+class FuzzyBasis:
+    """Normalised fuzzy basis phi(e_hat) over a grid of rules (eq. 21).
+
+    Rule (i, j) has the premise "e_hat1 is A_i and e_hat2 is B_j"; product inference and
+    centre-average defuzzification give phi_ij = mu_i(e_hat1)*nu_j(e_hat2) / sum of all products,
+    which factorises into the two normalised memberships.  Rules are flattened row-major
+    (index i*len(B) + j).
+    """
+
+    def __init__(self, slip_error_centres, slip_rate_error_centres, width_ratio: float):
+        self.slip_error_centres = np.asarray(slip_error_centres, float)
+        self.slip_rate_error_centres = np.asarray(slip_rate_error_centres, float)
+        self._slip_error_widths = membership_widths(self.slip_error_centres, width_ratio)
+        self._slip_rate_error_widths = membership_widths(self.slip_rate_error_centres, width_ratio)
+
+    @property
+    def rule_count(self) -> int:
+        return self.slip_error_centres.size * self.slip_rate_error_centres.size
+
+    def rule_centres(self) -> np.ndarray:
+        """Centres of every rule, shape (rule_count, 2): columns e1 (slip), e2 (1/s)."""
+        e1, e2 = np.meshgrid(self.slip_error_centres, self.slip_rate_error_centres, indexing="ij")
+        return np.column_stack((e1.ravel(), e2.ravel()))
+
+    def __call__(self, error_estimate: np.ndarray) -> np.ndarray:
+        """phi(e_hat), shape (rule_count,), non-negative and summing to 1."""
+        mu = gaussian_memberships(float(error_estimate[0]), self.slip_error_centres,
+                                  self._slip_error_widths)
+        nu = gaussian_memberships(float(error_estimate[1]), self.slip_rate_error_centres,
+                                  self._slip_rate_error_widths)
+        return np.outer(mu / mu.sum(), nu / nu.sum()).ravel()
+
+
+def project_onto_ball(theta: np.ndarray, theta_rate: np.ndarray, bound: float) -> np.ndarray:
+    """Projection of eq. (23) with the corrected condition (DESIGN.md section 5).
+
+    Returns theta_rate unchanged inside the ball ||theta|| < bound, and on its boundary whenever
+    theta . theta_rate <= 0 (the rate does not grow the norm); otherwise the radial component,
+    (theta . theta_rate)/||theta||^2 * theta, is removed."""
+    norm_sq = float(theta @ theta)
+    if norm_sq < bound * bound:
+        return theta_rate
+    radial = float(theta @ theta_rate)
+    if radial <= 0.0:
+        return theta_rate
+    return theta_rate - radial / norm_sq * theta
+
+
+class DafcSlipLaw:
+    """The DAFC as a :class:`~abs_controller.slip_control.SlipLaw`.
+
+    Args:
+        vehicle: R, K_b, I of the vehicle (set b(v)).
+        limits: actuator limits.
+        gains: DAFC gains.
+    """
+
+    def __init__(self, vehicle: VehicleConstants | None = None,
+                 limits: ActuatorLimits | None = None, gains: DafcGains | None = None):
+        self.vehicle = vehicle or VehicleConstants()
+        self.limits = limits or ActuatorLimits()
+        self.gains = gains or DafcGains()
+        g = self.gains
+        self.basis = FuzzyBasis(g.slip_error_centres, g.slip_rate_error_centres,
+                                g.membership_width_ratio)
+        self.feedback_gain = np.array([g.slip_error_gain_per_s2, g.slip_rate_error_gain_per_s])
+        self.observer_gain = np.array([g.observer_gain_1_per_s, g.observer_gain_2_per_s2])
+        #: Consequents at the start: the linear law K_c^T e at each rule centre, 1/s^2.
+        self.initial_consequents = self.basis.rule_centres() @ self.feedback_gain
+        #: M, the bound of ||theta_c||, 1/s^2.
+        self.adaptation_bound = g.adaptation_bound_ratio * float(
+            np.linalg.norm(self.initial_consequents))
+        a_matrix = np.array([[0.0, 1.0], [0.0, 0.0]])
+        b_vector = np.array([0.0, 1.0])
+        c_vector = np.array([1.0, 0.0])
+        # Observer: e_hat_dot = F e_hat + K_o e1 + B w with F = A - B K_c^T - K_o C^T.
+        self._observer_matrix = (a_matrix - np.outer(b_vector, self.feedback_gain)
+                                 - np.outer(self.observer_gain, c_vector))
+        self._observer_inputs = np.column_stack((self.observer_gain, b_vector))
+        self._discretised: dict[float, tuple[np.ndarray, np.ndarray]] = {}
+        self.reset()
+
+    # --- state ---------------------------------------------------------------------------------
+    def reset(self) -> None:
+        self.consequents = self.initial_consequents.copy()
+        self.restart()
+
+    def restart(self) -> None:
+        #: e_hat = [e_hat1, e_hat2] (slip, 1/s); None until the first sample initialises it.
+        self.error_estimate: np.ndarray | None = None
+        #: e_tilde1 = e1 - e_hat1 of the last update (slip).
+        self.observer_error = 0.0
+        self._last_error = 0.0
+        self._last_correction = 0.0
+        self._last_phi: np.ndarray | None = None
+        self._adapt = False
+        self._saturated = False
+
+    @property
+    def saturated(self) -> bool:
+        return self._saturated
+
+    @property
+    def adaptation_norm(self) -> float:
+        return float(np.linalg.norm(self.consequents))
+
+    # --- one sample ----------------------------------------------------------------------------
+    def update(self, slip_error: float, vehicle_speed_m_s: float, dt_s: float,
+               brake_pressure_bar: float) -> float:
+        """Pressure-rate command (bar/s) for e1 = slip_error at speed v after dt_s (s)."""
+        if self.error_estimate is None or dt_s <= 0.0:
+            # First sample: the observer starts at the measured error with no rate.
+            self.error_estimate = np.array([slip_error, 0.0])
+        else:
+            self._advance(dt_s)
+        e_hat = self.error_estimate
+        self.observer_error = slip_error - float(e_hat[0])
+        phi = self.basis(e_hat)
+        g = self.gains
+        fuzzy = float(self.consequents @ phi)
+        supervisory = g.supervisory_gain_per_s2 * min(max(self.observer_error / g.boundary_layer,
+                                                          -1.0), 1.0)
+        per_slip_acceleration = self.vehicle.pressure_rate_per_slip_acceleration(vehicle_speed_m_s)
+        wanted = (fuzzy + supervisory) * per_slip_acceleration
+        command, effective = limit_pressure_rate(wanted, self.limits, brake_pressure_bar)
+        self._saturated = effective != wanted
+        # Held over the next interval: the observer input and the adaptation step.
+        self._last_error = slip_error
+        self._last_correction = (wanted - effective) / per_slip_acceleration
+        self._last_phi = phi
+        self._adapt = not self._saturated
+        return command
+
+    def _advance(self, dt_s: float) -> None:
+        """Propagate the observer and the adaptation from the previous sample over dt_s."""
+        transition, input_matrix = self._discretisation(dt_s)
+        inputs = np.array([self._last_error, self._last_correction])
+        if self._adapt and self.gains.adaptation_rate_per_s3 > 0.0:
+            g = self.gains
+            innovation = min(max(self.observer_error, -g.boundary_layer), g.boundary_layer)
+            rate = g.adaptation_rate_per_s3 * innovation * self._last_phi
+            rate = project_onto_ball(self.consequents, rate, self.adaptation_bound)
+            self.consequents = self.consequents + dt_s * rate
+            norm = float(np.linalg.norm(self.consequents))
+            if norm > self.adaptation_bound:
+                self.consequents *= self.adaptation_bound / norm
+        self.error_estimate = transition @ self.error_estimate + input_matrix @ inputs
+
+    def _discretisation(self, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """Exact zero-order-hold discretisation of the observer over dt_s (cached per dt)."""
+        cached = self._discretised.get(dt_s)
+        if cached is None:
+            n = self._observer_matrix.shape[0]
+            block = np.zeros((n + 2, n + 2))
+            block[:n, :n] = self._observer_matrix
+            block[:n, n:] = self._observer_inputs
+            exponential = expm(block * dt_s)
+            cached = (exponential[:n, :n], exponential[:n, n:])
+            if len(self._discretised) > 64:
+                self._discretised.clear()  # jittery clocks: keep the cache bounded
+            self._discretised[dt_s] = cached
+        return cached
