@@ -35,6 +35,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 
+import numpy as np
+
 from abs_plant.quarter_car import VehicleParameters
 from abs_plant.tire import bristle_decay_rate, bristle_step, stribeck
 
@@ -58,10 +60,11 @@ class ObserverParameters:
         wheel_speed_injection_per_s: bandwidth b of the output injection as it acts on
             omega_hat, 1/s.  It fixes k2 = I*(b - sigma0/sigma1): eq. (14) already injects
             I*sigma0/sigma1 (181.5 1/s) through chi, and k2 moves that to b (see README).
-        bristle_injection: k3, injection of e into z_dot, m/rad.
+        bristle_injection: k3 <= 0, injection of e into z_dot, m/rad (<= 0: since omega_hat
+            falls as z_hat grows, only that sign damps the output error).
         alpha_scale: 1/(2*(lambda_min(Q) - epsilon)) of the alpha(.) injection of eq. (15),
             s^2*m/rad; 0 switches the alpha term off.
-        relative_speed_min_m_s: adaptation frozen while |v_r_hat| is below this, m/s.
+        relative_speed_min_m_s: adaptation runs only while v_r_hat <= -this (braking slip), m/s.
         vehicle_speed_min_m_s: adaptation frozen while v_hat is below this (standstill), m/s.
         wheel_speed_min_rad_s: adaptation frozen while omega is below this (locked wheel: the
             brake holds it and omega carries no friction information), rad/s.
@@ -71,6 +74,8 @@ class ObserverParameters:
         residual_max_rad_s: largest RMS output residual of a valid estimate, rad/s.
         max_bridge_s: longest interval between samples that is bridged by the model; longer
             gaps reinitialise the observer, s.
+        omega_limit_rad_s: samples with |omega| above this are rejected as implausible, rad/s.
+        pressure_limit_bar: samples with |P| above this are rejected as implausible, bar.
     """
 
     period_s: float = 1e-3
@@ -93,6 +98,8 @@ class ObserverParameters:
     residual_time_constant_s: float = 0.02
     residual_max_rad_s: float = 0.25
     max_bridge_s: float = 0.5
+    omega_limit_rad_s: float = 1000.0
+    pressure_limit_bar: float = 1000.0
 
     def __post_init__(self):
         checks = {
@@ -104,6 +111,7 @@ class ObserverParameters:
             "wheel_speed_injection_per_s": self.wheel_speed_injection_per_s >= 0.0,
             "sensitivity_floor_rad_s2": self.sensitivity_floor_rad_s2 > 0.0,
             "alpha_scale": self.alpha_scale >= 0.0,
+            "bristle_injection": self.bristle_injection <= 0.0,
             "residual_time_constant_s": self.residual_time_constant_s > 0.0,
             "max_bridge_s": self.max_bridge_s >= self.period_s,
         }
@@ -178,41 +186,43 @@ class ThetaObserver:
         self.params = params or ObserverParameters()
         v = self.vehicle
         if v.wheel_viscous_damping_nms != 0.0:
-            # eta_dot = u_r holds only without wheel damping (DESIGN §4); refuse silently wrong use.
+            # eta_dot = u_r holds only without wheel damping (DESIGN §4): refuse, do not mislead.
             raise ValueError("the observer's coordinates assume wheel_viscous_damping_nms = 0")
         self._r_m = v.mass_kg * v.wheel_radius_m
         self._z_to_chi = v.wheel_radius_m * v.normal_force_n * v.tire.sigma1_s_per_m
         self.counters = ObserverCounters()
-        self.reset()
+        self._forget()
 
     # --- lifecycle -------------------------------------------------------------------------
     def reset(self) -> None:
-        """Forget everything; the next accepted sample initialises the state (free rolling)."""
+        """Forget everything (counted); the next accepted sample initialises the state."""
+        self.counters.resets += 1
+        self._forget()
+
+    def _forget(self) -> None:
         self.state: ObserverState | None = None
-        self._last_omega_rad_s = 0.0
-        self._last_pressure_bar = 0.0
+        self._last_output: RoadEstimate | None = None
+        self._clear_history(0.0, 0.0)
+
+    def _clear_history(self, omega_rad_s: float, pressure_bar: float) -> None:
+        self._last_omega_rad_s = omega_rad_s
+        self._last_pressure_bar = pressure_bar
+        self._pending_dt_s = 0.0
         self._mean_square_residual = 0.0
         self._excited_time_s = 0.0
         self._unexcited_time_s = 0.0
         self._excited = False
-        self._last_output: RoadEstimate | None = None
-        self.counters.resets += 1
 
     def _initialise(self, omega_rad_s: float, pressure_bar: float) -> None:
         """Free rolling: v = R*omega, z = 0 (the pinned initial state of every run)."""
         v = self.vehicle
-        speed = v.wheel_radius_m * omega_rad_s
+        omega = max(omega_rad_s, 0.0)
         self.state = ObserverState(
-            eta_n_m_s=self._r_m * speed + v.wheel_inertia_kg_m2 * omega_rad_s,
-            chi_n_m_s=v.wheel_inertia_kg_m2 * omega_rad_s,
+            eta_n_m_s=(self._r_m * v.wheel_radius_m + v.wheel_inertia_kg_m2) * omega,
+            chi_n_m_s=v.wheel_inertia_kg_m2 * omega,
             bristle_deflection_m=0.0,
             theta_hat=self.params.theta_initial)
-        self._last_omega_rad_s = omega_rad_s
-        self._last_pressure_bar = pressure_bar
-        self._mean_square_residual = 0.0
-        self._excited_time_s = 0.0
-        self._unexcited_time_s = 0.0
-        self._excited = False
+        self._clear_history(omega_rad_s, pressure_bar)
 
     # --- public step -----------------------------------------------------------------------
     def step(self, omega_rad_s: float, brake_pressure_bar: float, dt_s: float) -> RoadEstimate:
@@ -221,22 +231,30 @@ class ThetaObserver:
         Args:
             omega_rad_s: measured wheel speed, rad/s.
             brake_pressure_bar: measured brake pressure, bar (negative readings count as 0).
-            dt_s: time since the previous sample, s (ignored for the first sample).
+            dt_s: time since the previous call, s (ignored for the first sample; the time of
+                rejected samples is added to the next accepted one, so gaps are bridged).
         Returns:
-            The estimate at this sample.  A rejected sample (non-finite input, dt <= 0 or not
-            finite) returns the held estimate with ``valid=False`` and ``accepted=False`` and
-            leaves the state untouched.
+            The estimate at this sample.  A rejected sample (non-finite or implausible omega or
+            P, dt <= 0 or not finite) returns the held estimate with ``valid=False`` and
+            ``accepted=False`` and leaves the state untouched.
         """
         omega, pressure, dt = float(omega_rad_s), float(brake_pressure_bar), float(dt_s)
-        if not (math.isfinite(omega) and math.isfinite(pressure)):
+        p = self.params
+        time_ok = math.isfinite(dt) and dt > 0.0
+        if not (abs(omega) <= p.omega_limit_rad_s and abs(pressure) <= p.pressure_limit_bar):
+            # Also catches NaN and inf (every comparison with NaN fails).  The time still passed:
+            # the next accepted sample bridges it.
+            if time_ok:
+                self._pending_dt_s += dt
             return self._reject()
         pressure = max(pressure, 0.0)
         if self.state is None:
             self._initialise(omega, pressure)
             return self._output(omega)
-        if not (math.isfinite(dt) and dt > 0.0):
+        if not time_ok:
             return self._reject()
-        p = self.params
+        dt += self._pending_dt_s
+        self._pending_dt_s = 0.0
         if dt > p.max_bridge_s:
             # Too long to bridge by the model: start over as after a reset.
             self.counters.gap_resets += 1
@@ -291,7 +309,9 @@ class ThetaObserver:
             phi = sigma0 * abs(v_r) * z / g
             rate = bristle_decay_rate(v_r, omega, theta, radius, tire)
 
-            excited = (abs(v_r) >= p.relative_speed_min_m_s and speed >= p.vehicle_speed_min_m_s
+            # Braking slip only: a braked wheel running ahead of the vehicle (v_r_hat > 0) means
+            # the model has lost v (e.g. a wrong K_b); learning there only makes theta_hat worse.
+            excited = (v_r <= -p.relative_speed_min_m_s and speed >= p.vehicle_speed_min_m_s
                        and omega >= p.wheel_speed_min_rad_s)
             if adapt and excited:
                 excited_any = True
@@ -300,8 +320,7 @@ class ThetaObserver:
             # z channel: k3*e - alpha*(1+theta)*e with e = omega - (chi - c*z)/I is linear in z,
             # so it joins the exact exponential update (stable for any injection gain).
             injection = p.bristle_injection - self._alpha(v_r, omega) * (1.0 + theta)
-            z_gain = self._z_to_chi / inertia
-            total_rate = max(rate - injection * z_gain, 0.0)
+            total_rate = rate - injection * self._z_to_chi / inertia
             forcing = v_r + injection * (omega - chi / inertia)
             z_new, z_integral = bristle_step(z, forcing, total_rate, h)
 
@@ -388,21 +407,20 @@ class EstimateRecord:
         valid, accepted, excited: booleans per sample.
     """
 
-    theta_hat: "np.ndarray"
-    vehicle_speed_hat_m_s: "np.ndarray"
-    omega_hat_rad_s: "np.ndarray"
-    relative_speed_hat_m_s: "np.ndarray"
-    residual_rms_rad_s: "np.ndarray"
-    valid: "np.ndarray"
-    accepted: "np.ndarray"
-    excited: "np.ndarray"
+    theta_hat: np.ndarray
+    vehicle_speed_hat_m_s: np.ndarray
+    omega_hat_rad_s: np.ndarray
+    relative_speed_hat_m_s: np.ndarray
+    residual_rms_rad_s: np.ndarray
+    valid: np.ndarray
+    accepted: np.ndarray
+    excited: np.ndarray
 
 
-def estimate_run(observer: ThetaObserver, time_s, omega_rad_s, brake_pressure_bar) -> EstimateRecord:
+def estimate_run(observer: ThetaObserver, time_s, omega_rad_s,
+                 brake_pressure_bar) -> EstimateRecord:
     """Feed a sampled run (arrays of equal length: sample times s, omega rad/s, P bar) through
     ``observer`` sample by sample, exactly as the node does, and collect its outputs."""
-    import numpy as np
-
     time_s = np.asarray(time_s, float)
     outputs = []
     previous_time = None
