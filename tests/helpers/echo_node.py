@@ -1,0 +1,72 @@
+#!/usr/bin/env python3
+"""Echo node for the message round-trip test: for every abs_msgs type, subscribe on its graph
+topic (abs_graph names, graph QoS) and republish each message unchanged on ``<topic>_echo``.
+
+Before republishing it waits (bounded) until its echo publisher is matched, so a reliable echo
+is never lost to discovery.
+
+Ends cleanly (exit 0) on SIGINT/SIGTERM, the harness's stop().  It does not use rclpy's own
+signal handler: that one shuts the context down from the handler, and a wait set being built at
+that moment raises RCLError ("context is not valid") out of rclpy.spin(), seen here about once
+in twenty stops.  Instead the handler sets a flag that the spin loop checks.
+"""
+
+import signal
+import sys
+import threading
+import time
+
+import abs_graph
+from abs_msgs import msg as abs_msg
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+
+TOPICS = {
+    abs_msg.WheelState: abs_graph.WHEEL_STATE,
+    abs_msg.RoadEstimate: abs_graph.ROAD_ESTIMATE,
+    abs_msg.SlipReference: abs_graph.SLIP_REFERENCE,
+    abs_msg.BrakeCommand: abs_graph.BRAKE_COMMAND,
+    abs_msg.PlantState: abs_graph.PLANT_STATE,
+    abs_msg.RunStatus: abs_graph.RUN_STATUS,
+}
+
+
+class Echo(Node):
+    def __init__(self):
+        super().__init__('abs_echo')
+        self._keep = []
+        for msg_type, topic in TOPICS.items():
+            pub = self.create_publisher(msg_type, topic + '_echo', abs_graph.graph_qos())
+            sub = self.create_subscription(
+                msg_type, topic, lambda m, p=pub: self._echo(p, m), abs_graph.graph_qos())
+            self._keep.append((pub, sub))
+        self.get_logger().info('echoing ' + ', '.join(TOPICS.values()))
+
+    def _echo(self, pub, message):
+        deadline = time.monotonic() + 10.0
+        while pub.get_subscription_count() < 1 and time.monotonic() < deadline:
+            time.sleep(0.005)
+        pub.publish(message)
+
+
+def main():
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    rclpy.init(args=sys.argv, signal_handler_options=SignalHandlerOptions.NO)
+    node = Echo()
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    try:
+        while not stop.is_set():
+            executor.spin_once(timeout_sec=0.05)
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()
