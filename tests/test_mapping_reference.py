@@ -1,0 +1,200 @@
+"""The mapping node's ROS-free core: pairing by stamp, fallback, clamping, clipping, resets."""
+
+import math
+import random
+
+import numpy as np
+import pytest
+
+from abs_mapping.mapping_net import SlipMap, shipped_weights_path
+from abs_mapping.slip_reference import (ESTIMATE_NOT_VALID, MAPPED, NON_FINITE_INPUT,
+                                        WHEEL_STATE_MISSING, ReferenceSettings,
+                                        SlipReferenceOutput, SlipReferenceStage)
+from abs_mapping.surface import peak_on_locus
+from abs_plant.quarter_car import VehicleParameters
+
+SLIP_MAP = SlipMap.load(shipped_weights_path(), VehicleParameters())
+MS = 1_000_000  # ns per control period
+FALLBACK = ReferenceSettings().fallback_slip_ratio
+
+
+def _stage(**settings):
+    return SlipReferenceStage(SLIP_MAP, ReferenceSettings(**settings))
+
+
+def _mapped(theta, omega):
+    return SLIP_MAP.evaluate(theta, omega).slip_ratio
+
+
+def test_lockstep_order_answers_each_estimate_with_its_wheel_speed():
+    stage = _stage()
+    for k, (theta, omega) in enumerate([(0.425, 120.0), (1.667, 100.0), (8.0, 60.0)]):
+        assert stage.on_wheel_state(k * MS, omega) == []
+        assert stage.on_road_estimate(k * MS, theta, True) == [
+            SlipReferenceOutput(k * MS, _mapped(theta, omega), MAPPED)]
+    assert stage.counts[MAPPED] == 3
+
+
+def test_estimate_before_its_wheel_state_waits_for_it():
+    stage = _stage()
+    assert stage.on_road_estimate(7 * MS, 4.0, True) == []
+    assert stage.on_wheel_state(7 * MS, 80.0) == [SlipReferenceOutput(7 * MS, _mapped(4.0, 80.0), MAPPED)]
+
+
+def test_pairing_uses_the_wheel_state_of_the_same_stamp_not_the_latest():
+    stage = _stage()
+    stage.on_wheel_state(1 * MS, 50.0)
+    stage.on_wheel_state(2 * MS, 110.0)
+    [first] = stage.on_road_estimate(1 * MS, 1.0, True)
+    [second] = stage.on_road_estimate(2 * MS, 1.0, True)
+    assert first.slip_ratio == _mapped(1.0, 50.0)
+    assert second.slip_ratio == _mapped(1.0, 110.0)
+    assert first.slip_ratio != second.slip_ratio
+
+
+def test_missing_wheel_state_gives_the_fallback_once_a_later_one_shows_it_is_missing():
+    stage = _stage()
+    assert stage.on_road_estimate(1 * MS, 1.0, True) == []
+    assert stage.on_wheel_state(2 * MS, 90.0) == [SlipReferenceOutput(1 * MS, FALLBACK, WHEEL_STATE_MISSING)]
+    assert stage.on_road_estimate(2 * MS, 1.0, True)[0].reason == MAPPED
+    # An estimate older than the newest wheel state, whose own never came, is answered at once.
+    stage.on_wheel_state(5 * MS, 90.0)
+    assert stage.on_road_estimate(4 * MS, 1.0, True) == [SlipReferenceOutput(4 * MS, FALLBACK, WHEEL_STATE_MISSING)]
+    assert any("no wheel_state with stamp" in n for n in stage.take_notices())
+
+
+def test_waiting_estimates_are_bounded():
+    stage = _stage(buffer_size=3)
+    outputs = [o for k in range(5) for o in stage.on_road_estimate(k * MS, 1.0, True)]
+    assert outputs == [SlipReferenceOutput(0, FALLBACK, WHEEL_STATE_MISSING),
+                       SlipReferenceOutput(1 * MS, FALLBACK, WHEEL_STATE_MISSING)]
+    released = [o for k in range(2, 5) for o in stage.on_wheel_state(k * MS, 70.0)]
+    assert [(o.stamp_ns, o.reason) for o in released] == [(k * MS, MAPPED) for k in range(2, 5)]
+
+
+def test_stored_wheel_states_are_bounded():
+    stage = _stage(buffer_size=4)
+    for k in range(10):
+        stage.on_wheel_state(k * MS, 70.0)
+    assert stage.on_road_estimate(5 * MS, 1.0, True)[0].reason == WHEEL_STATE_MISSING
+    assert stage.on_road_estimate(6 * MS, 1.0, True)[0].reason == MAPPED
+    assert stage.on_road_estimate(9 * MS, 1.0, True)[0].reason == MAPPED
+
+
+def test_not_valid_estimate_gives_the_fallback():
+    stage = _stage(fallback_slip_ratio=0.05)
+    stage.on_wheel_state(0, 130.0)
+    assert stage.on_road_estimate(0, 0.425, False) == [SlipReferenceOutput(0, 0.05, ESTIMATE_NOT_VALID)]
+    assert stage.counts[ESTIMATE_NOT_VALID] == 1
+
+
+@pytest.mark.parametrize("theta, omega", [(math.nan, 100.0), (1.0, math.nan), (math.inf, 100.0),
+                                          (1.0, -math.inf), (math.nan, math.nan)])
+@pytest.mark.parametrize("valid", [True, False])
+def test_non_finite_inputs_give_the_fallback_never_nan(theta, omega, valid):
+    stage = _stage()
+    outputs = []
+    for k in range(2):
+        stage.on_wheel_state(k * MS, omega)
+        outputs += stage.on_road_estimate(k * MS, theta, valid)
+    assert outputs == [SlipReferenceOutput(k * MS, FALLBACK, NON_FINITE_INPUT) for k in range(2)]
+    assert stage.counts[NON_FINITE_INPUT] == 2
+    notices = stage.take_notices()
+    assert len(notices) == 1 and "non-finite input" in notices[0]
+    assert stage.take_notices() == []
+
+
+def test_inputs_outside_the_domain_are_clamped_counted_and_noticed_once():
+    stage = _stage()
+    outputs = []
+    for k in range(3):
+        stage.on_wheel_state(k * MS, 60.0)
+        outputs += stage.on_road_estimate(k * MS, 50.0, True)
+    assert [o.slip_ratio for o in outputs] == [_mapped(12.0, 60.0)] * 3
+    assert stage.counts["theta_clamped"] == 3
+    stage.on_wheel_state(3 * MS, 500.0)
+    [above] = stage.on_road_estimate(3 * MS, 8.0, True)
+    assert above.slip_ratio == _mapped(8.0, 1e3)
+    assert stage.counts["omega_clamped"] == 1
+    notices = stage.take_notices()
+    assert len(notices) == 2
+    assert "outside the training domain" in notices[0] and "off the optimal-slip locus" in notices[1]
+
+
+def test_output_is_clipped_to_the_range():
+    # Dry edge at the lowest speed: the net gives ~0.99 (the peak moves to the locked edge).
+    assert _mapped(0.3, 0.0) > 0.95
+    stage = _stage(slip_ratio_min=0.06, slip_ratio_max=0.9)
+    stage.on_wheel_state(0, 0.0)
+    assert stage.on_road_estimate(0, 0.3, True) == [SlipReferenceOutput(0, 0.9, MAPPED)]
+    stage.on_wheel_state(1 * MS, 200.0)
+    assert stage.on_road_estimate(1 * MS, 12.0, True)[0].slip_ratio == 0.06
+    assert stage.counts["output_clipped"] == 2
+
+
+def test_duplicate_stamps_are_dropped():
+    stage = _stage()
+    stage.on_wheel_state(0, 40.0)
+    assert stage.on_wheel_state(0, 120.0) == []  # the first wheel state of the stamp is kept
+    assert stage.on_road_estimate(0, 1.0, True) == [SlipReferenceOutput(0, _mapped(1.0, 40.0), MAPPED)]
+    assert stage.on_road_estimate(0, 1.0, True) == []
+    assert stage.counts["duplicate_wheel_state"] == 1
+    assert stage.counts["duplicate_road_estimate"] == 1
+
+
+def test_stamp_going_backwards_resets_and_leaves_no_estimate_unanswered():
+    stage = _stage()
+    for k in range(5):
+        stage.on_wheel_state(k * MS, 100.0)
+        stage.on_road_estimate(k * MS, 1.0, True)
+    assert stage.on_road_estimate(5 * MS, 1.0, True) == []  # waits for wheel_state 5
+    # Replay loops: wheel_state 0 again.  The waiting estimate is answered with the fallback.
+    assert stage.on_wheel_state(0, 90.0) == [SlipReferenceOutput(5 * MS, FALLBACK, WHEEL_STATE_MISSING)]
+    assert stage.counts["stamp_reset"] == 1
+    assert stage.on_road_estimate(0, 1.0, True) == [SlipReferenceOutput(0, _mapped(1.0, 90.0), MAPPED)]
+    assert any("went back" in n for n in stage.take_notices())
+
+
+def test_any_interleaving_answers_every_estimate_exactly_once_with_its_own_wheel_speed():
+    rng = random.Random(7)
+    count = 200
+    omegas = {k * MS: rng.uniform(0.0, 150.0) for k in range(count)}
+    thetas = {k * MS: math.exp(rng.uniform(math.log(0.3), math.log(12.0))) for k in range(count)}
+    for trial in range(20):
+        # Each topic arrives in order; the two are merged at random.
+        events = ["wheel"] * count + ["estimate"] * count
+        rng.shuffle(events)
+        stage = _stage(buffer_size=count)
+        wheel_k = estimate_k = 0
+        outputs = []
+        for event in events:
+            if event == "wheel":
+                outputs += stage.on_wheel_state(wheel_k * MS, omegas[wheel_k * MS])
+                wheel_k += 1
+            else:
+                stamp = estimate_k * MS
+                outputs += stage.on_road_estimate(stamp, thetas[stamp], True)
+                estimate_k += 1
+        assert [o.stamp_ns for o in outputs] == [k * MS for k in range(count)]
+        assert all(o.reason == MAPPED for o in outputs)
+        expected = [min(max(_mapped(thetas[o.stamp_ns], omegas[o.stamp_ns]), 0.03), 0.9)
+                    for o in outputs]
+        assert [o.slip_ratio for o in outputs] == expected
+
+
+def test_bad_settings_are_rejected():
+    with pytest.raises(ValueError, match="slip_ratio_min < slip_ratio_max"):
+        ReferenceSettings(slip_ratio_min=0.5, slip_ratio_max=0.4)
+    with pytest.raises(ValueError, match="slip_ratio_min < slip_ratio_max"):
+        ReferenceSettings(slip_ratio_max=1.2)
+    with pytest.raises(ValueError, match="outside the clip range"):
+        ReferenceSettings(fallback_slip_ratio=0.02)
+    with pytest.raises(ValueError, match="buffer_size"):
+        ReferenceSettings(buffer_size=0)
+
+
+def test_default_fallback_is_below_the_optimal_slip_of_every_road_up_to_the_start_speed():
+    thetas = np.geomspace(0.3, 12.0, 60)[:, None]
+    speeds = np.linspace(3.0, 33.33, 60)[None, :]
+    slip, _, _ = peak_on_locus(thetas, speeds, VehicleParameters())
+    assert FALLBACK < slip.min() < FALLBACK + 0.005
