@@ -76,17 +76,17 @@ class PidGains:
 
     Attributes:
         proportional_per_s2: k_p (the DAFC's k2).
-        integral_per_s3: k_i; 10000 puts the PI zero at k_i/k_p = 4 1/s, well below the
-            50 rad/s of the PD part, so the integral trims the steady error without overshoot.
+        integral_per_s3: k_i; 14400 puts the PI zero at k_i/k_p = 4 1/s, well below the
+            60 rad/s of the PD part, so the integral trims the steady error without overshoot.
         derivative_per_s: k_d (the DAFC's k1).
         derivative_filter_s: time constant of the first-order filter on de/dt, s (2.5 ms: a
-            400 rad/s corner, eight times the 50 rad/s loop, so it costs little phase there
+            400 rad/s corner, almost seven times the 60 rad/s loop, so it costs little phase there
             while it stops the raw difference quotient from passing sample noise at full gain).
     """
 
-    proportional_per_s2: float = 2500.0
-    integral_per_s3: float = 10000.0
-    derivative_per_s: float = 100.0
+    proportional_per_s2: float = 3600.0
+    integral_per_s3: float = 14400.0
+    derivative_per_s: float = 120.0
     derivative_filter_s: float = 0.0025
 
     def __post_init__(self):

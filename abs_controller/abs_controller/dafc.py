@@ -70,14 +70,15 @@ class DafcGains:
         boundary_layer: alpha, slip.
     """
 
-    slip_error_gain_per_s2: float = 2500.0
-    slip_rate_error_gain_per_s: float = 100.0
-    observer_gain_1_per_s: float = 400.0
-    observer_gain_2_per_s2: float = 40000.0
-    slip_error_centres: tuple[float, ...] = (-0.2, -0.08, -0.03, -0.01, 0.0, 0.01, 0.03, 0.08,
-                                             0.2)
-    slip_rate_error_centres: tuple[float, ...] = (-3.0, -1.0, -0.3, 0.0, 0.3, 1.0, 3.0)
-    membership_width_ratio: float = 0.6
+    slip_error_gain_per_s2: float = 3600.0
+    slip_rate_error_gain_per_s: float = 120.0
+    observer_gain_1_per_s: float = 360.0
+    observer_gain_2_per_s2: float = 32400.0
+    slip_error_centres: tuple[float, ...] = (-0.1, -0.075, -0.05, -0.025, 0.0, 0.025, 0.05,
+                                             0.075, 0.1)
+    slip_rate_error_centres: tuple[float, ...] = (-2.0, -1.5, -1.0, -0.5, 0.0, 0.5, 1.0, 1.5,
+                                                  2.0)
+    membership_width_ratio: float = 0.7
     adaptation_rate_per_s3: float = 1.0e7
     adaptation_bound_ratio: float = 1.5
     supervisory_gain_per_s2: float = 5.0

@@ -161,11 +161,14 @@ class GuardSettings:
             held (command 0), m/s.
         max_step_s: a time step longer than this (a gap in the samples) is not integrated: the
             law restarts its error state from the new sample, s.
+        max_vehicle_speed_m_s: a vehicle speed above this is a sensor fault (no road vehicle is
+            that fast) and the sample is rejected, m/s.
     """
 
     fallback_slip_ratio: float = 0.08
     min_control_speed_m_s: float = 1.0
     max_step_s: float = 0.05
+    max_vehicle_speed_m_s: float = 150.0
 
     def __post_init__(self):
         if not 0.0 <= self.fallback_slip_ratio <= 1.0:
@@ -174,6 +177,10 @@ class GuardSettings:
             raise ValueError(f"min_control_speed_m_s must be > 0, got {self.min_control_speed_m_s}")
         if not (math.isfinite(self.max_step_s) and self.max_step_s > 0.0):
             raise ValueError(f"max_step_s must be > 0, got {self.max_step_s}")
+        if not (math.isfinite(self.max_vehicle_speed_m_s)
+                and self.max_vehicle_speed_m_s > self.min_control_speed_m_s):
+            raise ValueError("max_vehicle_speed_m_s must be finite and above "
+                             f"min_control_speed_m_s, got {self.max_vehicle_speed_m_s}")
 
 
 #: What the last sample was, for diagnostics (``ControllerDiagnostics.last_status``).
@@ -188,8 +195,9 @@ class ControllerDiagnostics:
 
     Attributes:
         samples: samples stepped.
-        rejected_samples: samples with a non-finite or negative vehicle speed, or a non-finite
-            or impossible slip ratio (outside [-1, 1]); answered with a held command.
+        rejected_samples: samples with a vehicle speed that is not finite, negative or above
+            ``max_vehicle_speed_m_s``, or a non-finite or impossible slip ratio (outside
+            [-1, 1]); answered with a held command.
         low_speed_samples: samples below the control speed (pressure held).
         reference_fallbacks: samples that used the fallback slip (reference missing, stale,
             non-finite or outside [0, 1]).
@@ -224,10 +232,10 @@ class SlipController:
 
     What it does with each kind of sample (each is counted in :attr:`diagnostics`):
 
-    * vehicle speed or slip not finite, speed < 0, slip outside [-1, 1] (a wheel turning
-      backwards or twice as fast as the car is a sensor fault): the last command is held, except
-      that a pressure increase becomes 0 -- raising the brake pressure blind is the one way a bad
-      sample could lock the wheel;
+    * vehicle speed or slip not finite, speed < 0 or above max_vehicle_speed_m_s, slip outside
+      [-1, 1] (a wheel turning backwards or twice as fast as the car is a sensor fault): the
+      last command is held, except that a pressure increase becomes 0 -- raising the brake
+      pressure blind is the one way a bad sample could lock the wheel;
     * 0 <= speed < min_control_speed_m_s (standstill included): command 0, the pressure is held,
       the law pauses and restarts from the next sample above the threshold;
     * slip reference None, non-finite or outside [0, 1]: the fallback slip is tracked;
@@ -272,8 +280,8 @@ class SlipController:
             diag.time_gaps += 1
             self._resume = True
 
-        if not math.isfinite(vehicle_speed_m_s) or vehicle_speed_m_s < 0.0:
-            return self._hold_rejected()
+        if not 0.0 <= vehicle_speed_m_s <= self.settings.max_vehicle_speed_m_s:
+            return self._hold_rejected()  # NaN fails the comparison too
         if vehicle_speed_m_s < self.settings.min_control_speed_m_s:
             diag.low_speed_samples += 1
             self._resume = True

@@ -1,0 +1,222 @@
+"""Unit behaviour of the DAFC core (abs_controller.dafc): gains, fuzzy basis, linear-law start,
+observer discretisation, projection, adaptation freeze, input-gain scaling."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from abs_controller.dafc import DafcGains, DafcSlipLaw, FuzzyBasis, project_onto_ball
+from abs_controller.slip_control import ActuatorLimits, VehicleConstants
+
+UNLIMITED = ActuatorLimits(pressure_rate_max_bar_s=1e12, pressure_max_bar=1e12)
+
+
+def test_default_gains_make_both_error_matrices_hurwitz():
+    law = DafcSlipLaw()
+    a = np.array([[0.0, 1.0], [0.0, 0.0]])
+    b = np.array([[0.0], [1.0]])
+    c = np.array([[1.0], [0.0]])
+    k_c = law.feedback_gain.reshape(1, 2)
+    k_o = law.observer_gain.reshape(2, 1)
+    assert np.all(np.linalg.eigvals(a - b @ k_c).real < 0.0)
+    assert np.all(np.linalg.eigvals(a - k_o @ c.T).real < 0.0)
+
+
+@pytest.mark.parametrize("field, value", [
+    ("slip_error_gain_per_s2", 0.0), ("slip_rate_error_gain_per_s", -1.0),
+    ("observer_gain_1_per_s", math.nan), ("observer_gain_2_per_s2", 0.0),
+    ("boundary_layer", 0.0), ("adaptation_rate_per_s3", -1.0),
+    ("adaptation_bound_ratio", 0.9), ("slip_error_centres", (0.0, 0.0, 0.1)),
+    ("slip_rate_error_centres", (1.0,)),
+])
+def test_invalid_gains_are_refused(field, value):
+    with pytest.raises(ValueError, match=field):
+        DafcGains(**{field: value})
+
+
+def test_fuzzy_basis_is_a_partition_of_unity_everywhere():
+    basis = FuzzyBasis((-0.1, 0.0, 0.1), (-1.0, 0.0, 1.0), 0.7)
+    for point in [(0.0, 0.0), (0.05, -0.3), (3.0, -50.0), (-1e9, 1e9)]:
+        phi = basis(np.array(point))
+        assert phi.shape == (9,)
+        assert np.all(phi >= 0.0)
+        assert phi.sum() == pytest.approx(1.0, abs=1e-12)
+
+
+def test_fuzzy_basis_uses_product_inference_and_centre_average():
+    """phi of rule (i, j) = mu_i*nu_j / sum of all products (eq. 21), rules row-major."""
+    basis = FuzzyBasis((-0.1, 0.0, 0.1), (-1.0, 1.0), 1.0)
+    e1, e2 = 0.03, 0.4
+    mu = np.exp(-0.5 * ((e1 - np.array([-0.1, 0.0, 0.1])) / 0.1) ** 2)
+    nu = np.exp(-0.5 * ((e2 - np.array([-1.0, 1.0])) / 2.0) ** 2)
+    products = np.outer(mu, nu).ravel()
+    np.testing.assert_allclose(basis(np.array([e1, e2])), products / products.sum(), rtol=1e-12)
+
+
+def test_initial_consequents_reproduce_the_linear_law_inside_the_grid():
+    """Consequents start at K_c^T e at the rule centres; the fuzzy output is then K_c^T e_hat
+    within 1 % anywhere inside the grid, and stays at its edge value outside it."""
+    law = DafcSlipLaw()
+    np.testing.assert_allclose(law.initial_consequents,
+                               law.basis.rule_centres() @ law.feedback_gain)
+    rng = np.random.default_rng(1)
+    e1_centres = law.basis.slip_error_centres
+    e2_centres = law.basis.slip_rate_error_centres
+    points = np.column_stack((rng.uniform(e1_centres[1], e1_centres[-2], 500),
+                              rng.uniform(e2_centres[1], e2_centres[-2], 500)))
+    fuzzy = np.array([law.consequents @ law.basis(p) for p in points])
+    linear = points @ law.feedback_gain
+    scale = float(np.max(np.abs(linear)))
+    assert np.max(np.abs(fuzzy - linear)) <= 0.01 * scale
+    far = law.consequents @ law.basis(np.array([10.0, 100.0]))
+    edge = law.consequents @ law.basis(np.array([e1_centres[-1], e2_centres[-1]]))
+    assert far == pytest.approx(edge)
+
+
+def test_positive_slip_error_raises_pressure_and_negative_releases():
+    """b(v) > 0: more pressure rate, more slip.  Slip below the reference -> brake harder."""
+    for error, sign in ((0.05, 1.0), (-0.05, -1.0)):
+        law = DafcSlipLaw()
+        assert math.copysign(1.0, law.update(error, 20.0, 0.0, 50.0)) == sign
+
+
+def test_command_scales_with_the_inverse_input_gain():
+    """u = (1/b(v)) * (slip acceleration): for the same error history the command is
+    proportional to I*v/(R*K_b), the only vehicle dependence of the law."""
+    pinned = VehicleConstants()
+    other = VehicleConstants(wheel_radius_m=0.31, brake_gain_nm_per_bar=15.0,
+                             wheel_inertia_kg_m2=1.2)
+    errors = 0.01 * np.sin(np.linspace(0.0, 6.0, 200))
+    commands = {}
+    for label, vehicle, speed in (("pinned", pinned, 20.0), ("pinned_slow", pinned, 5.0),
+                                  ("other", other, 20.0)):
+        law = DafcSlipLaw(vehicle=vehicle, limits=UNLIMITED)
+        commands[label] = np.array([law.update(e, speed, 0.0 if k == 0 else 1e-3, math.nan)
+                                    for k, e in enumerate(errors)])
+    ratio_speed = pinned.pressure_rate_per_slip_acceleration(5.0) \
+        / pinned.pressure_rate_per_slip_acceleration(20.0)
+    ratio_vehicle = other.pressure_rate_per_slip_acceleration(20.0) \
+        / pinned.pressure_rate_per_slip_acceleration(20.0)
+    np.testing.assert_allclose(commands["pinned_slow"], ratio_speed * commands["pinned"],
+                               rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(commands["other"], ratio_vehicle * commands["pinned"],
+                               rtol=1e-9, atol=1e-9)
+    # I/(R*K_b) of the other car over that of the pinned one.
+    assert ratio_vehicle == pytest.approx((1.2 / (0.31 * 15.0)) / (12.891 / (0.25 * 25.0)))
+
+
+def test_observer_update_is_exact_for_any_time_step():
+    """Without adaptation the observer is linear with constant matrices, propagated exactly:
+    ten 1 ms steps and one 10 ms step of a held error give the same estimate."""
+    gains = DafcGains(adaptation_rate_per_s3=0.0, supervisory_gain_per_s2=0.0)
+    fine, coarse = DafcSlipLaw(gains=gains, limits=UNLIMITED), DafcSlipLaw(gains=gains,
+                                                                         limits=UNLIMITED)
+    for law in (fine, coarse):
+        law.update(0.0, 20.0, 0.0, math.nan)
+        law.update(0.02, 20.0, 1e-3, math.nan)  # the error jumps and is then held
+    for _ in range(10):
+        fine.update(0.02, 20.0, 1e-3, math.nan)
+    coarse.update(0.02, 20.0, 1e-3, math.nan)
+    # coarse has advanced 1 ms, fine 10 ms: bring coarse to the same time in one step of 9 ms.
+    coarse.update(0.02, 20.0, 9e-3, math.nan)
+    np.testing.assert_allclose(coarse.error_estimate, fine.error_estimate, rtol=1e-9,
+                               atol=1e-12)
+
+
+def test_observer_error_converges_for_a_held_error():
+    law = DafcSlipLaw(limits=UNLIMITED, gains=DafcGains(adaptation_rate_per_s3=0.0))
+    law.update(0.0, 20.0, 0.0, math.nan)
+    residuals = []
+    for _ in range(200):
+        law.update(0.01, 20.0, 1e-3, math.nan)
+        residuals.append(abs(law.observer_error))
+    # Steady state of the observer (its model expects e to decay, the held e does not):
+    # e_tilde1 = k2*e / (ko2 + k1*ko1 + k2).
+    g = law.gains
+    expected = g.slip_error_gain_per_s2 * 0.01 / (
+        g.observer_gain_2_per_s2 + g.slip_rate_error_gain_per_s * g.observer_gain_1_per_s
+        + g.slip_error_gain_per_s2)
+    assert residuals[-1] == pytest.approx(expected, rel=1e-3)
+    assert max(residuals[:20]) > 10 * expected
+
+
+def test_projection_leaves_inward_and_interior_rates_alone():
+    theta = np.array([3.0, 4.0])
+    rate = np.array([1.0, 1.0])
+    np.testing.assert_array_equal(project_onto_ball(theta, rate, 6.0), rate)      # inside
+    inward = np.array([-1.0, -1.0])
+    np.testing.assert_array_equal(project_onto_ball(theta, inward, 5.0), inward)  # on, inward
+
+
+def test_projection_removes_the_outward_component_on_the_boundary():
+    theta = np.array([3.0, 4.0])
+    projected = project_onto_ball(theta, np.array([1.0, 1.0]), 5.0)
+    assert float(theta @ projected) == pytest.approx(0.0, abs=1e-12)
+    np.testing.assert_allclose(projected, [1.0, 1.0] - 7.0 / 25.0 * theta)
+
+
+def test_adaptation_pushed_outward_reaches_the_bound_and_never_exceeds_it():
+    """A held error the model cannot explain (no plant: the error never decays) drives the
+    consequents steadily; the norm climbs to M and stays on it, sample after sample."""
+    law = DafcSlipLaw(limits=UNLIMITED, gains=DafcGains(adaptation_bound_ratio=1.02))
+    law.update(0.06, 20.0, 0.0, math.nan)
+    norms = []
+    for _ in range(20000):
+        law.update(0.06, 20.0, 1e-3, math.nan)
+        norms.append(law.adaptation_norm)
+    assert max(norms) <= law.adaptation_bound * (1.0 + 1e-12)
+    assert norms[-1] >= law.adaptation_bound * (1.0 - 1e-9)
+    assert not np.allclose(law.consequents, law.initial_consequents)
+
+
+def test_adaptation_bounded_under_random_errors_on_the_boundary():
+    law = DafcSlipLaw(limits=UNLIMITED, gains=DafcGains(adaptation_bound_ratio=1.0))
+    rng = np.random.default_rng(7)
+    law.update(0.0, 15.0, 0.0, math.nan)
+    for error in rng.normal(0.0, 0.05, 5000):
+        law.update(float(error), 15.0, 1e-3, math.nan)
+        assert law.adaptation_norm <= law.adaptation_bound * (1.0 + 1e-12)
+    assert not np.allclose(law.consequents, law.initial_consequents)
+
+
+def test_adaptation_is_frozen_while_the_actuator_saturates():
+    limits = ActuatorLimits(pressure_rate_max_bar_s=1.0, pressure_max_bar=200.0)
+    law = DafcSlipLaw(limits=limits)
+    law.update(0.05, 20.0, 0.0, 50.0)
+    for _ in range(500):
+        assert law.update(0.05, 20.0, 1e-3, 50.0) == 1.0
+        assert law.saturated
+    np.testing.assert_array_equal(law.consequents, law.initial_consequents)
+
+
+def test_pressure_at_its_maximum_counts_as_saturation():
+    law = DafcSlipLaw()
+    for k in range(200):
+        command = law.update(0.05 - 1e-4 * k, 20.0, 0.0 if k == 0 else 1e-3, 200.0)
+        assert command > 0.0 and law.saturated
+    assert law.observer_error != 0.0
+    np.testing.assert_array_equal(law.consequents, law.initial_consequents)
+
+
+def test_adaptation_moves_when_not_saturated():
+    law = DafcSlipLaw(limits=UNLIMITED)
+    law.update(0.0, 20.0, 0.0, math.nan)
+    for _ in range(100):
+        law.update(0.01, 20.0, 1e-3, math.nan)
+    assert not np.allclose(law.consequents, law.initial_consequents)
+
+
+def test_reset_restores_the_initial_consequents_and_restart_keeps_them():
+    law = DafcSlipLaw(limits=UNLIMITED)
+    law.update(0.0, 20.0, 0.0, math.nan)
+    for _ in range(100):
+        law.update(0.01, 20.0, 1e-3, math.nan)
+    learned = law.consequents.copy()
+    law.restart()
+    np.testing.assert_array_equal(law.consequents, learned)
+    assert law.error_estimate is None
+    law.reset()
+    np.testing.assert_array_equal(law.consequents, law.initial_consequents)

@@ -1,0 +1,149 @@
+"""Plug-in check: the DAFC with its default gains on a vehicle that is not the project's plant.
+
+The plant below is written here and shares nothing with abs_plant: a quarter car with a static
+mu-lambda tyre curve (Burckhardt, or Pacejka's magic formula), a real-size wheel (I = 1.2
+kg*m^2 instead of the pinned 12.891), another mass, radius and brake gain, its own actuator
+limits, its own clock (stamps in integer nanoseconds from an arbitrary start, period 2 or 5 ms)
+and its own integrator (semi-implicit Euler on fixed sub-steps).  The controller is told only
+R, K_b and I; lambda_d is a constant 0.12.  Target (issue 6): RMS(lambda - lambda_d) <= 0.02 after
+the first 0.2 s while v > 3 m/s, and the wheel never locks while v > 3 m/s.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+import pytest
+
+from abs_controller.dafc import DafcSlipLaw
+from abs_controller.slip_control import SlipController, VehicleConstants, slip_ratio
+
+SLIP_REFERENCE = 0.12
+GRAVITY_M_S2 = 9.81
+
+
+def burckhardt(c1: float, c2: float, c3: float, c4: float) -> Callable[[float, float], float]:
+    """Burckhardt tyre mu(lambda, v) = (c1*(1 - exp(-c2*lambda)) - c3*lambda)*exp(-c4*lambda*v)."""
+    def mu(slip: float, speed_m_s: float) -> float:
+        return (c1 * (1.0 - math.exp(-c2 * slip)) - c3 * slip) * math.exp(-c4 * slip * speed_m_s)
+    return mu
+
+
+def magic_formula(b: float, c: float, d: float, e: float) -> Callable[[float, float], float]:
+    """Pacejka's magic formula mu(lambda) = D*sin(C*atan(B*lambda - E*(B*lambda - atan(B*lambda))))."""
+    def mu(slip: float, speed_m_s: float) -> float:
+        x = b * slip
+        return d * math.sin(c * math.atan(x - e * (x - math.atan(x))))
+    return mu
+
+
+TYRES = {
+    # Burckhardt's published coefficients (peaks: dry ~0.17, wet ~0.13).
+    "burckhardt_dry_asphalt": burckhardt(1.2801, 23.99, 0.52, 0.03),
+    "burckhardt_wet_asphalt": burckhardt(0.857, 33.822, 0.347, 0.03),
+    "magic_formula_dry": magic_formula(10.0, 1.9, 1.0, 0.97),
+}
+
+
+@dataclass(frozen=True)
+class OtherCar:
+    mass_kg: float = 350.0
+    wheel_radius_m: float = 0.31
+    wheel_inertia_kg_m2: float = 1.2
+    brake_gain_nm_per_bar: float = 15.0
+    pressure_rate_max_bar_s: float = 1500.0
+    pressure_max_bar: float = 180.0
+    initial_speed_m_s: float = 27.8
+    stop_speed_m_s: float = 0.5
+    substep_s: float = 5e-5
+
+
+def brake_other_car(controller: SlipController, tyre, car: OtherCar, period_ns: int,
+                    start_ns: int = 1_234_567_000_000):
+    """Run the other car from free rolling until it stops; rows of (t, v, lambda, norm)."""
+    normal_force_n = car.mass_kg * GRAVITY_M_S2
+    speed, omega = car.initial_speed_m_s, car.initial_speed_m_s / car.wheel_radius_m
+    pressure = 0.0
+    substeps = round(period_ns * 1e-9 / car.substep_s)
+    h = period_ns * 1e-9 / substeps
+    rows = []
+    stamp_ns, previous_ns = start_ns, None
+    while speed > car.stop_speed_m_s and len(rows) < 20 * 10**9 // period_ns:
+        slip = slip_ratio(omega, speed, car.wheel_radius_m)
+        dt_s = 0.0 if previous_ns is None else (stamp_ns - previous_ns) * 1e-9
+        command = controller.step(slip, SLIP_REFERENCE, speed, dt_s, pressure)
+        rows.append(((stamp_ns - start_ns) * 1e-9, speed, slip,
+                     controller.diagnostics.adaptation_norm))
+        rate = min(max(command, -car.pressure_rate_max_bar_s), car.pressure_rate_max_bar_s)
+        for _ in range(substeps):
+            tyre_slip = min(max((speed - car.wheel_radius_m * omega) / speed, 0.0), 1.0)
+            force = tyre(tyre_slip, speed) * normal_force_n
+            speed = max(speed - force / car.mass_kg * h, 0.0)
+            omega = max(omega + (car.wheel_radius_m * force - car.brake_gain_nm_per_bar
+                                 * pressure) / car.wheel_inertia_kg_m2 * h, 0.0)
+            pressure = min(max(pressure + rate * h, 0.0), car.pressure_max_bar)
+        previous_ns, stamp_ns = stamp_ns, stamp_ns + period_ns
+    return np.array(rows)
+
+
+CASES = [("burckhardt_dry_asphalt", 5_000_000), ("burckhardt_dry_asphalt", 2_000_000),
+         ("burckhardt_wet_asphalt", 5_000_000), ("magic_formula_dry", 2_000_000)]
+
+
+@pytest.fixture(scope="module")
+def plugin_runs():
+    car = OtherCar()
+    runs = {}
+    for tyre_name, period_ns in CASES:
+        law = DafcSlipLaw(vehicle=VehicleConstants(
+            wheel_radius_m=car.wheel_radius_m, brake_gain_nm_per_bar=car.brake_gain_nm_per_bar,
+            wheel_inertia_kg_m2=car.wheel_inertia_kg_m2))
+        runs[tyre_name, period_ns] = (brake_other_car(SlipController(law), TYRES[tyre_name], car,
+                                                      period_ns), law)
+    return runs
+
+
+@pytest.mark.parametrize("tyre_name, period_ns", CASES)
+def test_default_gains_track_on_another_vehicle(plugin_runs, tyre_name, period_ns):
+    rows, _ = plugin_runs[tyre_name, period_ns]
+    time_s, speed, slip = rows[:, 0], rows[:, 1], rows[:, 2]
+    assert speed[-1] <= OtherCar().stop_speed_m_s + 0.5  # it stopped, not the row limit
+    tracked = (time_s >= 0.2) & (speed > 3.0)
+    assert np.count_nonzero(tracked) > 200
+    rms = math.sqrt(float(np.mean((slip[tracked] - SLIP_REFERENCE) ** 2)))
+    assert rms <= 0.02
+
+
+@pytest.mark.parametrize("tyre_name, period_ns", CASES)
+def test_default_gains_never_lock_another_vehicle(plugin_runs, tyre_name, period_ns):
+    rows, _ = plugin_runs[tyre_name, period_ns]
+    assert rows[rows[:, 1] > 3.0, 2].max() < 0.99
+
+
+@pytest.mark.parametrize("tyre_name, period_ns", CASES)
+def test_adaptation_bounded_on_another_vehicle(plugin_runs, tyre_name, period_ns):
+    rows, law = plugin_runs[tyre_name, period_ns]
+    assert rows[:, 3].max() <= law.adaptation_bound * (1.0 + 1e-12)
+
+
+def main() -> None:
+    """Print the measured numbers (the tests assert them):
+    ``PYTHONPATH=abs_controller python3 tests/test_controller_plugin.py``."""
+    car = OtherCar()
+    for tyre_name, period_ns in CASES:
+        law = DafcSlipLaw(vehicle=VehicleConstants(
+            wheel_radius_m=car.wheel_radius_m, brake_gain_nm_per_bar=car.brake_gain_nm_per_bar,
+            wheel_inertia_kg_m2=car.wheel_inertia_kg_m2))
+        rows = brake_other_car(SlipController(law), TYRES[tyre_name], car, period_ns)
+        tracked = (rows[:, 0] >= 0.2) & (rows[:, 1] > 3.0)
+        rms = math.sqrt(float(np.mean((rows[tracked, 2] - SLIP_REFERENCE) ** 2)))
+        print(f"{tyre_name:24s} {period_ns / 1e6:3.0f} ms  RMS {rms:.4f}  "
+              f"max slip (v > 3) {rows[rows[:, 1] > 3.0, 2].max():.3f}  "
+              f"max|theta_c| {rows[:, 3].max():.1f} / bound {law.adaptation_bound:.1f}")
+
+
+if __name__ == "__main__":
+    main()
