@@ -9,10 +9,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from abs_mapping.mapping_net import SlipMap, plant_parameters_hash, shipped_weights_path
+from abs_mapping.mapping_net import (SlipMap, WeightsFileError, plant_parameters_hash,
+                                     shipped_weights_path)
 from abs_mapping.surface import STEADY_STATE_MU, peak_locus_samples, peak_on_locus
 from abs_mapping.train import (REPRODUCTION_TOLERANCE_SLIP, TrainingConfig, reproduction_error,
-                               training_config_hash)
+                               training_config_hash, vehicle_parameters_with)
 from abs_plant.quarter_car import VehicleParameters
 
 REPO = Path(__file__).resolve().parents[1]
@@ -132,3 +133,34 @@ def test_check_reports_a_file_from_another_training_configuration(tmp_path):
     assert result.returncode == 1
     assert "another training configuration" in result.stderr
     assert f"train_mapping --out {stale}" in result.stderr
+
+
+def test_the_retrain_command_in_the_refusal_makes_a_file_for_that_plant(tmp_path):
+    other_tyre = PARAMS.with_overrides(**{"tire.mu_static": 1.5})
+    out = tmp_path / "mu_static_1p5.npz"
+    with pytest.raises(WeightsFileError) as refused:
+        SlipMap.load(shipped_weights_path(), other_tyre)
+    assert "--param tire.mu_static=1.5" in str(refused.value)
+    result = _train_mapping("--out", str(out), "--param", "tire.mu_static=1.5")
+    assert result.returncode == 0, result.stderr
+    retrained = SlipMap.load(out, other_tyre)
+    assert retrained.metadata["plant_parameters"]["tire.mu_static"] == 1.5
+    with pytest.raises(WeightsFileError, match="other plant parameters"):
+        SlipMap.load(out, PARAMS)
+
+
+@pytest.mark.parametrize("assignment", ["foo=1", "tire.mu_static", "tire.mu_static=abc"])
+def test_bad_parameter_overrides_are_refused(assignment):
+    with pytest.raises(ValueError, match="--param"):
+        vehicle_parameters_with([assignment])
+    result = _train_mapping("--check", "--param", assignment)
+    assert result.returncode == 2
+    assert "--param" in result.stderr
+
+
+def test_training_refuses_a_plant_whose_locus_is_not_monotone(tmp_path):
+    out = tmp_path / "never.npz"
+    result = _train_mapping("--out", str(out), "--param", "tire.sigma2_s_per_m=0.005")
+    assert result.returncode == 1
+    assert "decreases with v" in result.stderr
+    assert not out.exists()

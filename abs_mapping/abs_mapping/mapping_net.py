@@ -44,9 +44,24 @@ def shipped_weights_path() -> Path:
     return Path(str(resources.files("abs_mapping") / "data" / "mapping_net.npz"))
 
 
-def retrain_hint(path) -> str:
-    return (f"Retrain it with `train_mapping --out {path}` (from the source tree: "
-            f"`python3 -m abs_mapping.train --out {path}`).")
+def surface_parameters(params: VehicleParameters) -> dict[str, float]:
+    """The parameters the surface lambda*(theta, omega) depends on, by their as_dict() names.
+
+    These are the tyre parameters (the steady-state friction) and the wheel radius (omega =
+    (1 - lambda)*v/R); mass, inertia, brake gain and actuator limits do not enter it.
+    """
+    return {key: value for key, value in params.as_dict().items()
+            if key.startswith("tire.") or key == "wheel_radius_m"}
+
+
+def retrain_hint(path, params: VehicleParameters | None = None) -> str:
+    """How to write a weights file for ``params`` at ``path`` (the command line to run)."""
+    defaults = surface_parameters(VehicleParameters())
+    overrides = "".join(f" --param {key}={value!r}"
+                        for key, value in surface_parameters(params or VehicleParameters()).items()
+                        if value != defaults[key])
+    return (f"Retrain it with `train_mapping --out {path}{overrides}` (from the source tree: "
+            f"`python3 -m abs_mapping.train --out {path}{overrides}`).")
 
 
 class WeightsFileError(RuntimeError):
@@ -54,14 +69,8 @@ class WeightsFileError(RuntimeError):
 
 
 def plant_parameters_hash(params: VehicleParameters) -> str:
-    """SHA-256 of the parameters the surface lambda*(theta, omega) depends on.
-
-    These are the tyre parameters (the steady-state friction) and the wheel radius (omega =
-    (1 - lambda)*v/R); mass, inertia, brake gain and actuator limits do not enter it.
-    """
-    relevant = {key: value for key, value in params.as_dict().items()
-                if key.startswith("tire.") or key == "wheel_radius_m"}
-    return hashlib.sha256(json.dumps(relevant, sort_keys=True).encode()).hexdigest()
+    """SHA-256 of :func:`surface_parameters` (sorted JSON)."""
+    return hashlib.sha256(json.dumps(surface_parameters(params), sort_keys=True).encode()).hexdigest()
 
 
 #: One evaluation: the slip reference and which inputs had to be clamped into the domain.
@@ -186,7 +195,7 @@ class SlipMap:
         """
         params = params or VehicleParameters()
         path = Path(path)
-        hint = retrain_hint(path)
+        hint = retrain_hint(path, params)
         if not path.is_file():
             raise WeightsFileError(f"mapping weights file {path} not found. {hint}")
         try:

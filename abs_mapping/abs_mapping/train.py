@@ -9,8 +9,12 @@ shipped file with a fresh retraining.
 
 Usage::
 
-    train_mapping [--out PATH]      # write the weights file (default: the shipped one)
-    train_mapping --check [--out PATH]   # exit 1 unless PATH matches retraining
+    train_mapping [--out PATH] [--param NAME=VALUE ...]   # write the weights file
+    train_mapping --check [--out PATH] [--param ...]      # exit 1 unless PATH matches retraining
+
+``--out`` defaults to the file shipped in the package; ``--param`` overrides a plant parameter
+by its VehicleParameters.as_dict() name (e.g. ``tire.mu_static=1.5``) for a stack whose plant
+differs from the pinned defaults (only the tyre and the wheel radius change the surface).
 
 No ROS import.
 """
@@ -34,7 +38,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from abs_mapping.mapping_net import (SlipMap, WeightsFileError, plant_parameters_hash,
-                                     retrain_hint, shipped_weights_path)
+                                     retrain_hint, shipped_weights_path, surface_parameters)
 from abs_mapping.mlp import fit_least_squares, initial_weights
 from abs_mapping.surface import SurfaceDomain, peak_locus_samples, wheel_speed_range
 from abs_plant.quarter_car import VehicleParameters
@@ -108,8 +112,7 @@ def train_slip_map(params: VehicleParameters, config: TrainingConfig) -> SlipMap
         "description": "lambda_d = M(theta, omega): optimal slip on the peak locus of the "
                        "lumped LuGre steady state (abs_mapping.surface)",
         "plant_parameters_hash": plant_parameters_hash(params),
-        "plant_parameters": {k: v for k, v in params.as_dict().items()
-                             if k.startswith("tire.") or k == "wheel_radius_m"},
+        "plant_parameters": surface_parameters(params),
         "training_config": config.as_dict(),
         "training_config_hash": training_config_hash(config),
         "training_code_version": TRAINING_CODE_VERSION,
@@ -151,6 +154,22 @@ def mismatch_with_retraining(path, params: VehicleParameters, config: TrainingCo
     return None
 
 
+def vehicle_parameters_with(assignments) -> VehicleParameters:
+    """VehicleParameters with ``NAME=VALUE`` overrides (names as in as_dict(), values floats)."""
+    known = VehicleParameters().as_dict()
+    overrides = {}
+    for assignment in assignments:
+        name, separator, value = assignment.partition("=")
+        if not separator or name not in known:
+            raise ValueError(f"--param {assignment!r}: expected NAME=VALUE with NAME one of "
+                             f"{', '.join(known)}")
+        try:
+            overrides[name] = float(value)
+        except ValueError:
+            raise ValueError(f"--param {assignment!r}: {value!r} is not a number") from None
+    return VehicleParameters().with_overrides(**overrides)
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(
         prog="train_mapping",
@@ -160,8 +179,14 @@ def main(argv=None) -> int:
                              "file shipped in the abs_mapping package (%(default)s)")
     parser.add_argument("--check", action="store_true",
                         help="do not write: exit 1 unless --out matches a fresh retraining")
+    parser.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                        help="plant parameter override, e.g. tire.mu_static=1.5 (repeatable)")
     args = parser.parse_args(argv)
-    params, config = VehicleParameters(), TrainingConfig()
+    try:
+        params = vehicle_parameters_with(args.param)
+    except ValueError as error:
+        parser.error(str(error))
+    config = TrainingConfig()
     if args.check:
         try:
             mismatch = mismatch_with_retraining(args.out, params, config)
@@ -170,12 +195,16 @@ def main(argv=None) -> int:
             return 1
         if mismatch:
             print(f"train_mapping: {args.out} is out of date: {mismatch}. "
-                  + retrain_hint(args.out), file=sys.stderr)
+                  + retrain_hint(args.out, params), file=sys.stderr)
             return 1
         print(f"train_mapping: {args.out} matches retraining")
         return 0
     start = time.perf_counter()
-    slip_map = train_slip_map(params, config)
+    try:
+        slip_map = train_slip_map(params, config)
+    except ValueError as error:  # e.g. a tyre whose peak locus is not monotone in v
+        print(f"train_mapping: cannot train for these plant parameters: {error}", file=sys.stderr)
+        return 1
     elapsed = time.perf_counter() - start
     slip_map.save(args.out)
     meta = slip_map.metadata
