@@ -1,0 +1,192 @@
+"""ROS 2 shell of the theta observer (DESIGN.md §4, §6): ``wheel_state`` -> ``road_estimate``.
+
+Every ``wheel_state`` sample gets exactly one ``road_estimate`` with its stamp; the observer
+(:class:`abs_estimator.observer.ThetaObserver`) sees only omega and the brake pressure, with dt
+taken from the stamps (exact integer nanoseconds).  A rejected sample (NaN/inf or implausible)
+is answered with the held estimate and ``valid: false``; a duplicate stamp is dropped; a stamp
+going backwards (a looped replay) resets the observer.  Each of these is counted and logged
+once.  On ``run_status`` the node logs its counters and exits 0.
+"""
+
+from __future__ import annotations
+
+import sys
+
+import rclpy
+from rclpy.duration import Duration
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.task import Future
+
+import abs_graph
+from abs_graph.parameters import declare_parameters
+from abs_msgs.msg import RoadEstimate, RunStatus, WheelState
+from abs_estimator.observer import ObserverParameters, ThetaObserver
+from abs_plant.quarter_car import VehicleParameters
+
+NODE_NAME = "estimator"
+EXIT_OK, EXIT_BAD_PARAMETER = 0, 2
+
+#: (name, description, range) of the vehicle parameters the observer's model uses; the names are
+#: those of VehicleParameters.as_dict(), so one shared parameter file (``/**:``) feeds the plant
+#: and the estimator alike.
+VEHICLE_PARAMETERS = [
+    ("mass_kg", "quarter-vehicle mass m, kg", (1.0, 5000.0)),
+    ("wheel_radius_m", "rolling radius R, m", (0.05, 2.0)),
+    ("wheel_inertia_kg_m2", "wheel moment of inertia I, kg*m^2 (the report's 12.891 is about "
+     "ten times a real wheel)", (0.01, 100.0)),
+    ("normal_force_n", "normal force F_z on the wheel, N", (1.0, 50000.0)),
+    ("brake_gain_nm_per_bar", "brake gain K_b, N*m per bar (a 5 % error biases theta_hat by "
+     "~10 %, see README)", (0.1, 1000.0)),
+    ("tire.sigma0_per_m", "LuGre lumped stiffness sigma0, 1/m", (1.0, 1e4)),
+    ("tire.sigma1_s_per_m", "LuGre lumped damping sigma1, s/m", (1e-3, 100.0)),
+    ("tire.sigma2_s_per_m", "LuGre viscous damping sigma2, s/m", (0.0, 1.0)),
+    ("tire.mu_coulomb", "normalised Coulomb friction mu_c", (0.01, 5.0)),
+    ("tire.mu_static", "normalised static friction mu_s", (0.01, 5.0)),
+    ("tire.stribeck_speed_m_s", "Stribeck relative velocity v_s, m/s", (0.01, 100.0)),
+    ("tire.kappa_per_m", "lumped load-distribution constant kappa, 1/m", (0.0, 100.0)),
+]
+
+#: (name, description, range) of every ObserverParameters field (README §9 explains them).
+OBSERVER_PARAMETERS = [
+    ("period_s", "nominal sample period T_s, s", (1e-5, 0.1)),
+    ("substeps", "integration sub-steps per T_s", (1, 1000)),
+    ("theta_min", "lower projection bound of theta_hat", (1e-3, 100.0)),
+    ("theta_max", "upper projection bound of theta_hat", (1e-3, 100.0)),
+    ("theta_initial", "theta_hat before any adaptation", (1e-3, 100.0)),
+    ("adaptation_gain", "gamma: normalised law, adaptation bandwidth^2 in 1/s^2; plain law, "
+     "gamma of theta_hat_dot = gamma*phi*e in 1/(m*rad)", (0.0, 1e9)),
+    ("normalise_adaptation", "divide the gain by the excitation (the sensitivity of omega_dot "
+     "to theta); false = the report's plain gradient law", None),
+    ("sensitivity_floor_rad_s2", "regularisation of the normalisation, rad/s^2", (1e-6, 1e3)),
+    ("momentum_injection", "k1, output injection into eta_hat, N*m*s/rad (keep 0, README §3)",
+     (-1e6, 1e6)),
+    ("wheel_speed_injection_per_s", "output-injection bandwidth b on omega_hat, 1/s (k2 = "
+     "I*(b - sigma0/sigma1))", (0.0, 1e5)),
+    ("bristle_injection", "k3 <= 0, output injection into z_hat, m/rad", (-1e3, 0.0)),
+    ("alpha_scale", "scale 1/(2(lambda_min(Q) - eps)) of the alpha(.) injection of eq. (15), "
+     "s^2*m/rad; 0 = off", (0.0, 1.0)),
+    ("relative_speed_min_m_s", "adaptation only while v_r_hat <= -this, m/s", (0.0, 10.0)),
+    ("vehicle_speed_min_m_s", "adaptation frozen below this vehicle speed, m/s", (0.0, 20.0)),
+    ("wheel_speed_min_rad_s", "adaptation frozen below this wheel speed (locked), rad/s",
+     (0.0, 50.0)),
+    ("valid_excited_time_s", "excited time needed before valid, s", (0.0, 10.0)),
+    ("stale_time_s", "unexcited time after which the excited time is forgotten, s",
+     (0.0, 100.0)),
+    ("residual_time_constant_s", "time constant of the RMS output residual, s", (1e-4, 10.0)),
+    ("residual_max_rad_s", "largest RMS output residual of a valid estimate, rad/s",
+     (0.0, 100.0)),
+    ("max_bridge_s", "longest gap between samples bridged by the model, s", (1e-5, 100.0)),
+    ("omega_limit_rad_s", "samples with |omega| above this are rejected, rad/s", (1.0, 1e5)),
+    ("pressure_limit_bar", "samples with |P| above this are rejected, bar", (1.0, 1e5)),
+]
+
+
+def parameter_table():
+    """(name, default, description, range) of every node parameter; defaults from the cores."""
+    observer_defaults = ObserverParameters()
+    vehicle_defaults = VehicleParameters().as_dict()
+    return ([(name, getattr(observer_defaults, name), text, value_range)
+             for name, text, value_range in OBSERVER_PARAMETERS]
+            + [(name, vehicle_defaults[name], text, value_range)
+               for name, text, value_range in VEHICLE_PARAMETERS])
+
+
+class EstimatorNode(Node):
+    """Converts wheel_state to observer steps and observer outputs to road_estimate."""
+
+    def __init__(self):
+        super().__init__(NODE_NAME)
+        values = declare_parameters(self, parameter_table())
+        try:
+            params = ObserverParameters(**{name: values[name] for name, _, _ in
+                                           OBSERVER_PARAMETERS})
+        except ValueError as error:  # cross-field checks (e.g. theta_min < theta_max)
+            raise ValueError(f"estimator parameters: {error}") from error
+        vehicle = VehicleParameters().with_overrides(
+            **{name: values[name] for name, _, _ in VEHICLE_PARAMETERS})
+        self.observer = ThetaObserver(vehicle, params)
+        self.done = Future()
+        self.last_stamp_ns: int | None = None
+        self.duplicates = 0
+        self.backwards = 0
+        self.published = 0
+        self._warned: set[str] = set()
+
+        qos = abs_graph.graph_qos()
+        self.estimate_pub = self.create_publisher(RoadEstimate, abs_graph.ROAD_ESTIMATE, qos)
+        self.create_subscription(WheelState, abs_graph.WHEEL_STATE, self.on_wheel_state, qos)
+        self.create_subscription(RunStatus, abs_graph.RUN_STATUS, self.on_run_status, qos)
+        self.get_logger().info(
+            f"theta observer: gamma = {params.adaptation_gain:g}, "
+            f"{'normalised' if params.normalise_adaptation else 'plain'} law, "
+            f"theta in [{params.theta_min:g}, {params.theta_max:g}], K_b = "
+            f"{vehicle.brake_gain_nm_per_bar:g} N*m/bar")
+
+    def warn_once(self, key: str, text: str) -> None:
+        if key not in self._warned:
+            self._warned.add(key)
+            self.get_logger().warning(text + " (further ones are only counted)")
+
+    def on_wheel_state(self, msg: WheelState) -> None:
+        stamp_ns = abs_graph.stamp_to_ns(msg.header.stamp)
+        if self.last_stamp_ns is not None and stamp_ns == self.last_stamp_ns:
+            self.duplicates += 1
+            self.warn_once("duplicate", f"dropped a duplicate wheel_state stamped {stamp_ns} ns")
+            return
+        if self.last_stamp_ns is not None and stamp_ns < self.last_stamp_ns:
+            self.backwards += 1
+            self.warn_once("backwards", f"wheel_state stamp went back from {self.last_stamp_ns} "
+                           f"to {stamp_ns} ns: observer reset (a looped replay?)")
+            self.observer.reset()
+            self.last_stamp_ns = None
+        dt_s = 0.0 if self.last_stamp_ns is None else (stamp_ns - self.last_stamp_ns) * 1e-9
+        self.last_stamp_ns = stamp_ns
+        estimate = self.observer.step(msg.omega, msg.brake_pressure, dt_s)
+        if not estimate.accepted:
+            self.warn_once("rejected", f"rejected wheel_state at {stamp_ns} ns (omega "
+                           f"{msg.omega}, brake_pressure {msg.brake_pressure}): held estimate "
+                           "published with valid = false")
+        out = RoadEstimate()
+        out.header.stamp = msg.header.stamp
+        out.theta_hat = estimate.theta_hat
+        out.vehicle_speed_hat = estimate.vehicle_speed_hat_m_s
+        out.valid = estimate.valid
+        self.estimate_pub.publish(out)
+        self.published += 1
+
+    def on_run_status(self, msg: RunStatus) -> None:
+        # Reliable QoS: let the subscribers take the last estimates before the process ends.
+        self.estimate_pub.wait_for_all_acked(Duration(seconds=2.0))
+        counters = self.observer.counters
+        self.get_logger().info(
+            f"run ended ({msg.detail or msg.reason}): {self.published} estimates, rejected "
+            f"{counters.rejected_samples}, bridged gaps {counters.bridged_gaps}, gap resets "
+            f"{counters.gap_resets}, duplicates {self.duplicates}, stamps backwards "
+            f"{self.backwards}")
+        if not self.done.done():
+            self.done.set_result(EXIT_OK)
+
+
+def main(args=None) -> int:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = EstimatorNode()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin_until_future_complete(node.done)
+        return EXIT_OK
+    except ValueError as error:
+        print(f"{NODE_NAME}: {error}", file=sys.stderr)
+        return EXIT_BAD_PARAMETER
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return EXIT_OK
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,42 @@
+# Parameters of the estimator node (abs_estimator/estimator_node.py) with their defaults.
+# Descriptions, units and ranges: the node's parameter descriptors and abs_estimator/README.md §9.
+# The vehicle parameters carry the plant's names, so a shared '/**:' file can set both.
+estimator:
+  ros__parameters:
+    # observer
+    period_s: 0.001
+    substeps: 10
+    theta_min: 0.3
+    theta_max: 12.0
+    theta_initial: 1.0
+    adaptation_gain: 900.0
+    normalise_adaptation: true
+    sensitivity_floor_rad_s2: 0.05
+    momentum_injection: 0.0
+    wheel_speed_injection_per_s: 50.0
+    bristle_injection: 0.0
+    alpha_scale: 0.0
+    relative_speed_min_m_s: 0.4
+    vehicle_speed_min_m_s: 1.0
+    wheel_speed_min_rad_s: 1.0
+    valid_excited_time_s: 0.2
+    stale_time_s: 0.5
+    residual_time_constant_s: 0.02
+    residual_max_rad_s: 0.25
+    max_bridge_s: 0.5
+    omega_limit_rad_s: 1000.0
+    pressure_limit_bar: 1000.0
+    # vehicle model inside the observer (the pinned defaults of DESIGN.md §2)
+    mass_kg: 275.0
+    wheel_radius_m: 0.25
+    wheel_inertia_kg_m2: 12.891
+    normal_force_n: 2695.0
+    brake_gain_nm_per_bar: 25.0
+    tire:
+      sigma0_per_m: 181.54
+      sigma1_s_per_m: 1.0
+      sigma2_s_per_m: 0.0018
+      mu_coulomb: 0.6
+      mu_static: 1.55
+      stribeck_speed_m_s: 12.5
+      kappa_per_m: 5.76
