@@ -1,0 +1,146 @@
+"""ROS 2 shell of the mapping net: road_estimate + wheel_state -> slip_reference (DESIGN.md §6).
+
+Subscribes ``road_estimate`` (theta_hat, valid) and ``wheel_state`` (omega) and publishes exactly
+one ``slip_reference`` per road_estimate, stamped like it, computed from the wheel_state with the
+same stamp; every decision (pairing, fallback, clamping, clipping, duplicates, resets) is made by
+:class:`abs_mapping.slip_reference.SlipReferenceStage`, this module only converts messages and
+parameters.  Exits 0 after ``run_status`` or on SIGINT/SIGTERM.
+
+At start-up the weights file (parameter ``weights_file``, default: the one shipped in the
+package) is validated against the plant parameters the surface depends on (``wheel_radius_m``
+and ``tire.*``, the pinned defaults unless the run's parameter file sets them, e.g. under
+``/**:``).  A missing, corrupt or mismatched file, or a bad parameter, ends the node with exit
+code 2 and a message (for the weights file: the ``train_mapping`` command that fixes it).
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+import threading
+
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+from rclpy.task import Future
+
+import abs_graph
+from abs_graph.parameters import declare_parameters
+from abs_mapping.mapping_net import SlipMap, WeightsFileError, shipped_weights_path, surface_parameters
+from abs_mapping.slip_reference import ReferenceSettings, SlipReferenceStage
+from abs_msgs.msg import RoadEstimate, RunStatus, SlipReference, WheelState
+from abs_plant.quarter_car import VehicleParameters
+
+EXIT_OK, EXIT_BAD_INPUT = 0, 2
+
+_SETTINGS = ReferenceSettings()
+
+NODE_PARAMETERS = [
+    ("weights_file", "", "mapping-net weights file (.npz written by train_mapping); empty: the "
+     "file shipped in the abs_mapping package", None),
+    ("fallback_slip_ratio", _SETTINGS.fallback_slip_ratio, "slip reference published while the "
+     "estimate is not valid, an input is NaN/inf or the wheel_state of the stamp is missing "
+     "(dimensionless; 0.06 is below the optimal slip of every road up to 33.33 m/s)", (0.0, 1.0)),
+    ("slip_ratio_min", _SETTINGS.slip_ratio_min, "lower clip of the published slip reference "
+     "(dimensionless)", (0.0, 1.0)),
+    ("slip_ratio_max", _SETTINGS.slip_ratio_max, "upper clip of the published slip reference "
+     "(dimensionless; keeps it off the locked wheel)", (0.0, 1.0)),
+    ("pairing_buffer_size", _SETTINGS.buffer_size, "stamps held while pairing road_estimate "
+     "with wheel_state (count; the lockstep needs 1)", (1, 10000)),
+]
+
+#: The plant parameters the optimal-slip surface depends on, checked against the weights file.
+SURFACE_PARAMETERS = [
+    (name, default, f"plant parameter {name} (as in VehicleParameters; the weights file must "
+     "have been trained for it)", (0.0, 1e4))
+    for name, default in surface_parameters(VehicleParameters()).items()]
+
+
+class MappingNode(Node):
+    """Thin shell around a SlipReferenceStage (see the module docstring)."""
+
+    def __init__(self):
+        super().__init__("mapping")
+        values = declare_parameters(self, NODE_PARAMETERS + SURFACE_PARAMETERS)
+        settings = ReferenceSettings(fallback_slip_ratio=values["fallback_slip_ratio"],
+                                     slip_ratio_min=values["slip_ratio_min"],
+                                     slip_ratio_max=values["slip_ratio_max"],
+                                     buffer_size=values["pairing_buffer_size"])
+        params = VehicleParameters().with_overrides(
+            **{name: values[name] for name, _, _, _ in SURFACE_PARAMETERS})
+        weights_path = values["weights_file"] or shipped_weights_path()
+        slip_map = SlipMap.load(weights_path, params)
+        self.stage = SlipReferenceStage(slip_map, settings)
+        self.done = Future()
+
+        qos = abs_graph.graph_qos()
+        self.reference_pub = self.create_publisher(SlipReference, abs_graph.SLIP_REFERENCE, qos)
+        self.create_subscription(WheelState, abs_graph.WHEEL_STATE, self.on_wheel_state, qos)
+        self.create_subscription(RoadEstimate, abs_graph.ROAD_ESTIMATE, self.on_road_estimate, qos)
+        self.create_subscription(RunStatus, abs_graph.RUN_STATUS, self.on_run_status, qos)
+        meta = slip_map.metadata
+        self.get_logger().info(
+            f"mapping net {slip_map.net.layer_sizes} from {weights_path} (theta "
+            f"{slip_map.domain.theta_min:g}-{slip_map.domain.theta_max:g}, v "
+            f"{slip_map.domain.speed_min_m_s:g}-{slip_map.domain.speed_max_m_s:g} m/s, training "
+            f"RMS slip error {meta['training_rms_slip_error']:.1e}); fallback slip "
+            f"{settings.fallback_slip_ratio:g}, clip [{settings.slip_ratio_min:g}, "
+            f"{settings.slip_ratio_max:g}]")
+
+    def on_wheel_state(self, msg: WheelState):
+        self._publish(self.stage.on_wheel_state(abs_graph.stamp_to_ns(msg.header.stamp), msg.omega))
+
+    def on_road_estimate(self, msg: RoadEstimate):
+        self._publish(self.stage.on_road_estimate(abs_graph.stamp_to_ns(msg.header.stamp),
+                                                  msg.theta_hat, bool(msg.valid)))
+
+    def _publish(self, outputs):
+        for output in outputs:
+            msg = SlipReference()
+            msg.header.stamp = abs_graph.ns_to_stamp(output.stamp_ns)
+            msg.slip_ratio = float(output.slip_ratio)
+            self.reference_pub.publish(msg)
+        for notice in self.stage.take_notices():
+            self.get_logger().warning(notice)
+
+    def on_run_status(self, msg: RunStatus):
+        counts = ", ".join(f"{kind} {count}" for kind, count in sorted(self.stage.counts.items()))
+        self.get_logger().info(f"run ended (reason {msg.reason}, {msg.steps} steps): "
+                               f"{counts or 'no input'}")
+        if not self.done.done():
+            self.done.set_result(True)
+
+
+def main(args=None) -> int:
+    # rclpy's own signal handler shuts the context down asynchronously, which can make a spin
+    # raise "context is not valid" (README, Tests); a flag checked by the spin loop avoids it.
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    node = executor = None
+    try:
+        node = MappingNode()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while not (stop.is_set() or node.done.done()):
+            executor.spin_once(timeout_sec=0.05)
+        return EXIT_OK
+    except WeightsFileError as error:
+        print(f"mapping: refusing to start: {error} A file written elsewhere is used with the "
+              "parameter weights_file:=PATH.", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except ValueError as error:
+        print(f"mapping: bad parameter: {error}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    finally:
+        if executor is not None:
+            executor.shutdown()
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

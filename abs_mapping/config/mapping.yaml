@@ -1,0 +1,10 @@
+# Parameters of the mapping node (abs_mapping/mapping_node.py), with their defaults.
+# The plant parameters the weights file is checked against (wheel_radius_m, tire.*) default to
+# the pinned VehicleParameters; a run that changes them sets them for every node under `/**:`.
+mapping:
+  ros__parameters:
+    weights_file: ""            # "" = abs_mapping/data/mapping_net.npz shipped in the package
+    fallback_slip_ratio: 0.06   # while the estimate is not valid / an input is NaN; < lambda* of every road up to 33.33 m/s
+    slip_ratio_min: 0.03        # clip range of the published slip reference
+    slip_ratio_max: 0.9
+    pairing_buffer_size: 32     # stamps held while pairing road_estimate with wheel_state
