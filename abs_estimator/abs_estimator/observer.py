@@ -4,7 +4,7 @@ The observer sees only the measured wheel speed omega and the brake pressure P (
 K_b*P, torque input u_r = -K_b*P); it never reads the vehicle speed.  It runs a copy of the
 quarter-car dynamics in the report's coordinates
 
-    eta = R*m*v + I*omega          (total angular momentum about the contact point, N*m*s)
+    eta = R*m*v + I*omega          (N*m*s; the tyre force cancels in eta_dot = u_r)
     chi = I*omega + R*F_z*sigma1*z (N*m*s)
     z                              (bristle deflection, m)
 
