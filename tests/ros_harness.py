@@ -9,6 +9,8 @@ Used through the fixtures in ``tests/conftest.py`` (``ros_graph``, ``ros_domain`
   machine (other checkouts, other engineers, CI) never share a domain while both are alive; the
   search starts at ``(pid * 37 + n) % 101 + 1`` for the n-th lease of this process, so
   consecutive tests also avoid reusing a domain whose last participants are still going away.
+  A domain whose RTPS UDP ports are bound by anyone (a process that does not take leases, e.g.
+  a stack started by hand with ROS_DOMAIN_ID set) is skipped too.
   Discovery is LOCALHOST and ROS_LOG_DIR lies in the test's ``tmp_path``.
 * Processes.  ``start()`` launches a node in its own process group (``start_new_session``) with
   stdout/stderr captured to files in ``tmp_path`` and a parent-death signal (setpriv), so
@@ -71,6 +73,9 @@ class DomainLease:
             except BlockingIOError:
                 os.close(fd)
                 continue
+            if domain_ports_in_use(domain_id):  # someone outside the lease scheme is on it
+                os.close(fd)
+                continue
             return cls(domain_id, fd)
         raise HarnessError(f'all ROS domain ids {DOMAIN_ID_MIN}..{DOMAIN_ID_MAX} are leased')
 
@@ -78,6 +83,28 @@ class DomainLease:
         if self._fd >= 0:
             os.close(self._fd)  # closing drops the flock
             self._fd = -1
+
+
+def _bound_udp_ports() -> set[int]:
+    ports = set()
+    for table in ('/proc/net/udp', '/proc/net/udp6'):
+        try:
+            with open(table) as f:
+                next(f)  # header
+                for line in f:
+                    local = line.split()[1]  # hex address:hex port
+                    ports.add(int(local.rsplit(':', 1)[1], 16))
+        except (OSError, StopIteration, IndexError, ValueError):
+            continue
+    return ports
+
+
+def domain_ports_in_use(domain_id: int) -> list[int]:
+    """UDP ports of DDS domain `domain_id` bound on this machine (RTPS port mapping: every
+    participant binds 7400 + 250*domain + 10 + 2*k and +11 + 2*k), i.e. a live participant
+    of some process that does not use these leases (a stack started by hand, another tool)."""
+    base = 7400 + 250 * domain_id
+    return sorted(p for p in _bound_udp_ports() if base <= p < base + 250)
 
 
 def ros_env(domain_id: int, log_dir: Path, base: dict | None = None) -> dict:
@@ -292,14 +319,33 @@ class RosGraph:
         self.node  # noqa: B018 - creates the probe on first use
         self._executor.spin_once(timeout_sec=timeout_sec)
 
-    def spin_until(self, condition: Callable[[], bool], timeout: float, what: str) -> None:
-        """Spin the probe until condition() is true; HarnessError after `timeout` s of wall time."""
+    def spin_until(self, condition: Callable[[], bool], timeout: float,
+                   what: str | Callable[[], str]) -> None:
+        """Spin the probe until condition() is true; HarnessError after `timeout` s of wall time.
+
+        `what` names the awaited condition in the error (a callable is evaluated at the timeout,
+        so it can say what is still missing)."""
         deadline = time.monotonic() + timeout
         while not condition():
             self.check_alive()
             if time.monotonic() > deadline:
-                raise HarnessError(f'timed out after {timeout} s waiting for {what}')
+                what = what() if callable(what) else what
+                raise HarnessError(f'timed out after {timeout} s waiting for {what}; '
+                                   f'{self.describe_graph()}')
             self.spin_once(0.02)
+
+    def describe_graph(self) -> str:
+        """The nodes and topics the probe sees (for failure messages)."""
+        try:
+            nodes = sorted(f'{ns.rstrip("/")}/{name}'
+                           for name, ns in self.node.get_node_names_and_namespaces())
+            topics = sorted(f'{t} (pub {self.node.count_publishers(t)}, sub '
+                            f'{self.node.count_subscribers(t)})'
+                            for t, _ in self.node.get_topic_names_and_types())
+        except Exception as error:  # noqa: BLE001 - diagnostics only
+            return f'graph not readable: {error}'
+        return (f'domain {self.domain_id}: nodes {nodes}; topics {topics}; '
+                f'UDP ports of the domain bound: {domain_ports_in_use(self.domain_id)}')
 
     def wait_for_matched(self, topic: str, publishers: int | None = None,
                          subscribers: int | None = None, timeout: float = 10.0) -> None:

@@ -98,7 +98,7 @@ def test_every_message_round_trips_through_another_process(ros_graph):
     for name, message in sent.items():
         publishers[name].publish(message)
     ros_graph.spin_until(lambda: all(inboxes[n] for n in sent), timeout=20.0,
-                         what='every echoed message')
+                         what=lambda: f'echoes of {[n for n in sent if not inboxes[n]]}')
 
     for name, message in sent.items():
         assert len(inboxes[name]) == 1, f'{name}: expected one echo, got {len(inboxes[name])}'

@@ -40,15 +40,17 @@ class Echo(Node):
         for msg_type, topic in TOPICS.items():
             pub = self.create_publisher(msg_type, topic + '_echo', abs_graph.graph_qos())
             sub = self.create_subscription(
-                msg_type, topic, lambda m, p=pub: self._echo(p, m), abs_graph.graph_qos())
+                msg_type, topic, lambda m, p=pub, t=topic: self._echo(p, t, m),
+                abs_graph.graph_qos())
             self._keep.append((pub, sub))
         self.get_logger().info('echoing ' + ', '.join(TOPICS.values()))
 
-    def _echo(self, pub, message):
+    def _echo(self, pub, topic, message):
         deadline = time.monotonic() + 10.0
         while pub.get_subscription_count() < 1 and time.monotonic() < deadline:
             time.sleep(0.005)
         pub.publish(message)
+        self.get_logger().info(f'echoed {topic} ({pub.get_subscription_count()} subscriber(s))')
 
 
 def main():
