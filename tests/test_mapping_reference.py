@@ -10,7 +10,7 @@ from abs_mapping.mapping_net import SlipMap, shipped_weights_path
 from abs_mapping.slip_reference import (ESTIMATE_NOT_VALID, MAPPED, NON_FINITE_INPUT,
                                         WHEEL_STATE_MISSING, ReferenceSettings,
                                         SlipReferenceOutput, SlipReferenceStage)
-from abs_mapping.surface import peak_on_locus
+from abs_mapping.surface import peak_locus_samples, peak_on_locus
 from abs_plant.quarter_car import VehicleParameters
 
 SLIP_MAP = SlipMap.load(shipped_weights_path(), VehicleParameters())
@@ -198,3 +198,24 @@ def test_default_fallback_is_below_the_optimal_slip_of_every_road_up_to_the_star
     speeds = np.linspace(3.0, 33.33, 60)[None, :]
     slip, _, _ = peak_on_locus(thetas, speeds, VehicleParameters())
     assert FALLBACK < slip.min() < FALLBACK + 0.005
+
+
+def test_loop_through_the_wheel_speed_has_static_gain_below_one():
+    # With omega as input, lambda -> omega = (1 - lambda)*v/R -> lambda_d closes a loop
+    # (DESIGN §3).  At fixed v its static gain d lambda_d / d lambda must stay below 1 for the
+    # reference to have a unique, attracting fixed point; unclipped it reaches 1 where lambda*
+    # -> 1 (theta ~ 0.3 below ~3.5 m/s), the 0.9 clip keeps it <= 0.83.
+    samples = peak_locus_samples(VehicleParameters(), SLIP_MAP.domain, theta_count=50, speed_count=70)
+    radius = VehicleParameters().wheel_radius_m
+    settings = ReferenceSettings()
+
+    def reference(slip):
+        mapped = SLIP_MAP.slip_ratio(samples.theta, (1.0 - slip) * samples.vehicle_speed_m_s / radius)
+        return np.clip(mapped, settings.slip_ratio_min, settings.slip_ratio_max)
+
+    target = np.minimum(samples.slip_ratio, settings.slip_ratio_max)
+    step = 1e-4
+    gain = (reference(target + step) - reference(target - step)) / (2.0 * step)
+    assert gain.min() >= 0.0
+    assert gain.max() < 0.85
+    assert np.max(np.abs(reference(target) - target)) < 0.004  # the fixed point is lambda*

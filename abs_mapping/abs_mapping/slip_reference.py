@@ -53,7 +53,8 @@ class ReferenceSettings:
         slip_ratio_min, slip_ratio_max: clip range of the published reference.  The lowest
             lambda* of the domain is 0.054 (theta = 12 at 45 m/s); 0.9 keeps the reference off
             the locked edge where the dry road's peak moves below ~3.3 m/s (an ABS never aims
-            for a locked wheel, DESIGN §3).
+            for a locked wheel, DESIGN §3), and it bounds the static gain of the loop
+            lambda -> omega -> lambda_d at fixed v by 0.83 (it tends to 1 where lambda* -> 1).
         buffer_size: stamps each pairing buffer holds (the lockstep needs 1).
     """
 
