@@ -1,0 +1,316 @@
+"""ROS 2 shell of the quarter-car plant: the sim clock master of the graph (DESIGN.md §6).
+
+Publishes ``/clock``, ``wheel_state`` and ``plant_state`` stamped t_k = k*T_s (exact integer
+nanoseconds) and subscribes ``brake_command``.
+
+Lockstep (default): before the first step the node waits until the expected subscribers of its
+topics and the expected command publishers are matched; after publishing t_k it waits for the
+``brake_command`` stamped t_k, then integrates to t_k + T_s and publishes the next sample from the
+command's callback.  No command within ``command_timeout_s`` (wall time): t_k is re-sent up to
+``command_resends`` times, then the run ends with an error naming the silent topic.
+Free-running: steps on a wall timer at ``real_time_factor``, holding the latest command.
+
+The run ends at the first sample with v <= ``stop_speed_m_s`` or t_k >= ``time_limit_s``: the node
+publishes one ``run_status`` and exits 0 (1 after an error, 2 for a bad scenario or parameter).
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+
+import rclpy
+from rclpy.duration import Duration
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.task import Future
+from rosgraph_msgs.msg import Clock
+
+import abs_graph
+from abs_graph.parameters import declare_parameters
+from abs_graph.spin import spin_until_done
+from abs_msgs.msg import BrakeCommand, PlantState, RunStatus, WheelState
+from abs_plant.quarter_car import VehicleParameters
+from abs_plant.road import ScenarioError, load_scenario
+from abs_plant.simulation import PlantRun
+
+_VEHICLE_DEFAULTS = VehicleParameters()
+
+#: (name, default, description, range) of every vehicle parameter; names match
+#: VehicleParameters.as_dict(), so ``tire.*`` become nested YAML keys.
+VEHICLE_PARAMETERS = [
+    ("mass_kg", "quarter-vehicle mass m, kg", (1.0, 5000.0)),
+    ("wheel_radius_m", "rolling radius R, m", (0.05, 2.0)),
+    ("wheel_inertia_kg_m2", "wheel moment of inertia I, kg*m^2 (the report's 12.891 is about ten "
+     "times a real wheel)", (0.01, 100.0)),
+    ("normal_force_n", "normal force F_z on the wheel, N (= m*g with g = 9.8)", (1.0, 50000.0)),
+    ("brake_gain_nm_per_bar", "brake gain K_b, N*m per bar", (0.1, 1000.0)),
+    ("wheel_viscous_damping_nms", "wheel viscous damping delta_w, N*m*s", (0.0, 100.0)),
+    ("pressure_max_bar", "actuator pressure limit P_max, bar", (1.0, 1000.0)),
+    ("pressure_rate_max_bar_s", "actuator pressure-rate limit U_max, bar/s", (1.0, 1e5)),
+    ("tire.sigma0_per_m", "LuGre lumped stiffness sigma0, 1/m", (1.0, 1e4)),
+    ("tire.sigma1_s_per_m", "LuGre lumped damping sigma1, s/m", (0.0, 100.0)),
+    ("tire.sigma2_s_per_m", "LuGre viscous damping sigma2, s/m", (0.0, 1.0)),
+    ("tire.mu_coulomb", "normalised Coulomb friction mu_c", (0.01, 5.0)),
+    ("tire.mu_static", "normalised static friction mu_s", (0.01, 5.0)),
+    ("tire.stribeck_speed_m_s", "Stribeck relative velocity v_s, m/s", (0.01, 100.0)),
+    ("tire.kappa_per_m", "lumped load-distribution constant kappa, 1/m", (0.0, 100.0)),
+    ("tire.patch_length_m", "contact patch length L, m (distributed model only)", (0.01, 2.0)),
+]
+
+RUN_PARAMETERS = [
+    ("scenario", "dry", "shipped scenario name (dry, wet, snow, ice, dry_to_ice, ice_to_dry) or "
+     "path to a scenario .yaml file", None),
+    ("period_s", 0.001, "control period T_s, s (an integer number of nanoseconds)", (1e-5, 0.1)),
+    ("substeps", 10, "integration sub-steps per control period", (1, 1000)),
+    ("stop_speed_m_s", 0.5, "the run ends at the first sample with v <= this, m/s", (0.0, 10.0)),
+    ("time_limit_s", 60.0, "sim-time limit of a run, s", (0.001, 3600.0)),
+    ("mode", "lockstep", "lockstep (wait for the command of every sample) or free_running "
+     "(step on a wall timer, holding the latest command)", None),
+    ("real_time_factor", 1.0, "free-running mode: sim seconds per wall second", (0.01, 100.0)),
+    ("command_timeout_s", 2.0, "lockstep: wall time to wait for the brake_command of a sample "
+     "before re-sending it, s", (0.01, 600.0)),
+    ("command_resends", 3, "lockstep: re-sends of a sample before the run ends with an error",
+     (0, 100)),
+    ("start_timeout_s", 30.0, "wall time to wait for the expected subscribers and publishers "
+     "before the first step, s", (0.1, 600.0)),
+    ("expected_wheel_state_subscribers", 3, "matched wheel_state subscribers to wait for before "
+     "the first step (estimator, mapping, controller; +1 with a recorder)", (0, 100)),
+    ("expected_plant_state_subscribers", 0, "matched plant_state subscribers to wait for (the "
+     "recorder subscribes plant_state last, so this also waits for the recorder)", (0, 100)),
+    ("expected_clock_subscribers", 0, "matched /clock subscribers to wait for", (0, 100)),
+    ("expected_run_status_subscribers", 0, "matched run_status subscribers to wait for",
+     (0, 100)),
+    ("expected_command_publishers", 1, "matched brake_command publishers to wait for", (0, 100)),
+]
+
+EXIT_OK, EXIT_RUN_ERROR, EXIT_BAD_INPUT = 0, 1, 2
+
+
+class PlantNode(Node):
+    """Sim clock master: owns a :class:`~abs_plant.simulation.PlantRun` and steps it."""
+
+    def __init__(self):
+        super().__init__("plant")
+        values = declare_parameters(self, RUN_PARAMETERS + [
+            (name, _VEHICLE_DEFAULTS.as_dict()[name], description, value_range)
+            for name, description, value_range in VEHICLE_PARAMETERS])
+        self.exit_code = EXIT_OK
+        self.done = Future()
+        self.mode = values["mode"]
+        if self.mode not in ("lockstep", "free_running"):
+            raise ValueError(f"parameter 'mode' must be lockstep or free_running, got {self.mode!r}")
+        period_ns = round(values["period_s"] * 1e9)
+        if abs(period_ns - values["period_s"] * 1e9) > 1e-3:
+            raise ValueError(f"parameter 'period_s' must be a whole number of nanoseconds, got "
+                             f"{values['period_s']!r}")
+        self.scenario = load_scenario(values["scenario"])
+        params = VehicleParameters().with_overrides(
+            **{name: values[name] for name, _, _ in VEHICLE_PARAMETERS})
+        self.run = PlantRun(self.scenario, params, period_ns=period_ns,
+                            substeps=values["substeps"], stop_speed_m_s=values["stop_speed_m_s"],
+                            time_limit_s=values["time_limit_s"])
+        self.values = values
+
+        qos = abs_graph.graph_qos()
+        self.clock_pub = self.create_publisher(Clock, abs_graph.CLOCK, qos)
+        self.wheel_pub = self.create_publisher(WheelState, abs_graph.WHEEL_STATE, qos)
+        self.truth_pub = self.create_publisher(PlantState, abs_graph.PLANT_STATE, qos)
+        self.status_pub = self.create_publisher(RunStatus, abs_graph.RUN_STATUS, qos)
+        self.command_sub = self.create_subscription(
+            BrakeCommand, abs_graph.BRAKE_COMMAND, self.on_command, qos)
+
+        self.sample = None            # the sample published last, awaiting its command
+        self.messages = ()            # its messages, kept for re-sending
+        self.latest_command_bar_s = 0.0
+        self.rejected_commands = 0
+        self.clipped_commands = 0
+        self.wrong_stamp_commands = 0
+        self._warned: set[str] = set()
+        self.resends = 0
+        self.last_progress = time.monotonic()
+        self.start_deadline = time.monotonic() + values["start_timeout_s"]
+        self.start_timer = self.create_timer(0.005, self.check_matched)
+        self.step_timer = None
+        self.watchdog = None
+        self.get_logger().info(
+            f"scenario '{self.scenario.name}', {self.mode}, T_s = {period_ns} ns, "
+            f"{values['substeps']} sub-steps; waiting for subscribers and publishers")
+
+    # -- start ------------------------------------------------------------------------------
+    def missing_matches(self) -> list[str]:
+        v = self.values
+        wanted = [
+            (abs_graph.WHEEL_STATE + " subscribers", self.wheel_pub.get_subscription_count(),
+             v["expected_wheel_state_subscribers"]),
+            (abs_graph.PLANT_STATE + " subscribers", self.truth_pub.get_subscription_count(),
+             v["expected_plant_state_subscribers"]),
+            (abs_graph.CLOCK + " subscribers", self.clock_pub.get_subscription_count(),
+             v["expected_clock_subscribers"]),
+            (abs_graph.RUN_STATUS + " subscribers", self.status_pub.get_subscription_count(),
+             v["expected_run_status_subscribers"]),
+            (abs_graph.BRAKE_COMMAND + " publishers", self.command_sub.get_publisher_count(),
+             v["expected_command_publishers"]),
+        ]
+        return [f"{what}: {have}/{need}" for what, have, need in wanted if have < need]
+
+    def check_matched(self):
+        missing = self.missing_matches()
+        if missing:
+            if time.monotonic() > self.start_deadline:
+                self.start_timer.cancel()
+                self.finish(RunStatus.REASON_ERROR,
+                            "start timeout: not matched: " + ", ".join(missing), EXIT_RUN_ERROR)
+            return
+        self.start_timer.cancel()
+        self.get_logger().info("all matched; starting the clock")
+        self.publish_sample()
+        if self.mode == "lockstep":
+            self.watchdog = self.create_timer(
+                min(0.05, self.values["command_timeout_s"] / 2), self.check_progress)
+        else:
+            self.step_timer = self.create_timer(
+                self.run.period_s / self.values["real_time_factor"], self.free_running_step)
+
+    # -- stepping ---------------------------------------------------------------------------
+    def publish_sample(self):
+        sample = self.run.sample()
+        stamp = abs_graph.ns_to_stamp(sample.time_ns)
+        wheel = WheelState()
+        wheel.header.stamp = stamp
+        wheel.omega = sample.measurement.omega_rad_s
+        wheel.brake_pressure = sample.measurement.brake_pressure_bar
+        wheel.vehicle_speed = sample.measurement.vehicle_speed_m_s
+        truth = PlantState()
+        truth.header.stamp = stamp
+        state = sample.state
+        truth.vehicle_speed = state.vehicle_speed_m_s
+        truth.omega = state.omega_rad_s
+        truth.slip_ratio = sample.slip_ratio
+        truth.bristle_deflection = state.bristle_deflection_m
+        truth.brake_pressure = state.brake_pressure_bar
+        truth.theta = sample.theta
+        truth.friction_coefficient = sample.friction_coefficient
+        truth.distance = state.distance_m
+        self.sample = sample
+        self.messages = (Clock(clock=stamp), wheel, truth)
+        self.send_messages()
+        self.last_progress = time.monotonic()
+        self.resends = 0
+
+    def send_messages(self):
+        clock, wheel, truth = self.messages
+        self.clock_pub.publish(clock)
+        self.truth_pub.publish(truth)
+        self.wheel_pub.publish(wheel)
+
+    def checked_command(self, pressure_rate_bar_s: float) -> float:
+        """The command to apply: NaN/inf is rejected (the pressure is held: 0 bar/s), a value
+        beyond +-U_max is clipped; both are counted and logged once."""
+        limit = self.run.params.pressure_rate_max_bar_s
+        if not math.isfinite(pressure_rate_bar_s):
+            self.rejected_commands += 1
+            self.warn_once("nonfinite", f"rejected non-finite pressure_rate {pressure_rate_bar_s} "
+                           "(holding the pressure; further rejections are only counted)")
+            return 0.0
+        if abs(pressure_rate_bar_s) > limit:
+            self.clipped_commands += 1
+            self.warn_once("clipped", f"pressure_rate {pressure_rate_bar_s} bar/s is beyond "
+                           f"+-{limit} bar/s: clipped (further ones are only counted)")
+        return pressure_rate_bar_s
+
+    def warn_once(self, key: str, text: str):
+        if key not in self._warned:
+            self._warned.add(key)
+            self.get_logger().warning(text)
+
+    def on_command(self, msg: BrakeCommand):
+        command = self.checked_command(msg.pressure_rate)
+        if self.mode == "free_running":
+            self.latest_command_bar_s = command
+            return
+        if self.sample is None or abs_graph.stamp_to_ns(msg.header.stamp) != self.sample.time_ns:
+            self.wrong_stamp_commands += 1
+            self.warn_once("stamp", f"ignored a brake_command stamped "
+                           f"{abs_graph.stamp_to_ns(msg.header.stamp)} ns while waiting for "
+                           f"{None if self.sample is None else self.sample.time_ns} ns "
+                           "(further ones are only counted)")
+            return
+        self.apply(command)
+
+    def apply(self, command: float):
+        sample = self.sample
+        if sample.end_reason is not None:
+            reason = (RunStatus.REASON_STOPPED if sample.end_reason == "stopped"
+                      else RunStatus.REASON_TIME_LIMIT)
+            self.finish(reason, sample.end_reason, EXIT_OK)
+            return
+        self.run.advance(command)
+        self.publish_sample()
+
+    def free_running_step(self):
+        self.apply(self.latest_command_bar_s)
+
+    def check_progress(self):
+        if self.done.done() or time.monotonic() - self.last_progress < self.values["command_timeout_s"]:
+            return
+        if self.resends < self.values["command_resends"]:
+            self.resends += 1
+            self.get_logger().warning(
+                f"no brake_command for t = {self.sample.time_ns} ns within "
+                f"{self.values['command_timeout_s']} s: re-sending it ({self.resends}/"
+                f"{self.values['command_resends']})")
+            self.send_messages()
+            self.last_progress = time.monotonic()
+            return
+        self.finish(RunStatus.REASON_ERROR,
+                    f"no {abs_graph.BRAKE_COMMAND} for t = {self.sample.time_ns} ns after "
+                    f"{self.resends} re-sends (matched {abs_graph.BRAKE_COMMAND} publishers: "
+                    f"{self.command_sub.get_publisher_count()})", EXIT_RUN_ERROR)
+
+    # -- end --------------------------------------------------------------------------------
+    def finish(self, reason: int, detail: str, exit_code: int):
+        for timer in (self.watchdog, self.step_timer):
+            if timer is not None:
+                timer.cancel()
+        status = RunStatus()
+        steps = 0 if self.sample is None else self.sample.step_index + 1
+        sim_time_ns = 0 if self.sample is None else self.sample.time_ns
+        status.header.stamp = abs_graph.ns_to_stamp(sim_time_ns)
+        status.steps = steps
+        status.reason = reason
+        status.detail = detail
+        status.sim_time = sim_time_ns * 1e-9
+        self.status_pub.publish(status)
+        # Reliable QoS: make sure the subscribers got the last messages before the process ends.
+        for publisher in (self.status_pub, self.wheel_pub, self.truth_pub, self.clock_pub):
+            publisher.wait_for_all_acked(Duration(seconds=2.0))
+        log = self.get_logger().info if exit_code == EXIT_OK else self.get_logger().error
+        log(f"run ended after {steps} steps at t = {sim_time_ns * 1e-9:.3f} s: {detail}; "
+            f"rejected commands {self.rejected_commands}, clipped {self.clipped_commands}, "
+            f"wrong stamp {self.wrong_stamp_commands}")
+        self.exit_code = exit_code
+        self.done.set_result(exit_code)
+
+
+def main(args=None) -> int:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = PlantNode()
+        spin_until_done(node, node.done)
+        return node.exit_code
+    except (ScenarioError, ValueError) as error:
+        print(f"plant: {error}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return EXIT_OK
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    sys.exit(main())
