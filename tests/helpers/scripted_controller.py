@@ -1,0 +1,47 @@
+"""A scripted answering node for plant tests: answers every wheel_state with a brake_command of
+the same stamp, computed only from that sample (ramp the pressure to 40 bar, then hold), and
+exits on run_status.  Deterministic, so two lockstep runs must give identical plant states."""
+
+import sys
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.task import Future
+
+import abs_graph
+from abs_graph.spin import spin_until_done
+from abs_msgs.msg import BrakeCommand, RunStatus, WheelState
+
+
+class ScriptedController(Node):
+    def __init__(self):
+        super().__init__("controller")
+        qos = abs_graph.graph_qos()
+        self.publisher = self.create_publisher(BrakeCommand, abs_graph.BRAKE_COMMAND, qos)
+        self.create_subscription(WheelState, abs_graph.WHEEL_STATE, self.on_wheel, qos)
+        self.create_subscription(RunStatus, abs_graph.RUN_STATUS, self.on_status, qos)
+        self.done = Future()
+
+    def on_wheel(self, msg):
+        command = BrakeCommand()
+        command.header.stamp = msg.header.stamp
+        command.pressure_rate = 2000.0 if msg.brake_pressure < 40.0 else 0.0
+        self.publisher.publish(command)
+
+    def on_status(self, msg):
+        self.done.set_result(True)
+
+
+def main():
+    rclpy.init()
+    node = ScriptedController()
+    try:
+        spin_until_done(node, node.done)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

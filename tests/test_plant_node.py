@@ -1,0 +1,194 @@
+"""The plant node in its own process (DESIGN.md §6): lockstep determinism under load, bad and
+wrong-stamp commands, the re-send/timeout error, free-running mode, bad scenarios, parameters."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+
+import pytest
+import yaml
+
+from ros_harness import REPO
+
+PLANT = ("abs_plant", "plant_node")
+CONFIG = REPO / "abs_plant" / "config" / "plant.yaml"
+SCRIPTED_CONTROLLER = REPO / "tests" / "helpers" / "scripted_controller.py"
+PERIOD_NS = 1_000_000
+
+
+def stamp_ns(msg):
+    import abs_graph
+    return abs_graph.stamp_to_ns(msg.header.stamp)
+
+
+def plant_args(*params):
+    args = ["--ros-args", "--params-file", str(CONFIG)]
+    for param in params:
+        args += ["-p", param]
+    return args
+
+
+def run_with_scripted_controller(graph):
+    """Run dry to the stop against the scripted controller; returns (states, status, exit code)."""
+    import abs_graph
+    from abs_msgs.msg import PlantState, RunStatus
+    # Keep-all, like the recorder: the probe spins slower than the graph steps.
+    _, states = graph.collect(PlantState, "plant_state", abs_graph.recorder_qos())
+    _, statuses = graph.collect(RunStatus, "run_status")
+    graph.start(SCRIPTED_CONTROLLER).expected_exit = True  # it exits on run_status
+    plant = graph.start(PLANT, plant_args("expected_wheel_state_subscribers:=1",
+                                          "expected_plant_state_subscribers:=1",
+                                          "expected_run_status_subscribers:=2"))
+    plant.expected_exit = True
+    graph.spin_until(lambda: bool(statuses), timeout=120.0, what="run_status")
+    graph.spin_until(lambda: len(states) >= statuses[0].steps, timeout=30.0,
+                     what=lambda: f"{statuses[0].steps} plant_state samples (have {len(states)})")
+    code = plant.wait(30.0)
+    return [(stamp_ns(s), s.vehicle_speed, s.omega, s.slip_ratio, s.bristle_deflection,
+             s.brake_pressure, s.theta, s.friction_coefficient, s.distance) for s in states], \
+        statuses[0], code
+
+
+def test_lockstep_is_identical_twice_once_with_the_machine_loaded(ros_graph):
+    from abs_msgs.msg import RunStatus
+    first, status, code = run_with_scripted_controller(ros_graph)
+    assert code == 0 and status.reason == RunStatus.REASON_STOPPED
+    assert status.steps == len(first) > 1000
+    assert [row[0] for row in first] == [k * PERIOD_NS for k in range(len(first))]
+    assert first[-1][1] <= 0.5 < first[-2][1]
+    ros_graph.stop_all()
+
+    busy = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    try:
+        second, _, code = run_with_scripted_controller(ros_graph)
+    finally:
+        busy.kill()
+        busy.wait()
+    assert code == 0
+    assert second == first
+
+
+class ProbeController:
+    """The test answers the plant itself: one probe publisher and the received samples."""
+
+    def __init__(self, graph, *params):
+        import abs_graph
+        from abs_msgs.msg import BrakeCommand, PlantState, RunStatus, WheelState
+        self.graph = graph
+        self.command_type = BrakeCommand
+        self.publisher = graph.publisher(BrakeCommand, "brake_command")
+        _, self.wheel = graph.collect(WheelState, "wheel_state", abs_graph.recorder_qos())
+        _, self.truth = graph.collect(PlantState, "plant_state", abs_graph.recorder_qos())
+        _, self.status = graph.collect(RunStatus, "run_status")
+        self.plant = graph.start(PLANT, plant_args("expected_wheel_state_subscribers:=1",
+                                                   "expected_plant_state_subscribers:=1", *params))
+        self.wait_for_samples(1)
+
+    def wait_for_samples(self, count, timeout=30.0):
+        self.graph.spin_until(lambda: min(len(self.wheel), len(self.truth)) >= count, timeout,
+                              what=lambda: f"{count} wheel_state samples (have {len(self.wheel)})")
+
+    def answer(self, stamp, pressure_rate):
+        import abs_graph
+        command = self.command_type()
+        command.header.stamp = abs_graph.ns_to_stamp(stamp)
+        command.pressure_rate = pressure_rate
+        self.publisher.publish(command)
+
+
+def test_bad_and_wrong_stamp_commands_are_never_integrated(ros_graph):
+    probe = ProbeController(ros_graph)
+    # A command for another stamp is not applied to t_0: no new sample appears.
+    probe.answer(5 * PERIOD_NS, 2000.0)
+    with pytest.raises(AssertionError):
+        probe.wait_for_samples(2, timeout=0.5)
+    # NaN is rejected: the plant steps with the pressure held (still 0 bar).
+    probe.answer(0, math.nan)
+    probe.wait_for_samples(2)
+    assert stamp_ns(probe.wheel[1]) == PERIOD_NS
+    assert probe.truth[1].brake_pressure == 0.0
+    assert all(math.isfinite(v) for v in (probe.truth[1].vehicle_speed, probe.truth[1].omega))
+    # Beyond U_max is clipped: 2000 bar/s for 1 ms is 2 bar.
+    probe.answer(PERIOD_NS, 1e9)
+    probe.wait_for_samples(3)
+    assert probe.truth[2].brake_pressure == pytest.approx(2.0, rel=1e-12)
+    probe.answer(2 * PERIOD_NS, math.inf)
+    probe.wait_for_samples(4)
+    assert probe.truth[3].brake_pressure == pytest.approx(2.0, rel=1e-12)
+    assert [stamp_ns(m) for m in probe.wheel] == [k * PERIOD_NS for k in range(4)]
+    ros_graph.stop(probe.plant)
+    log = probe.plant.stderr() + probe.plant.stdout()
+    assert log.count("rejected non-finite pressure_rate") == 1  # logged once, then counted
+    assert "clipped" in log and "ignored a brake_command stamped 5000000" in log
+
+
+def test_silent_controller_gets_resends_then_the_run_ends_naming_the_topic(ros_graph):
+    from abs_msgs.msg import RunStatus
+    probe = ProbeController(ros_graph, "command_timeout_s:=0.2", "command_resends:=2",
+                            "expected_command_publishers:=0")
+    probe.plant.expected_exit = True
+    ros_graph.spin_until(lambda: bool(probe.status), timeout=20.0, what="run_status")
+    assert probe.plant.wait(10.0) == 1
+    status = probe.status[0]
+    assert status.reason == RunStatus.REASON_ERROR
+    assert "brake_command" in status.detail and "t = 0 ns" in status.detail
+    # t_0 sent once and re-sent twice, nothing else.
+    assert [stamp_ns(m) for m in probe.wheel] == [0, 0, 0]
+
+
+def test_free_running_steps_on_its_own_holding_the_last_command(ros_graph):
+    from abs_msgs.msg import RunStatus
+    probe = ProbeController(ros_graph, "mode:=free_running", "real_time_factor:=2.0",
+                            "time_limit_s:=0.3")
+    probe.answer(0, 1000.0)  # any stamp: free-running holds the latest command
+    probe.plant.expected_exit = True
+    ros_graph.spin_until(lambda: bool(probe.status), timeout=20.0, what="run_status")
+    assert probe.plant.wait(10.0) == 0
+    probe.wait_for_samples(301)
+    assert probe.status[0].reason == RunStatus.REASON_TIME_LIMIT
+    assert [stamp_ns(m) for m in probe.wheel] == [k * PERIOD_NS for k in range(301)]
+    assert probe.status[0].steps == 301
+    assert probe.truth[-1].brake_pressure > 0.0
+
+
+@pytest.mark.parametrize("scenario, expected", [
+    ("gravel", ["unknown scenario 'gravel'", "dry", "wet", "snow", "ice", "dry_to_ice",
+                "ice_to_dry"]),
+])
+def test_unknown_scenario_exits_2_listing_the_shipped_ones(ros_graph, scenario, expected):
+    plant = ros_graph.start(PLANT, plant_args(f"scenario:={scenario}"))
+    plant.expected_exit = True
+    assert plant.wait(30.0) == 2
+    for text in expected:
+        assert text in plant.stderr()
+
+
+def test_malformed_scenario_file_exits_2_naming_the_field(ros_graph, tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("road:\n  - {from_x: 0.0, theta: -1.0}\n")
+    plant = ros_graph.start(PLANT, plant_args(f"scenario:={bad}"))
+    plant.expected_exit = True
+    assert plant.wait(30.0) == 2
+    assert "'road[0].theta'" in plant.stderr()
+
+
+def test_out_of_range_parameter_is_refused_with_its_name(ros_graph):
+    plant = ros_graph.start(PLANT, plant_args("substeps:=0"))
+    plant.expected_exit = True
+    assert plant.wait(30.0) == 2
+    assert "substeps" in plant.stderr()
+
+
+def test_shipped_yaml_holds_every_declared_default():
+    from abs_plant.plant_node import RUN_PARAMETERS, VEHICLE_PARAMETERS
+    from abs_plant.quarter_car import VehicleParameters
+    shipped = yaml.safe_load(CONFIG.read_text())["plant"]["ros__parameters"]
+    tire = shipped.pop("tire")
+    shipped.update({f"tire.{k}": v for k, v in tire.items()})
+    expected = {name: default for name, default, _, _ in RUN_PARAMETERS}
+    expected.update({name: VehicleParameters().as_dict()[name] for name, _, _ in VEHICLE_PARAMETERS})
+    assert shipped == expected
+    for name, _, description, _ in RUN_PARAMETERS:
+        assert description
