@@ -157,6 +157,9 @@ def test_parameters_cover_every_observer_field_and_the_yaml_holds_the_defaults()
 
     assert ([name for name, _, _ in estimator_node.OBSERVER_PARAMETERS]
             == [f.name for f in fields(ObserverParameters)])
+    assert ([name for name, _, _ in estimator_node.VEHICLE_PARAMETERS]
+            == list(estimator_node.OBSERVER_VEHICLE_FIELDS)), "every field the model uses"
+
     table = estimator_node.parameter_table()
     for name, default, description, _ in table:
         assert description, name

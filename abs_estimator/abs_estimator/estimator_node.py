@@ -14,38 +14,30 @@ import sys
 
 import rclpy
 from rclpy.duration import Duration
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.task import Future
 
 import abs_graph
 from abs_graph.parameters import declare_parameters
+from abs_graph.spin import spin_until_done
 from abs_msgs.msg import RoadEstimate, RunStatus, WheelState
 from abs_estimator.observer import ObserverParameters, ThetaObserver
+from abs_plant.plant_node import VEHICLE_PARAMETERS as PLANT_VEHICLE_PARAMETERS
 from abs_plant.quarter_car import VehicleParameters
 
 NODE_NAME = "estimator"
 EXIT_OK, EXIT_BAD_PARAMETER = 0, 2
 
-#: (name, description, range) of the vehicle parameters the observer's model uses; the names are
-#: those of VehicleParameters.as_dict(), so one shared parameter file (``/**:``) feeds the plant
-#: and the estimator alike.
-VEHICLE_PARAMETERS = [
-    ("mass_kg", "quarter-vehicle mass m, kg", (1.0, 5000.0)),
-    ("wheel_radius_m", "rolling radius R, m", (0.05, 2.0)),
-    ("wheel_inertia_kg_m2", "wheel moment of inertia I, kg*m^2 (the report's 12.891 is about "
-     "ten times a real wheel)", (0.01, 100.0)),
-    ("normal_force_n", "normal force F_z on the wheel, N", (1.0, 50000.0)),
-    ("brake_gain_nm_per_bar", "brake gain K_b, N*m per bar (a 5 % error biases theta_hat by "
-     "~10 %, see README)", (0.1, 1000.0)),
-    ("tire.sigma0_per_m", "LuGre lumped stiffness sigma0, 1/m", (1.0, 1e4)),
-    ("tire.sigma1_s_per_m", "LuGre lumped damping sigma1, s/m", (1e-3, 100.0)),
-    ("tire.sigma2_s_per_m", "LuGre viscous damping sigma2, s/m", (0.0, 1.0)),
-    ("tire.mu_coulomb", "normalised Coulomb friction mu_c", (0.01, 5.0)),
-    ("tire.mu_static", "normalised static friction mu_s", (0.01, 5.0)),
-    ("tire.stribeck_speed_m_s", "Stribeck relative velocity v_s, m/s", (0.01, 100.0)),
-    ("tire.kappa_per_m", "lumped load-distribution constant kappa, 1/m", (0.0, 100.0)),
-]
+#: The vehicle parameters the observer's model uses, declared exactly as the plant node declares
+#: them (names of VehicleParameters.as_dict(), descriptions, ranges), so one shared parameter file
+#: (``/**:``) feeds both.  Not used: the actuator limits, the patch length (distributed model
+#: only) and the wheel damping (the observer's coordinates need it to be 0).
+OBSERVER_VEHICLE_FIELDS = (
+    "mass_kg", "wheel_radius_m", "wheel_inertia_kg_m2", "normal_force_n", "brake_gain_nm_per_bar",
+    "tire.sigma0_per_m", "tire.sigma1_s_per_m", "tire.sigma2_s_per_m", "tire.mu_coulomb",
+    "tire.mu_static", "tire.stribeck_speed_m_s", "tire.kappa_per_m")
+VEHICLE_PARAMETERS = [row for row in PLANT_VEHICLE_PARAMETERS if row[0] in OBSERVER_VEHICLE_FIELDS]
 
 #: (name, description, range) of every ObserverParameters field (README §9 explains them).
 OBSERVER_PARAMETERS = [
@@ -173,9 +165,7 @@ def main(args=None) -> int:
     node = None
     try:
         node = EstimatorNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        executor.spin_until_future_complete(node.done)
+        spin_until_done(node, node.done)
         return EXIT_OK
     except ValueError as error:
         print(f"{NODE_NAME}: {error}", file=sys.stderr)
