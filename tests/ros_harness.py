@@ -361,6 +361,18 @@ class RosGraph:
                         f'{subscribers} (now {node.count_publishers(topic)}, '
                         f'{node.count_subscribers(topic)})')
 
+    def wait_for_endpoint(self, topic: str, node_name: str, kind: str = 'subscription',
+                          timeout: float = 10.0) -> None:
+        """Wait until the node named `node_name` (any namespace) has a `kind` ('subscription' or
+        'publisher') on `topic` -- unlike the plain counts, this cannot be satisfied by some
+        other participant of the domain."""
+        node = self.node
+        full = topic if topic.startswith('/') else '/' + topic
+        info = {'subscription': node.get_subscriptions_info_by_topic,
+                'publisher': node.get_publishers_info_by_topic}[kind]
+        self.spin_until(lambda: any(e.node_name == node_name for e in info(full)), timeout,
+                        f'a {kind} of node {node_name!r} on {full}')
+
     def wait_for_subscribers(self, publisher, count: int = 1, timeout: float = 10.0) -> None:
         """Wait until a probe publisher is matched with >= count subscriptions (endpoint-level:
         after this, a reliable message is not lost to discovery)."""

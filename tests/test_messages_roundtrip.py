@@ -90,6 +90,8 @@ def test_every_message_round_trips_through_another_process(ros_graph):
         topic = EXPECTED_TOPICS[name]
         publishers[name] = ros_graph.publisher(msg_type, topic)
         subscription, inboxes[name] = ros_graph.collect(msg_type, topic + '_echo')
+        ros_graph.wait_for_endpoint(topic, 'abs_echo', 'subscription', timeout=20.0)
+        ros_graph.wait_for_endpoint(topic + '_echo', 'abs_echo', 'publisher', timeout=20.0)
         ros_graph.wait_for_publishers(subscription, 1, timeout=20.0)
     for name, pub in publishers.items():
         ros_graph.wait_for_subscribers(pub, 1, timeout=20.0)
