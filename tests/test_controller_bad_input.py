@@ -133,6 +133,7 @@ def test_missing_or_impossible_reference_tracks_the_fallback_slip(reference):
             assert_safe(bad)
             assert bad == good, name
         assert with_bad.diagnostics.reference_fallbacks == 30
+        assert with_bad.diagnostics.invalid_references == (0 if reference is None else 30)
         assert with_fallback.diagnostics.reference_fallbacks == 0
 
 

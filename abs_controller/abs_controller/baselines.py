@@ -20,6 +20,9 @@ from dataclasses import dataclass
 
 from abs_controller.slip_control import ActuatorLimits, VehicleConstants, limit_pressure_rate
 
+#: Default hysteresis of the bang-bang law, slip (see BangBangSlipLaw).
+DEFAULT_HYSTERESIS_SLIP = 0.002
+
 
 class BangBangSlipLaw:
     """Bang-bang pressure-rate law with hysteresis.
@@ -31,7 +34,8 @@ class BangBangSlipLaw:
             noise of a measured slip while costing little tracking.
     """
 
-    def __init__(self, limits: ActuatorLimits | None = None, hysteresis_slip: float = 0.002):
+    def __init__(self, limits: ActuatorLimits | None = None,
+                 hysteresis_slip: float = DEFAULT_HYSTERESIS_SLIP):
         if not (math.isfinite(hysteresis_slip) and hysteresis_slip >= 0.0):
             raise ValueError(f"hysteresis_slip must be finite and >= 0, got {hysteresis_slip}")
         self.limits = limits or ActuatorLimits()

@@ -201,6 +201,8 @@ class ControllerDiagnostics:
         low_speed_samples: samples below the control speed (pressure held).
         reference_fallbacks: samples that used the fallback slip (reference missing, stale,
             non-finite or outside [0, 1]).
+        invalid_references: of those, the samples whose reference was given but non-finite or
+            outside [0, 1].
         time_resets: samples whose time step was <= 0 or not finite (time went backwards): the
             law was reset.
         time_gaps: samples after a gap longer than ``max_step_s``: the law was restarted.
@@ -215,6 +217,7 @@ class ControllerDiagnostics:
     rejected_samples: int = 0
     low_speed_samples: int = 0
     reference_fallbacks: int = 0
+    invalid_references: int = 0
     time_resets: int = 0
     time_gaps: int = 0
     saturated_samples: int = 0
@@ -290,8 +293,9 @@ class SlipController:
             return self._hold_rejected()
 
         reference = slip_reference
-        if reference is None or not math.isfinite(reference) or not 0.0 <= reference <= 1.0:
+        if reference is None or not 0.0 <= reference <= 1.0:  # NaN fails the comparison too
             diag.reference_fallbacks += 1
+            diag.invalid_references += int(reference is not None)
             reference = self.settings.fallback_slip_ratio
         if not math.isfinite(brake_pressure_bar):
             brake_pressure_bar = math.nan

@@ -1,0 +1,400 @@
+"""ROS 2 shell of the slip controller: ``controller`` (plain) and its managed (lifecycle) variant.
+
+Subscribes ``wheel_state`` and ``slip_reference``, publishes one ``brake_command`` per
+wheel_state with its stamp (the pairing, waiting and fallbacks are in
+:mod:`abs_controller.command_stage`, the control law in :mod:`abs_controller.dafc` /
+:mod:`abs_controller.baselines`), ``/diagnostics`` every ``diagnostics_period_s`` of sim time,
+and exits 0 when the plant's ``run_status`` arrives (or on Ctrl-C / SIGTERM).  Topic names are
+relative (remappable, namespaced), QoS is ``abs_graph.graph_qos()``.  Interface: README.md.
+
+* ``main``: a plain node that is running as soon as it starts.
+* ``lifecycle_main``: an ``rclpy.lifecycle.LifecycleNode``; ``on_configure`` reads the
+  parameters and creates the stage, publishers and subscriptions, ``on_activate`` starts
+  answering, ``on_deactivate`` stops (wheel states arriving while inactive are not answered),
+  ``on_cleanup`` destroys them.  With ``autostart`` (default true) it configures and activates
+  itself at start; otherwise drive it through its ``<node>/change_state`` service.
+
+Exit codes: 0 after run_status or a signal, 2 for a bad parameter.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from rclpy.node import Node
+from rclpy.task import Future
+
+import abs_graph
+from abs_graph.parameters import declare_parameters
+from abs_msgs.msg import BrakeCommand, RunStatus, SlipReference, WheelState
+from abs_controller.baselines import DEFAULT_HYSTERESIS_SLIP, PidGains
+from abs_controller.command_stage import BrakeCommandStage, PairingSettings
+from abs_controller.dafc import DafcGains
+from abs_controller.laws import CONTROLLER_TYPES, make_slip_law
+from abs_controller.slip_control import (ActuatorLimits, GuardSettings, SlipController,
+                                         VehicleConstants)
+
+NODE_NAME = "controller"
+DIAGNOSTICS_TOPIC = "/diagnostics"
+EXIT_OK, EXIT_BAD_PARAMETER = 0, 2
+#: Resolution of the lockstep wait (wall time), s.
+WAIT_TIMER_PERIOD_S = 0.005
+
+_VEHICLE, _LIMITS, _GUARD = VehicleConstants(), ActuatorLimits(), GuardSettings()
+_PAIRING, _DAFC, _PID = PairingSettings(), DafcGains(), PidGains()
+
+#: (name, default, description, range or None) of every parameter of both variants.
+PARAMETERS = [
+    ("controller_type", CONTROLLER_TYPES[0],
+     f"slip law: {' | '.join(CONTROLLER_TYPES)} (DAFC, fixed-slip bang-bang, fixed-slip PID)",
+     None),
+    ("lockstep", _PAIRING.lockstep, "wait for the slip_reference with the wheel_state's stamp "
+     "(true) or use the latest one at once (false)", None),
+    ("reference_wait_s", _PAIRING.reference_wait_s, "lockstep: wall time a wheel_state waits "
+     "for its slip_reference before the latest one (or the fallback) is used, s", (0.0, 60.0)),
+    ("reference_max_age_s", _PAIRING.reference_max_age_s, "a slip_reference older than this "
+     "(by stamps) than the wheel_state is not used: the fallback slip is, s", (0.0, 10.0)),
+    ("fallback_slip_ratio", _GUARD.fallback_slip_ratio, "slip ratio tracked with no usable "
+     "slip_reference (none yet, too old, NaN/inf or outside [0, 1])", (0.0, 1.0)),
+    ("min_control_speed_m_s", _GUARD.min_control_speed_m_s, "below this vehicle speed slip is "
+     "ill-defined: the brake pressure is held (command 0), m/s", (0.01, 20.0)),
+    ("max_step_s", _GUARD.max_step_s, "a gap between wheel_state stamps longer than this "
+     "restarts the law's error state instead of integrating over it, s", (1e-6, 10.0)),
+    ("max_vehicle_speed_m_s", _GUARD.max_vehicle_speed_m_s, "a vehicle_speed above this is a "
+     "sensor fault (sample rejected), m/s", (1.0, 1000.0)),
+    ("wheel_radius_m", _VEHICLE.wheel_radius_m, "rolling radius R, m (slip ratio and b(v))",
+     (0.05, 2.0)),
+    ("brake_gain_nm_per_bar", _VEHICLE.brake_gain_nm_per_bar, "brake gain K_b, N*m per bar "
+     "(b(v) = R*K_b/(I*v))", (0.1, 1000.0)),
+    ("wheel_inertia_kg_m2", _VEHICLE.wheel_inertia_kg_m2, "wheel moment of inertia I, kg*m^2 "
+     "(b(v)); the pinned 12.891 is about ten times a real wheel", (0.01, 100.0)),
+    ("pressure_rate_max_bar_s", _LIMITS.pressure_rate_max_bar_s, "actuator limit U_max: the "
+     "command is clipped to +-U_max, bar/s", (1.0, 1e5)),
+    ("pressure_max_bar", _LIMITS.pressure_max_bar, "actuator limit P_max: at this measured "
+     "pressure a positive command counts as saturated, bar", (1.0, 1000.0)),
+    ("diagnostics_period_s", 0.1, "sim time between two /diagnostics messages, s",
+     (0.001, 60.0)),
+    ("dafc.slip_error_gain_per_s2", _DAFC.slip_error_gain_per_s2, "DAFC k2 of K_c, 1/s^2",
+     (1e-3, 1e7)),
+    ("dafc.slip_rate_error_gain_per_s", _DAFC.slip_rate_error_gain_per_s,
+     "DAFC k1 of K_c, 1/s", (1e-3, 1e5)),
+    ("dafc.observer_gain_1_per_s", _DAFC.observer_gain_1_per_s, "DAFC ko1 of K_o, 1/s",
+     (1e-3, 1e6)),
+    ("dafc.observer_gain_2_per_s2", _DAFC.observer_gain_2_per_s2, "DAFC ko2 of K_o, 1/s^2",
+     (1e-3, 1e10)),
+    ("dafc.slip_error_centres", list(_DAFC.slip_error_centres), "DAFC membership centres of "
+     "the slip error estimate e_hat1 (increasing), slip", None),
+    ("dafc.slip_rate_error_centres", list(_DAFC.slip_rate_error_centres), "DAFC membership "
+     "centres of the slip-rate error estimate e_hat2 (increasing), 1/s", None),
+    ("dafc.membership_width_ratio", _DAFC.membership_width_ratio, "DAFC Gaussian width / mean "
+     "distance to the neighbouring centres", (0.05, 5.0)),
+    ("dafc.adaptation_rate_per_s3", _DAFC.adaptation_rate_per_s3, "DAFC adaptation gain "
+     "kappa, 1/s^3 (0 freezes the rule consequents)", (0.0, 1e12)),
+    ("dafc.adaptation_bound_ratio", _DAFC.adaptation_bound_ratio, "DAFC bound M of "
+     "||theta_c|| over its initial value", (1.0, 100.0)),
+    ("dafc.supervisory_gain_per_s2", _DAFC.supervisory_gain_per_s2, "DAFC supervisory gain "
+     "rho, 1/s^2", (0.0, 1e5)),
+    ("dafc.boundary_layer", _DAFC.boundary_layer, "DAFC boundary layer alpha of e_tilde1 "
+     "(also bounds the innovation the adaptation sees), slip", (1e-9, 1.0)),
+    ("bang_bang.hysteresis_slip", DEFAULT_HYSTERESIS_SLIP,
+     "bang-bang hysteresis half-width, slip", (0.0, 0.5)),
+    ("pid.proportional_per_s2", _PID.proportional_per_s2, "PID k_p, 1/s^2", (0.0, 1e7)),
+    ("pid.integral_per_s3", _PID.integral_per_s3, "PID k_i, 1/s^3", (0.0, 1e9)),
+    ("pid.derivative_per_s", _PID.derivative_per_s, "PID k_d, 1/s", (0.0, 1e5)),
+    ("pid.derivative_filter_s", _PID.derivative_filter_s, "PID derivative filter time "
+     "constant, s", (0.0, 1.0)),
+]
+
+LIFECYCLE_PARAMETERS = [
+    ("autostart", True, "configure and activate at start (there is no lifecycle CLI here; "
+     "false waits for transitions on the <node>/change_state service)", None),
+]
+
+
+def build_stage(values: dict) -> BrakeCommandStage:
+    """The controller's core object from the parameter values (ValueError on bad ones)."""
+    vehicle = VehicleConstants(values["wheel_radius_m"], values["brake_gain_nm_per_bar"],
+                               values["wheel_inertia_kg_m2"])
+    limits = ActuatorLimits(values["pressure_rate_max_bar_s"], values["pressure_max_bar"])
+    dafc = DafcGains(**{name[5:]: (tuple(value) if isinstance(value, (list, tuple)) else value)
+                        for name, value in values.items() if name.startswith("dafc.")})
+    pid = PidGains(**{name[4:]: value for name, value in values.items()
+                      if name.startswith("pid.")})
+    law = make_slip_law(values["controller_type"], vehicle, limits, dafc_gains=dafc,
+                        pid_gains=pid, hysteresis_slip=values["bang_bang.hysteresis_slip"])
+    guard = GuardSettings(values["fallback_slip_ratio"], values["min_control_speed_m_s"],
+                          values["max_step_s"], values["max_vehicle_speed_m_s"])
+    pairing = PairingSettings(values["lockstep"], values["reference_wait_s"],
+                              values["reference_max_age_s"])
+    return BrakeCommandStage(SlipController(law, guard), vehicle.wheel_radius_m, pairing)
+
+
+# Counters whose growth during a diagnostics window makes the status WARN.
+_WARN_COUNTERS = ("reference_fallback", "late_references", "invalid_references",
+                  "duplicate_wheel_states", "duplicate_slip_references", "stamp_resets",
+                  "rejected_samples", "time_resets", "time_gaps")
+
+
+class ControllerShell:
+    """Messages, time and diagnostics around a :class:`BrakeCommandStage` (both variants).
+
+    Args:
+        node: the rclpy node (plain or lifecycle) that owns the publishers.
+        stage: the core object.
+        command_pub, diagnostics_pub: publishers of brake_command and /diagnostics.
+        diagnostics_period_s: sim time between diagnostics messages, s.
+        controller_type: for the diagnostics.
+    """
+
+    def __init__(self, node, stage: BrakeCommandStage, command_pub, diagnostics_pub,
+                 diagnostics_period_s: float, controller_type: str):
+        self.node = node
+        self.stage = stage
+        self.command_pub = command_pub
+        self.diagnostics_pub = diagnostics_pub
+        self.diagnostics_period_ns = round(diagnostics_period_s * 1e9)
+        self.controller_type = controller_type
+        self._window_start: tuple[int, float, dict] | None = None  # stamp, wall s, values
+
+    # --- inputs --------------------------------------------------------------------------------
+    def on_wheel_state(self, msg: WheelState) -> None:
+        self._publish(self.stage.on_wheel_state(abs_graph.stamp_to_ns(msg.header.stamp),
+                                                msg.omega, msg.brake_pressure,
+                                                msg.vehicle_speed, time.monotonic()))
+
+    def on_slip_reference(self, msg: SlipReference) -> None:
+        self._publish(self.stage.on_slip_reference(abs_graph.stamp_to_ns(msg.header.stamp),
+                                                   msg.slip_ratio, time.monotonic()))
+
+    def on_wait_timer(self) -> None:
+        self._publish(self.stage.on_wait_timer(time.monotonic()))
+
+    # --- outputs -------------------------------------------------------------------------------
+    def _publish(self, outputs) -> None:
+        for notice in self.stage.take_notices():
+            self.node.get_logger().warning(notice)
+        for output in outputs:
+            msg = BrakeCommand()
+            msg.header.stamp = abs_graph.ns_to_stamp(output.stamp_ns)
+            msg.pressure_rate = output.pressure_rate_bar_s
+            self.command_pub.publish(msg)
+            self._maybe_publish_diagnostics(output.stamp_ns)
+
+    def _maybe_publish_diagnostics(self, stamp_ns: int) -> None:
+        if self._window_start is None or stamp_ns < self._window_start[0]:
+            # First command, or the stamps went back (replay): a new window starts here.
+            self._window_start = (stamp_ns, time.monotonic(), self.stage.diagnostic_values())
+            return
+        if stamp_ns - self._window_start[0] >= self.diagnostics_period_ns:
+            self.publish_diagnostics(stamp_ns)
+
+    def publish_diagnostics(self, stamp_ns: int | None = None) -> None:
+        """Publish one DiagnosticArray (also called once at the end of the run)."""
+        values = self.stage.diagnostic_values()
+        wall_s = time.monotonic()
+        if stamp_ns is None:
+            stamp_ns = self.stage.last_answered_stamp_ns or 0
+        start_stamp, start_wall, start_values = self._window_start or (stamp_ns, wall_s, values)
+        commands = values["commands"] - start_values["commands"]
+        sim_span_s = (stamp_ns - start_stamp) * 1e-9
+        wall_span_s = wall_s - start_wall
+        grown = [name for name in _WARN_COUNTERS if values[name] > start_values[name]]
+        status = DiagnosticStatus()
+        status.name = f"{self.node.get_name()}: slip control"
+        status.hardware_id = self.node.get_fully_qualified_name()
+        status.level = DiagnosticStatus.WARN if grown else DiagnosticStatus.OK
+        status.message = ("anomalies in this window: " + ", ".join(grown)) if grown else "ok"
+        pairs = {
+            "controller_type": self.controller_type,
+            "command_rate_hz_sim": commands / sim_span_s if sim_span_s > 0 else 0.0,
+            "command_rate_hz_wall": commands / wall_span_s if wall_span_s > 0 else 0.0,
+            **values,
+        }
+        status.values = [KeyValue(key=key, value=_format(value)) for key, value in pairs.items()]
+        array = DiagnosticArray()
+        array.header.stamp = abs_graph.ns_to_stamp(stamp_ns)
+        array.status = [status]
+        self.diagnostics_pub.publish(array)
+        self._window_start = (stamp_ns, wall_s, values)
+
+
+def _format(value) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        return repr(value) if math.isfinite(value) else str(value)
+    return str(value)
+
+
+def _wall_clock() -> Clock:
+    # The lockstep wait is wall time whatever use_sim_time says (sim time stops with the plant).
+    return Clock(clock_type=ClockType.STEADY_TIME)
+
+
+class ControllerNode(Node):
+    """The plain controller node (running from the start)."""
+
+    def __init__(self):
+        super().__init__(NODE_NAME)
+        values = declare_parameters(self, PARAMETERS)
+        stage = build_stage(values)
+        qos = abs_graph.graph_qos()
+        self.done = Future()
+        self.shell = ControllerShell(
+            self, stage, self.create_publisher(BrakeCommand, abs_graph.BRAKE_COMMAND, qos),
+            self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, qos),
+            values["diagnostics_period_s"], values["controller_type"])
+        self.create_subscription(WheelState, abs_graph.WHEEL_STATE, self.shell.on_wheel_state,
+                                 qos)
+        self.create_subscription(SlipReference, abs_graph.SLIP_REFERENCE,
+                                 self.shell.on_slip_reference, qos)
+        self.create_subscription(RunStatus, abs_graph.RUN_STATUS, self.on_run_status, qos)
+        self.create_timer(WAIT_TIMER_PERIOD_S, self.shell.on_wait_timer, clock=_wall_clock())
+        self.get_logger().info(f"{values['controller_type']} slip controller, lockstep="
+                               f"{values['lockstep']}, R={values['wheel_radius_m']} m, K_b="
+                               f"{values['brake_gain_nm_per_bar']} N*m/bar, I="
+                               f"{values['wheel_inertia_kg_m2']} kg*m^2")
+
+    def on_run_status(self, msg: RunStatus) -> None:
+        self.shell.publish_diagnostics()
+        self.get_logger().info(f"run_status received ({msg.detail}): exiting")
+        if not self.done.done():
+            self.done.set_result(EXIT_OK)
+
+
+class LifecycleControllerNode(LifecycleNode):
+    """The managed variant; see the module docstring for its transitions."""
+
+    def __init__(self):
+        super().__init__(NODE_NAME)
+        self.values = declare_parameters(self, PARAMETERS + LIFECYCLE_PARAMETERS)
+        self.done = Future()
+        self.shell: ControllerShell | None = None
+        self.active = False
+        self._entities: list = []
+        # run_status ends the process in any state, so it is not a managed entity.
+        self.create_subscription(RunStatus, abs_graph.RUN_STATUS, self.on_run_status,
+                                 abs_graph.graph_qos())
+        # Reject bad parameters at start, not only at configure time.
+        build_stage(self.values)
+
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        try:
+            stage = build_stage(self.values)
+        except ValueError as error:
+            self.get_logger().error(f"configure failed: {error}")
+            return TransitionCallbackReturn.FAILURE
+        qos = abs_graph.graph_qos()
+        command_pub = self.create_lifecycle_publisher(BrakeCommand, abs_graph.BRAKE_COMMAND, qos)
+        diagnostics_pub = self.create_lifecycle_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, qos)
+        self.shell = ControllerShell(self, stage, command_pub, diagnostics_pub,
+                                     self.values["diagnostics_period_s"],
+                                     self.values["controller_type"])
+        self._entities = [
+            ("publisher", command_pub), ("publisher", diagnostics_pub),
+            ("subscription", self.create_subscription(
+                WheelState, abs_graph.WHEEL_STATE, self._when_active(self.shell.on_wheel_state),
+                qos)),
+            ("subscription", self.create_subscription(
+                SlipReference, abs_graph.SLIP_REFERENCE,
+                self._when_active(self.shell.on_slip_reference), qos)),
+            ("timer", self.create_timer(WAIT_TIMER_PERIOD_S,
+                                        self._when_active(self.shell.on_wait_timer),
+                                        clock=_wall_clock())),
+        ]
+        self.get_logger().info(f"configured: {self.values['controller_type']} slip controller")
+        return TransitionCallbackReturn.SUCCESS
+
+    def _when_active(self, callback):
+        def guarded(*args):
+            if self.active:
+                callback(*args)
+        return guarded
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        result = super().on_activate(state)  # enables the lifecycle publishers
+        self.active = result == TransitionCallbackReturn.SUCCESS
+        self.get_logger().info("activated")
+        return result
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.active = False
+        self.get_logger().info("deactivated: wheel states are not answered until activated")
+        return super().on_deactivate(state)
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._destroy_entities()
+        self.get_logger().info("cleaned up")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.active = False
+        self._destroy_entities()
+        return TransitionCallbackReturn.SUCCESS
+
+    def _destroy_entities(self) -> None:
+        for kind, entity in self._entities:
+            if kind == "publisher":
+                self.destroy_lifecycle_publisher(entity)
+            elif kind == "subscription":
+                self.destroy_subscription(entity)
+            else:
+                self.destroy_timer(entity)
+        self._entities = []
+        self.shell = None
+
+    def on_run_status(self, msg: RunStatus) -> None:
+        if self.shell is not None and self.active:
+            self.shell.publish_diagnostics()
+        self.get_logger().info(f"run_status received ({msg.detail}): exiting")
+        if not self.done.done():
+            self.done.set_result(EXIT_OK)
+
+
+def _run(make_node, args, start=None) -> int:
+    rclpy.init(args=args)  # its signal handlers turn SIGINT and SIGTERM into a clean shutdown
+    node = None
+    try:
+        node = make_node()
+        if start is not None:
+            start(node)
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin_until_future_complete(node.done)
+        return EXIT_OK
+    except ValueError as error:
+        print(f"{NODE_NAME}: {error}", file=sys.stderr)
+        return EXIT_BAD_PARAMETER
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return EXIT_OK
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+def _autostart(node: LifecycleControllerNode) -> None:
+    if node.values["autostart"]:
+        node.trigger_configure()
+        node.trigger_activate()
+
+
+def main(args=None) -> int:
+    """Console script ``controller_node``."""
+    return _run(ControllerNode, args)
+
+
+def lifecycle_main(args=None) -> int:
+    """Console script ``lifecycle_controller_node``."""
+    return _run(LifecycleControllerNode, args, start=_autostart)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

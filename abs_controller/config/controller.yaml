@@ -1,0 +1,39 @@
+# Parameters of the slip controller node (both variants), with the defaults the node
+# declares; tests/test_controller_node.py checks that they stay equal. Units and ranges:
+# abs_controller/README.md (Parameters). Use: --ros-args --params-file <this file>.
+controller:
+  ros__parameters:
+    controller_type: dafc
+    lockstep: true
+    reference_wait_s: 1.0
+    reference_max_age_s: 0.02
+    fallback_slip_ratio: 0.08
+    min_control_speed_m_s: 1.0
+    max_step_s: 0.05
+    max_vehicle_speed_m_s: 150.0
+    wheel_radius_m: 0.25
+    brake_gain_nm_per_bar: 25.0
+    wheel_inertia_kg_m2: 12.891
+    pressure_rate_max_bar_s: 2000.0
+    pressure_max_bar: 200.0
+    diagnostics_period_s: 0.1
+    autostart: true             # lifecycle_controller_node only (ignored by controller_node)
+    dafc:
+      slip_error_gain_per_s2: 3600.0
+      slip_rate_error_gain_per_s: 120.0
+      observer_gain_1_per_s: 360.0
+      observer_gain_2_per_s2: 32400.0
+      slip_error_centres: [-0.1, -0.075, -0.05, -0.025, 0.0, 0.025, 0.05, 0.075, 0.1]
+      slip_rate_error_centres: [-2.0, -1.5, -1.0, -0.5, 0.0, 0.5, 1.0, 1.5, 2.0]
+      membership_width_ratio: 0.7
+      adaptation_rate_per_s3: 10000000.0
+      adaptation_bound_ratio: 1.5
+      supervisory_gain_per_s2: 5.0
+      boundary_layer: 0.0001
+    bang_bang:
+      hysteresis_slip: 0.002
+    pid:
+      proportional_per_s2: 3600.0
+      integral_per_s3: 14400.0
+      derivative_per_s: 120.0
+      derivative_filter_s: 0.0025

@@ -1,0 +1,349 @@
+"""The controller node in a real process (both variants): pairing, fallback, NaN, replay reset,
+one command per wheel_state, remapping, diagnostics, lifecycle, run_status, bad parameters.
+
+The commands the node publishes are compared with the ROS-free core fed the same inputs, so
+these tests check the shell (messages, parameters, time), not the control law again.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import time
+
+import pytest
+import yaml
+
+from ros_harness import REPO
+
+from abs_controller.command_stage import FALLBACK, LATEST, PAIRED
+from abs_controller.controller_node import LIFECYCLE_PARAMETERS, PARAMETERS, build_stage
+from abs_controller.slip_control import SlipController, slip_ratio
+
+PLAIN = ("abs_controller", "controller_node")
+MANAGED = ("abs_controller", "lifecycle_controller_node")
+CONFIG = REPO / "abs_controller" / "config" / "controller.yaml"
+MS = 1_000_000
+RADIUS_M = 0.25
+SPEED_M_S = 20.0
+DEFAULTS = {name: default for name, default, _, _ in PARAMETERS}
+DIAGNOSTIC_WARN = b"\x01"  # diagnostic_msgs/DiagnosticStatus.WARN (a byte in rclpy)
+
+
+def omega_of(k: int) -> float:
+    """A wheel slowing from free rolling: slip 0 -> 0.2 over the samples."""
+    return (1.0 - min(0.01 * k, 0.2)) * SPEED_M_S / RADIUS_M
+
+
+def reference_of(k: int) -> float:
+    return 0.12 + 0.0005 * k
+
+
+class Probe:
+    """Publishers of the node's inputs; collectors of its commands and diagnostics."""
+
+    def __init__(self, graph, wheel_topic="wheel_state", command_topic="brake_command"):
+        from diagnostic_msgs.msg import DiagnosticArray
+        from abs_msgs.msg import BrakeCommand, RunStatus, SlipReference, WheelState
+        self.graph = graph
+        self.WheelState, self.SlipReference, self.RunStatus = WheelState, SlipReference, RunStatus
+        self.wheel = graph.publisher(WheelState, wheel_topic)
+        self.reference = graph.publisher(SlipReference, "slip_reference")
+        self.status = graph.publisher(RunStatus, "run_status")
+        self.command_sub, self.commands = graph.collect(BrakeCommand, command_topic)
+        self.diagnostics_sub, self.diagnostics = graph.collect(DiagnosticArray, "/diagnostics")
+
+    def wait_connected(self):
+        for publisher in (self.wheel, self.reference, self.status):
+            self.graph.wait_for_subscribers(publisher, 1, timeout=30)
+        self.graph.wait_for_publishers(self.command_sub, 1, timeout=30)
+
+    def send_wheel(self, stamp_ns, omega, speed=SPEED_M_S, pressure=50.0):
+        from abs_graph import ns_to_stamp
+        msg = self.WheelState(omega=omega, brake_pressure=pressure, vehicle_speed=speed)
+        msg.header.stamp = ns_to_stamp(stamp_ns)
+        self.wheel.publish(msg)
+
+    def send_reference(self, stamp_ns, slip):
+        from abs_graph import ns_to_stamp
+        msg = self.SlipReference(slip_ratio=slip)
+        msg.header.stamp = ns_to_stamp(stamp_ns)
+        self.reference.publish(msg)
+
+    def wait_for(self, count, what="commands"):
+        self.graph.spin_until(lambda: len(self.commands) >= count, timeout=30,
+                              what=lambda: f"{count} {what} (have {len(self.commands)})")
+
+    def exchange(self, stamp_ns, omega, reference, speed=SPEED_M_S, duplicate_wheel=False):
+        """One lockstep step, as the plant and the mapping would make it: the wheel_state, then
+        its slip_reference (None: none), then wait for the command.  Paced like this because
+        the graph QoS keeps the last 10 messages: a burst of more would lose some."""
+        expected = len(self.commands) + 1
+        self.send_wheel(stamp_ns, omega, speed)
+        if duplicate_wheel:
+            self.send_wheel(stamp_ns, omega, speed)
+        if reference is not None:
+            self.send_reference(stamp_ns, reference)
+        self.wait_for(expected)
+
+    def settle(self, seconds=0.3):
+        """Spin a while so that anything still in flight arrives (used before counting)."""
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            self.graph.spin_once(0.02)
+
+    def command_pairs(self):
+        from abs_graph import stamp_to_ns
+        return [(stamp_to_ns(m.header.stamp), m.pressure_rate) for m in self.commands]
+
+    def last_diagnostics(self) -> dict:
+        status = self.diagnostics[-1].status[0]
+        return {"level": status.level, "message": status.message,
+                **{kv.key: kv.value for kv in status.values}}
+
+
+def start(graph, what=PLAIN, *extra, wheel_topic="wheel_state", command_topic="brake_command"):
+    node = graph.start(what, args=["--ros-args", "--params-file", str(CONFIG), *extra])
+    probe = Probe(graph, wheel_topic, command_topic)
+    probe.wait_connected()
+    return node, probe
+
+
+def core(**overrides):
+    return build_stage({**DEFAULTS, **overrides})
+
+
+def test_one_command_per_wheel_state_paired_by_stamp_and_equal_to_the_core(ros_graph):
+    node, probe = start(ros_graph)
+    stage = core()
+    expected = []
+    for k in range(40):
+        # The graph's order: the wheel_state first, its slip_reference after it; at k = 20 the
+        # wheel_state comes twice (the duplicate is dropped).
+        probe.exchange(k * MS, omega_of(k), reference_of(k), duplicate_wheel=k == 20)
+        expected += stage.on_wheel_state(k * MS, omega_of(k), 50.0, SPEED_M_S, 0.0)
+        expected += stage.on_slip_reference(k * MS, reference_of(k), 0.0)
+    probe.settle()
+    assert all(o.reference_source == PAIRED for o in expected)
+    assert probe.command_pairs() == [(o.stamp_ns, o.pressure_rate_bar_s) for o in expected]
+    assert ros_graph.stop(node) == 0
+    assert "duplicate wheel_state" in node.stderr() + node.stdout()
+
+
+def test_missing_slip_reference_uses_the_fallback_slip(ros_graph):
+    node, probe = start(ros_graph, PLAIN, "-p", "reference_wait_s:=0.05",
+                        "-p", "diagnostics_period_s:=0.005")
+    direct = SlipController(core().controller.law)
+    expected = []
+    for k in range(12):
+        probe.exchange(k * MS, omega_of(k), None)
+        expected.append(direct.step(slip_ratio(omega_of(k), SPEED_M_S, RADIUS_M), None,
+                                    SPEED_M_S, 0.0 if k == 0 else 1e-3, 50.0))
+    assert [u for _, u in probe.command_pairs()] == expected
+    assert all(math.isfinite(u) for u in expected)
+    ros_graph.spin_until(lambda: len(probe.diagnostics) >= 2, timeout=30, what="diagnostics")
+    diag = probe.last_diagnostics()
+    assert int(diag[FALLBACK]) >= 10 and int(diag["reference_missing"]) == int(diag[FALLBACK])
+    assert diag["level"] == DIAGNOSTIC_WARN
+    assert ros_graph.stop(node) == 0
+    assert "fallback slip" in node.stderr() + node.stdout()
+
+
+def test_nan_inputs_give_finite_held_commands_and_are_counted(ros_graph):
+    node, probe = start(ros_graph, PLAIN, "-p", "diagnostics_period_s:=0.005")
+    for k in range(14):
+        omega, speed, reference = omega_of(k), SPEED_M_S, reference_of(k)
+        if k == 5:
+            omega = math.nan
+        elif k == 6:
+            speed = math.inf
+        elif k == 7:
+            reference = math.nan                        # a NaN reference: fallback slip
+        probe.exchange(k * MS, omega, reference, speed)
+    commands = [u for _, u in probe.command_pairs()]
+    assert all(math.isfinite(u) for u in commands)
+    assert commands[4] > 0.0 and commands[5] == 0.0 and commands[6] == 0.0  # never raise blind
+    ros_graph.spin_until(lambda: probe.diagnostics and int(
+        probe.last_diagnostics()["commands"]) >= 11, timeout=30, what="diagnostics")
+    diag = probe.last_diagnostics()
+    assert int(diag["rejected_samples"]) == 2
+    assert int(diag["invalid_references"]) == 1
+    assert ros_graph.stop(node) == 0
+
+
+def test_stamps_going_backwards_reset_the_controller(ros_graph):
+    node, probe = start(ros_graph)
+    for k in list(range(30)) + list(range(10)):
+        probe.exchange(k * MS, omega_of(k), reference_of(k))
+    pairs = probe.command_pairs()
+    assert [s for s, _ in pairs] == [k * MS for k in list(range(30)) + list(range(10))]
+    # After the reset the replay is answered exactly like the first pass.
+    assert [u for _, u in pairs[30:]] == [u for _, u in pairs[:10]]
+    assert ros_graph.stop(node) == 0
+    assert "went back" in node.stderr() + node.stdout()
+
+
+def test_topics_can_be_remapped(ros_graph):
+    node, probe = start(ros_graph, PLAIN, "-r", "wheel_state:=other_wheel_state",
+                        "-r", "brake_command:=other_command", wheel_topic="other_wheel_state",
+                        command_topic="other_command")
+    for k in range(5):
+        probe.exchange(k * MS, omega_of(k), reference_of(k))
+    assert [s for s, _ in probe.command_pairs()] == [k * MS for k in range(5)]
+    assert ros_graph.node.count_publishers("brake_command") == 0
+    assert ros_graph.stop(node) == 0
+
+
+def test_diagnostics_are_published_in_sim_time(ros_graph):
+    node, probe = start(ros_graph, PLAIN, "-p", "diagnostics_period_s:=0.01")
+    for k in range(45):
+        probe.exchange(k * MS, omega_of(k), reference_of(k))
+    ros_graph.spin_until(lambda: len(probe.diagnostics) >= 4, timeout=30, what="diagnostics")
+    probe.settle()
+    from abs_graph import stamp_to_ns
+    assert [stamp_to_ns(d.header.stamp) for d in probe.diagnostics] == [10 * MS, 20 * MS,
+                                                                        30 * MS, 40 * MS]
+    diag = probe.last_diagnostics()
+    assert float(diag["command_rate_hz_sim"]) == pytest.approx(1000.0)
+    assert diag["controller_type"] == "dafc"
+    for key in ("rejected_samples", FALLBACK, LATEST, "saturated_samples", "adaptation_norm",
+                "adaptation_bound", "command_rate_hz_wall"):
+        assert key in diag
+    assert float(diag["adaptation_norm"]) <= float(diag["adaptation_bound"])
+    assert ros_graph.stop(node) == 0
+
+
+@pytest.mark.parametrize("controller_type", ["bang_bang", "pid"])
+def test_controller_type_selects_the_law(ros_graph, controller_type):
+    node, probe = start(ros_graph, PLAIN, "-p", f"controller_type:={controller_type}")
+    stage = core(controller_type=controller_type)
+    expected = []
+    for k in range(10):
+        probe.exchange(k * MS, omega_of(k), reference_of(k))
+        expected += stage.on_wheel_state(k * MS, omega_of(k), 50.0, SPEED_M_S, 0.0)
+        expected += stage.on_slip_reference(k * MS, reference_of(k), 0.0)
+    assert [u for _, u in probe.command_pairs()] == [o.pressure_rate_bar_s for o in expected]
+    assert ros_graph.stop(node) == 0
+
+
+@pytest.mark.parametrize("what", [PLAIN, MANAGED], ids=["plain", "lifecycle"])
+def test_run_status_ends_the_node_with_exit_code_0(ros_graph, what):
+    node, probe = start(ros_graph, what)
+    node.expected_exit = True
+    probe.status.publish(probe.RunStatus(steps=3, reason=0, detail="stopped"))
+    assert node.wait(timeout=30) == 0
+    assert "run_status received" in node.stderr() + node.stdout()
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["sigint", "sigterm"])
+def test_signals_end_the_node_cleanly(ros_graph, sig):
+    node, _ = start(ros_graph)
+    node.expected_exit = True
+    os.killpg(node.pid, sig)
+    assert node.wait(timeout=30) == 0
+
+
+def test_lifecycle_autostart_answers_at_once(ros_graph):
+    node, probe = start(ros_graph, MANAGED)
+    stage = core()
+    expected = []
+    for k in range(10):
+        probe.exchange(k * MS, omega_of(k), reference_of(k))
+        expected += stage.on_wheel_state(k * MS, omega_of(k), 50.0, SPEED_M_S, 0.0)
+        expected += stage.on_slip_reference(k * MS, reference_of(k), 0.0)
+    assert probe.command_pairs() == [(o.stamp_ns, o.pressure_rate_bar_s) for o in expected]
+    assert ros_graph.stop(node) == 0
+
+
+def _call(graph, client, request):
+    future = client.call_async(request)
+    graph.spin_until(future.done, timeout=30, what=f"a response from {client.srv_name}")
+    return future.result()
+
+
+def test_lifecycle_transitions_through_the_change_state_service(ros_graph):
+    from lifecycle_msgs.msg import State, Transition
+    from lifecycle_msgs.srv import ChangeState, GetState
+    node = ros_graph.start(MANAGED, args=["--ros-args", "--params-file", str(CONFIG),
+                                          "-p", "autostart:=false"])
+    change = ros_graph.node.create_client(ChangeState, "controller/change_state")
+    get = ros_graph.node.create_client(GetState, "controller/get_state")
+    ros_graph.spin_until(lambda: change.service_is_ready() and get.service_is_ready(),
+                         timeout=30, what="the lifecycle services")
+
+    def state():
+        return _call(ros_graph, get, GetState.Request()).current_state.id
+
+    def transition(transition_id):
+        assert _call(ros_graph, change, ChangeState.Request(
+            transition=Transition(id=transition_id))).success
+
+    assert state() == State.PRIMARY_STATE_UNCONFIGURED
+    transition(Transition.TRANSITION_CONFIGURE)
+    assert state() == State.PRIMARY_STATE_INACTIVE
+    probe = Probe(ros_graph)
+    probe.wait_connected()
+    probe.send_wheel(0, omega_of(0))          # inactive: not answered
+    probe.send_reference(0, reference_of(0))
+    probe.settle(0.5)
+    assert probe.commands == []
+    transition(Transition.TRANSITION_ACTIVATE)
+    assert state() == State.PRIMARY_STATE_ACTIVE
+    probe.exchange(1 * MS, omega_of(1), reference_of(1))
+    assert [s for s, _ in probe.command_pairs()] == [1 * MS]
+    transition(Transition.TRANSITION_DEACTIVATE)
+    probe.send_wheel(2 * MS, omega_of(2))
+    probe.send_reference(2 * MS, reference_of(2))
+    probe.settle(0.5)
+    assert len(probe.commands) == 1
+    transition(Transition.TRANSITION_CLEANUP)
+    assert state() == State.PRIMARY_STATE_UNCONFIGURED
+    assert ros_graph.stop(node) == 0
+
+
+@pytest.mark.parametrize("what", [PLAIN, MANAGED], ids=["plain", "lifecycle"])
+@pytest.mark.parametrize("bad", ["controller_type:=fuzzy", "wheel_radius_m:=-0.3",
+                                 "dafc.slip_error_centres:=[0.1, 0.0]"])
+def test_bad_parameters_refuse_to_start_with_exit_code_2(ros_graph, what, bad):
+    node = ros_graph.start(what, args=["--ros-args", "-p", bad])
+    node.expected_exit = True
+    assert node.wait(timeout=60) == 2
+    assert bad.split(":=")[0].split(".")[-1] in node.stderr()
+
+
+def _flatten(tree, prefix=""):
+    for key, value in tree.items():
+        if isinstance(value, dict):
+            yield from _flatten(value, f"{prefix}{key}.")
+        else:
+            yield f"{prefix}{key}", value
+
+
+def test_shipped_yaml_holds_exactly_the_declared_defaults():
+    shipped = dict(_flatten(yaml.safe_load(CONFIG.read_text())["controller"]["ros__parameters"]))
+    declared = {name: default for name, default, _, _ in PARAMETERS + LIFECYCLE_PARAMETERS}
+    assert shipped == declared
+
+
+def test_closes_the_loop_with_the_plant_node_until_the_stop(ros_graph):
+    """With the real plant node and no mapping (lockstep off: every sample tracks the fallback
+    slip), the controller answers every sample, the plant stops the car, both exit 0."""
+    from abs_graph import recorder_qos
+    from abs_msgs.msg import BrakeCommand, RunStatus
+    controller = ros_graph.start(PLAIN, args=["--ros-args", "--params-file", str(CONFIG),
+                                              "-p", "lockstep:=false"])
+    _, commands = ros_graph.collect(BrakeCommand, "brake_command", recorder_qos())
+    _, statuses = ros_graph.collect(RunStatus, "run_status", recorder_qos())
+    ros_graph.wait_for_matched("brake_command", publishers=1, subscribers=1)
+    plant = ros_graph.start(("abs_plant", "plant_node"), args=[
+        "--ros-args", "-p", "scenario:=dry", "-p", "expected_wheel_state_subscribers:=1",
+        "-p", "expected_run_status_subscribers:=2"])
+    controller.expected_exit = plant.expected_exit = True
+    assert plant.wait(timeout=240) == 0
+    assert controller.wait(timeout=30) == 0
+    ros_graph.spin_until(lambda: statuses and len(commands) >= statuses[0].steps, timeout=30,
+                         what="the run status and every command")
+    assert statuses[0].reason == RunStatus.REASON_STOPPED
+    assert len(commands) == statuses[0].steps
+    assert all(math.isfinite(c.pressure_rate) for c in commands)
