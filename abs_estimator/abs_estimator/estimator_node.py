@@ -20,6 +20,7 @@ from rclpy.task import Future
 
 import abs_graph
 from abs_graph.parameters import declare_parameters
+from abs_graph.gating import EXPECTED_SUBSCRIBERS_DESCRIPTION, subscribe_when_matched
 from abs_graph.spin import spin_until_done
 from abs_msgs.msg import RoadEstimate, RunStatus, WheelState
 from abs_estimator.observer import ObserverParameters, ThetaObserver
@@ -81,7 +82,8 @@ def parameter_table():
     return ([(name, getattr(observer_defaults, name), text, value_range)
              for name, text, value_range in OBSERVER_PARAMETERS]
             + [(name, vehicle_defaults[name], text, value_range)
-               for name, text, value_range in VEHICLE_PARAMETERS])
+               for name, text, value_range in VEHICLE_PARAMETERS]
+            + [("expected_subscribers", 1, EXPECTED_SUBSCRIBERS_DESCRIPTION, (0, 100))])
 
 
 class EstimatorNode(Node):
@@ -107,8 +109,10 @@ class EstimatorNode(Node):
 
         qos = abs_graph.graph_qos()
         self.estimate_pub = self.create_publisher(RoadEstimate, abs_graph.ROAD_ESTIMATE, qos)
-        self.create_subscription(WheelState, abs_graph.WHEEL_STATE, self.on_wheel_state, qos)
         self.create_subscription(RunStatus, abs_graph.RUN_STATUS, self.on_run_status, qos)
+        subscribe_when_matched(self, self.estimate_pub, values["expected_subscribers"],
+                               lambda: self.create_subscription(
+                                   WheelState, abs_graph.WHEEL_STATE, self.on_wheel_state, qos))
         self.get_logger().info(
             f"theta observer: gamma = {params.adaptation_gain:g}, "
             f"{'normalised' if params.normalise_adaptation else 'plain'} law, "

@@ -3,6 +3,9 @@
 # The vehicle parameters carry the plant's names, so a shared '/**:' file can set both.
 estimator:
   ros__parameters:
+    # matched subscribers of the output topic to wait for before subscribing to the inputs
+    # (1: the next node; run_stack.sh sets 2, the recorder being the second; 0: do not wait)
+    expected_subscribers: 1
     # observer
     period_s: 0.001
     substeps: 10

@@ -15,18 +15,17 @@ code 2 and a message (for the weights file: the ``train_mapping`` command that f
 
 from __future__ import annotations
 
-import signal
 import sys
-import threading
 
 import rclpy
-from rclpy.executors import SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
 import abs_graph
+from abs_graph.gating import EXPECTED_SUBSCRIBERS_DESCRIPTION, subscribe_when_matched
 from abs_graph.parameters import declare_parameters
+from abs_graph.spin import spin_until_done
 from abs_mapping.mapping_net import SlipMap, WeightsFileError, shipped_weights_path, surface_parameters
 from abs_mapping.slip_reference import ReferenceSettings, SlipReferenceStage
 from abs_msgs.msg import RoadEstimate, RunStatus, SlipReference, WheelState
@@ -37,6 +36,7 @@ EXIT_OK, EXIT_BAD_INPUT = 0, 2
 _SETTINGS = ReferenceSettings()
 
 NODE_PARAMETERS = [
+    ("expected_subscribers", 1, EXPECTED_SUBSCRIBERS_DESCRIPTION, (0, 100)),
     ("weights_file", "", "mapping-net weights file (.npz written by train_mapping); empty: the "
      "file shipped in the abs_mapping package", None),
     ("fallback_slip_ratio", _SETTINGS.fallback_slip_ratio, "slip reference published while the "
@@ -76,9 +76,15 @@ class MappingNode(Node):
 
         qos = abs_graph.graph_qos()
         self.reference_pub = self.create_publisher(SlipReference, abs_graph.SLIP_REFERENCE, qos)
-        self.create_subscription(WheelState, abs_graph.WHEEL_STATE, self.on_wheel_state, qos)
-        self.create_subscription(RoadEstimate, abs_graph.ROAD_ESTIMATE, self.on_road_estimate, qos)
         self.create_subscription(RunStatus, abs_graph.RUN_STATUS, self.on_run_status, qos)
+
+        def subscribe_inputs():
+            self.create_subscription(WheelState, abs_graph.WHEEL_STATE, self.on_wheel_state, qos)
+            self.create_subscription(RoadEstimate, abs_graph.ROAD_ESTIMATE,
+                                     self.on_road_estimate, qos)
+
+        subscribe_when_matched(self, self.reference_pub, values["expected_subscribers"],
+                               subscribe_inputs)
         meta = slip_map.metadata
         self.get_logger().info(
             f"mapping net {slip_map.net.layer_sizes} from {weights_path} (theta "
@@ -113,19 +119,13 @@ class MappingNode(Node):
 
 
 def main(args=None) -> int:
-    # rclpy's own signal handler shuts the context down asynchronously, which can make a spin
-    # raise "context is not valid" (README, Tests); a flag checked by the spin loop avoids it.
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    node = executor = None
+    rclpy.init(args=args)
+    node = None
     try:
         node = MappingNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        while not (stop.is_set() or node.done.done()):
-            executor.spin_once(timeout_sec=0.05)
+        spin_until_done(node, node.done)
+        return EXIT_OK
+    except (KeyboardInterrupt, ExternalShutdownException):
         return EXIT_OK
     except WeightsFileError as error:
         print(f"mapping: refusing to start: {error} A file written elsewhere is used with the "
@@ -135,8 +135,6 @@ def main(args=None) -> int:
         print(f"mapping: bad parameter: {error}", file=sys.stderr)
         return EXIT_BAD_INPUT
     finally:
-        if executor is not None:
-            executor.shutdown()
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()

@@ -3,6 +3,9 @@
 # the pinned VehicleParameters; a run that changes them sets them for every node under `/**:`.
 mapping:
   ros__parameters:
+    # matched subscribers of the output topic to wait for before subscribing to the inputs
+    # (1: the next node; run_stack.sh sets 2, the recorder being the second; 0: do not wait)
+    expected_subscribers: 1
     weights_file: ""            # "" = abs_mapping/data/mapping_net.npz shipped in the package
     fallback_slip_ratio: 0.06   # while the estimate is not valid / an input is NaN; < lambda* of every road up to 33.33 m/s
     slip_ratio_min: 0.03        # clip range of the published slip reference

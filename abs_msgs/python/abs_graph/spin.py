@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.task import Future
 
 #: Longest a signal waits to be noticed, s.
@@ -30,6 +31,13 @@ def spin_until_done(node, done: Future) -> None:
         while not done.done():
             if not node.context.ok():
                 raise ExternalShutdownException()
-            executor.spin_until_future_complete(done, timeout_sec=SPIN_SLICE_S)
+            try:
+                executor.spin_until_future_complete(done, timeout_sec=SPIN_SLICE_S)
+            except _rclpy.RCLError:
+                # rclpy's signal handler invalidates the context asynchronously; a spin caught
+                # in between fails with "context is not valid": that is the shutdown too.
+                if node.context.ok():
+                    raise
+                raise ExternalShutdownException() from None
     finally:
         executor.shutdown()
