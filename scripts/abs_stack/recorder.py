@@ -1,0 +1,145 @@
+"""Recorder node: every graph topic, serialised as received, into a rosbag2 MCAP bag.
+
+Raw (serialised) subscriptions, reliable and keep-all: the recorder is outside the lockstep and
+may lag, but it loses nothing.  Each message's log time is its header stamp (sim time), so a
+replay follows sim time.  The bag is a rosbag2 directory (metadata.yaml version 9, one .mcap with
+zstd-compressed chunks and the ros2msg schemas embedded), written with rosbags.
+
+After ``run_status`` the recorder drains: it keeps writing until every per-step topic holds as
+many messages as the run had steps (or nothing arrives for ``drain_idle_s``), then closes the
+bag and exits 0.  SIGINT/SIGTERM close the bag too.
+
+    python -m abs_stack.recorder BAG_DIR [--ros-args ...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import struct
+import sys
+import time
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.task import Future
+from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
+
+import abs_graph
+from abs_graph.spin import spin_until_done
+from abs_stack.bag_types import graph_typestore
+
+#: Topics of the graph and their types; the per-step ones carry exactly one message per step.
+GRAPH_TOPICS = {
+    abs_graph.CLOCK: "rosgraph_msgs/msg/Clock",
+    abs_graph.WHEEL_STATE: "abs_msgs/msg/WheelState",
+    abs_graph.PLANT_STATE: "abs_msgs/msg/PlantState",
+    abs_graph.ROAD_ESTIMATE: "abs_msgs/msg/RoadEstimate",
+    abs_graph.SLIP_REFERENCE: "abs_msgs/msg/SlipReference",
+    abs_graph.BRAKE_COMMAND: "abs_msgs/msg/BrakeCommand",
+    abs_graph.RUN_STATUS: "abs_msgs/msg/RunStatus",
+    "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
+}
+PER_STEP_TOPICS = (abs_graph.CLOCK, abs_graph.WHEEL_STATE, abs_graph.PLANT_STATE,
+                   abs_graph.ROAD_ESTIMATE, abs_graph.SLIP_REFERENCE, abs_graph.BRAKE_COMMAND)
+
+
+def message_class(ros_type: str):
+    """The rclpy message class of 'pkg/msg/Name'."""
+    package, _, name = ros_type.split("/")
+    return getattr(importlib.import_module(f"{package}.msg"), name)
+
+
+def header_stamp_ns(serialized: bytes) -> int:
+    """Stamp (ns) of a CDR message whose first field is a builtin_interfaces/Time (every
+    message of the graph: std_msgs/Header first, or Clock's clock)."""
+    little_endian = serialized[1] & 0x01
+    sec, nanosec = struct.unpack_from("<iI" if little_endian else ">iI", serialized, 4)
+    return sec * 1_000_000_000 + nanosec
+
+
+class Recorder(Node):
+    """Writes every message of ``GRAPH_TOPICS`` to the bag at ``bag_path``."""
+
+    def __init__(self, bag_path: str):
+        super().__init__("recorder")
+        self.drain_idle_s = self.declare_parameter("drain_idle_s", 2.0).value
+        self.writer = Writer(bag_path, version=9, storage_plugin=StoragePlugin.MCAP)
+        self.writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
+        self.writer.open()
+        self.done = Future()
+        self.counts: dict[str, int] = {}
+        self.expected_steps = None
+        self.last_message = time.monotonic()
+        typestore = graph_typestore()
+        qos = abs_graph.recorder_qos()
+        self.subscriptions_by_topic = {}
+        for topic, ros_type in GRAPH_TOPICS.items():
+            subscription = self.create_subscription(
+                message_class(ros_type), topic,
+                lambda data, topic=topic: self.on_message(topic, data), qos, raw=True)
+            resolved = subscription.topic_name
+            connection = self.writer.add_connection(resolved, ros_type, typestore=typestore)
+            self.subscriptions_by_topic[topic] = (subscription, connection)
+            self.counts[topic] = 0
+        self.drain_timer = None
+
+    def on_message(self, topic: str, data: bytes):
+        _, connection = self.subscriptions_by_topic[topic]
+        self.writer.write(connection, header_stamp_ns(data), data)
+        self.counts[topic] += 1
+        self.last_message = time.monotonic()
+        if topic == abs_graph.RUN_STATUS and self.expected_steps is None:
+            self.expected_steps = self.run_status_steps(data)
+            self.drain_timer = self.create_timer(0.01, self.check_drained)
+        if self.expected_steps is not None:
+            self.check_drained()
+
+    @staticmethod
+    def run_status_steps(data: bytes) -> int:
+        message = graph_typestore().deserialize_cdr(data, "abs_msgs/msg/RunStatus")
+        return int(message.steps)
+
+    def check_drained(self):
+        if self.done.done():
+            return
+        complete = all(self.counts[t] >= self.expected_steps for t in PER_STEP_TOPICS)
+        idle = time.monotonic() - self.last_message > self.drain_idle_s
+        if complete or idle:
+            if not complete:
+                short = {t: self.counts[t] for t in PER_STEP_TOPICS
+                         if self.counts[t] < self.expected_steps}
+                self.get_logger().warning(
+                    f"closing after {self.drain_idle_s} s without messages; run had "
+                    f"{self.expected_steps} steps but these topics are short: {short}")
+            self.done.set_result(True)
+
+    def close(self):
+        self.writer.close()
+        self.get_logger().info("bag closed: " + ", ".join(
+            f"{topic} {count}" for topic, count in self.counts.items()))
+
+
+def main(argv=None) -> int:
+    argv = sys.argv if argv is None else argv
+    rclpy.init(args=argv)
+    parser = argparse.ArgumentParser(description="Record the ABS graph to a rosbag2 MCAP bag.")
+    parser.add_argument("bag", help="bag directory to create (must not exist)")
+    args = parser.parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
+    node = None
+    try:
+        node = Recorder(args.bag)
+        spin_until_done(node, node.done)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
