@@ -134,6 +134,7 @@ class PlantNode(Node):
         self.start_timer = self.create_timer(0.005, self.check_matched)
         self.step_timer = None
         self.watchdog = None
+        self.stepping_started = None
         self.get_logger().info(
             f"scenario '{self.scenario.name}', {self.mode}, T_s = {period_ns} ns, "
             f"{values['substeps']} sub-steps; waiting for subscribers and publishers")
@@ -165,6 +166,7 @@ class PlantNode(Node):
             return
         self.start_timer.cancel()
         self.get_logger().info("all matched; starting the clock")
+        self.stepping_started = time.monotonic()
         self.publish_sample()
         if self.mode == "lockstep":
             self.watchdog = self.create_timer(
@@ -287,9 +289,11 @@ class PlantNode(Node):
         for publisher in (self.status_pub, self.wheel_pub, self.truth_pub, self.clock_pub):
             publisher.wait_for_all_acked(Duration(seconds=2.0))
         log = self.get_logger().info if exit_code == EXIT_OK else self.get_logger().error
+        wall_s = 0.0 if self.stepping_started is None else time.monotonic() - self.stepping_started
         log(f"run ended after {steps} steps at t = {sim_time_ns * 1e-9:.3f} s: {detail}; "
             f"rejected commands {self.rejected_commands}, clipped {self.clipped_commands}, "
-            f"wrong stamp {self.wrong_stamp_commands}")
+            f"wrong stamp {self.wrong_stamp_commands}; stepping wall time {wall_s:.3f} s "
+            f"({steps / wall_s if wall_s > 0 else 0.0:.0f} steps/s)")
         self.exit_code = exit_code
         self.done.set_result(exit_code)
 
