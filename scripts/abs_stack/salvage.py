@@ -1,0 +1,54 @@
+"""Rebuild a readable bag from the .mcap of a recorder that died before closing it.
+
+A recorder killed with SIGKILL leaves an .mcap without summary or footer and no metadata.yaml.
+Every chunk it had written is intact: this reads the file as a stream up to the first incomplete
+record and writes those messages into a new, complete rosbag2 bag (same topics and types).  Messages still in the recorder's memory (its open chunk, up to 1 MiB) are gone.
+"""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+from mcap.exceptions import McapError
+from mcap.records import Channel, Message, Schema
+from mcap.stream_reader import StreamReader
+from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
+
+from abs_stack.bag_types import graph_typestore
+
+
+def salvage_bag(bag_dir: Path) -> int:
+    """Rewrite ``bag_dir`` from the intact part of its .mcap; returns the messages kept.
+
+    The broken file is kept next to the bag as ``<name>.broken.mcap``."""
+    bag_dir = Path(bag_dir)
+    (mcap_path,) = bag_dir.glob("*.mcap")
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
+    messages: list[Message] = []
+    with open(mcap_path, "rb") as stream:
+        try:
+            for record in StreamReader(stream).records:
+                if isinstance(record, Schema):
+                    schemas[record.id] = record
+                elif isinstance(record, Channel):
+                    channels[record.id] = record
+                elif isinstance(record, Message):
+                    messages.append(record)
+        except McapError:
+            pass  # the truncated tail (mcap.exceptions.EndOfFile): everything before it is read
+    broken = bag_dir.parent / f"{bag_dir.name}.broken.mcap"
+    shutil.move(mcap_path, broken)
+    shutil.rmtree(bag_dir)
+    writer = Writer(bag_dir, version=9, storage_plugin=StoragePlugin.MCAP)
+    writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
+    writer.open()
+    connections = {}
+    for channel_id, channel in channels.items():
+        connections[channel_id] = writer.add_connection(
+            channel.topic, schemas[channel.schema_id].name, typestore=graph_typestore())
+    for message in sorted(messages, key=lambda m: m.log_time):
+        writer.write(connections[message.channel_id], message.log_time, message.data)
+    writer.close()
+    return len(messages)
