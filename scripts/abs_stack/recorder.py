@@ -7,7 +7,8 @@ zstd-compressed chunks and the ros2msg schemas embedded), written with rosbags.
 
 After ``run_status`` the recorder drains: it keeps writing until every per-step topic holds as
 many messages as the run had steps (or nothing arrives for ``drain_idle_s``), then closes the
-bag and exits 0.  SIGINT/SIGTERM close the bag too.
+bag and exits 0.  SIGINT/SIGTERM close the bag too; the open chunk is written out every
+``flush_period_s``, so a recorder killed outright loses at most that much (see salvage.py).
 
     python -m abs_stack.recorder BAG_DIR [--ros-args ...]
 """
@@ -27,6 +28,7 @@ from rclpy.task import Future
 from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
 
 import abs_graph
+from abs_graph.parameters import declare_parameters
 from abs_graph.spin import spin_until_done
 from abs_stack.bag_types import graph_typestore
 
@@ -41,6 +43,12 @@ GRAPH_TOPICS = {
     abs_graph.RUN_STATUS: "abs_msgs/msg/RunStatus",
     "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
 }
+RECORDER_PARAMETERS = [
+    ("drain_idle_s", 2.0, "after run_status: close the bag once nothing arrived for this long "
+     "even if a per-step topic is short (a node died), s", (0.1, 600.0)),
+    ("flush_period_s", 0.5, "wall time between writing out the open chunk (bounds what a killed "
+     "recorder loses), s", (0.05, 60.0)),
+]
 PER_STEP_TOPICS = (abs_graph.CLOCK, abs_graph.WHEEL_STATE, abs_graph.PLANT_STATE,
                    abs_graph.ROAD_ESTIMATE, abs_graph.SLIP_REFERENCE, abs_graph.BRAKE_COMMAND)
 
@@ -64,7 +72,9 @@ class Recorder(Node):
 
     def __init__(self, bag_path: str):
         super().__init__("recorder")
-        self.drain_idle_s = self.declare_parameter("drain_idle_s", 2.0).value
+        values = declare_parameters(self, RECORDER_PARAMETERS)
+        self.drain_idle_s = values["drain_idle_s"]
+        flush_period_s = values["flush_period_s"]
         self.writer = Writer(bag_path, version=9, storage_plugin=StoragePlugin.MCAP)
         self.writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
         self.writer.open()
@@ -84,6 +94,15 @@ class Recorder(Node):
             self.subscriptions_by_topic[topic] = (subscription, connection)
             self.counts[topic] = 0
         self.drain_timer = None
+        # rosbags closes a chunk only at 1 MiB (seconds of a run); closing it on a wall timer
+        # bounds what a killed recorder loses to flush_period_s of messages.
+        self.flush_timer = self.create_timer(flush_period_s, self.flush)
+
+    def flush(self):
+        storage = self.writer.storage
+        if storage.chunk.bio.tell():
+            storage.close_chunk()
+            storage.bio.flush()
 
     def on_message(self, topic: str, data: bytes):
         _, connection = self.subscriptions_by_topic[topic]

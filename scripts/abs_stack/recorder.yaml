@@ -1,0 +1,8 @@
+# Defaults of the recorder node (scripts/abs_stack/recorder.py).
+recorder:
+  ros__parameters:
+    # after run_status: close the bag once nothing arrived for this long even if a per-step
+    # topic is short (a node died), s
+    drain_idle_s: 2.0
+    # wall time between writing out the open chunk (bounds what a killed recorder loses), s
+    flush_period_s: 0.5
