@@ -182,7 +182,8 @@ def test_out_of_range_parameter_is_refused_with_its_name(ros_graph):
 
 
 def test_shipped_yaml_holds_every_declared_default():
-    from abs_plant.plant_node import RUN_PARAMETERS, VEHICLE_PARAMETERS
+    from abs_plant.plant_node import RUN_PARAMETERS
+    from abs_plant.quarter_car import VEHICLE_PARAMETERS
     from abs_plant.quarter_car import VehicleParameters
     shipped = yaml.safe_load(CONFIG.read_text())["plant"]["ros__parameters"]
     tire = shipped.pop("tire")

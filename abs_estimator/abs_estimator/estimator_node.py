@@ -24,8 +24,7 @@ from abs_graph.gating import EXPECTED_SUBSCRIBERS_DESCRIPTION, subscribe_when_ma
 from abs_graph.spin import spin_until_done
 from abs_msgs.msg import RoadEstimate, RunStatus, WheelState
 from abs_estimator.observer import ObserverParameters, ThetaObserver
-from abs_plant.plant_node import VEHICLE_PARAMETERS as PLANT_VEHICLE_PARAMETERS
-from abs_plant.quarter_car import VehicleParameters
+from abs_plant.quarter_car import VEHICLE_PARAMETERS as PLANT_VEHICLE_PARAMETERS, VehicleParameters
 
 NODE_NAME = "estimator"
 EXIT_OK, EXIT_BAD_PARAMETER = 0, 2

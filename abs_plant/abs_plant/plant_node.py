@@ -31,33 +31,11 @@ import abs_graph
 from abs_graph.parameters import declare_parameters
 from abs_graph.spin import spin_until_done
 from abs_msgs.msg import BrakeCommand, PlantState, RunStatus, WheelState
-from abs_plant.quarter_car import VehicleParameters
+from abs_plant.quarter_car import VEHICLE_PARAMETERS, VehicleParameters
 from abs_plant.road import ScenarioError, load_scenario
 from abs_plant.simulation import PlantRun
 
 _VEHICLE_DEFAULTS = VehicleParameters()
-
-#: (name, default, description, range) of every vehicle parameter; names match
-#: VehicleParameters.as_dict(), so ``tire.*`` become nested YAML keys.
-VEHICLE_PARAMETERS = [
-    ("mass_kg", "quarter-vehicle mass m, kg", (1.0, 5000.0)),
-    ("wheel_radius_m", "rolling radius R, m", (0.05, 2.0)),
-    ("wheel_inertia_kg_m2", "wheel moment of inertia I, kg*m^2 (the report's 12.891 is about ten "
-     "times a real wheel)", (0.01, 100.0)),
-    ("normal_force_n", "normal force F_z on the wheel, N (= m*g with g = 9.8)", (1.0, 50000.0)),
-    ("brake_gain_nm_per_bar", "brake gain K_b, N*m per bar", (0.1, 1000.0)),
-    ("wheel_viscous_damping_nms", "wheel viscous damping delta_w, N*m*s", (0.0, 100.0)),
-    ("pressure_max_bar", "actuator pressure limit P_max, bar", (1.0, 1000.0)),
-    ("pressure_rate_max_bar_s", "actuator pressure-rate limit U_max, bar/s", (1.0, 1e5)),
-    ("tire.sigma0_per_m", "LuGre lumped stiffness sigma0, 1/m", (1.0, 1e4)),
-    ("tire.sigma1_s_per_m", "LuGre lumped damping sigma1, s/m", (0.0, 100.0)),
-    ("tire.sigma2_s_per_m", "LuGre viscous damping sigma2, s/m", (0.0, 1.0)),
-    ("tire.mu_coulomb", "normalised Coulomb friction mu_c", (0.01, 5.0)),
-    ("tire.mu_static", "normalised static friction mu_s", (0.01, 5.0)),
-    ("tire.stribeck_speed_m_s", "Stribeck relative velocity v_s, m/s", (0.01, 100.0)),
-    ("tire.kappa_per_m", "lumped load-distribution constant kappa, 1/m", (0.0, 100.0)),
-    ("tire.patch_length_m", "contact patch length L, m (distributed model only)", (0.01, 2.0)),
-]
 
 RUN_PARAMETERS = [
     ("scenario", "dry", "shipped scenario name (dry, wet, snow, ice, dry_to_ice, ice_to_dry) or "
