@@ -12,16 +12,14 @@ from __future__ import annotations
 
 import sys
 
-import rclpy
 from rclpy.duration import Duration
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.task import Future
 
 import abs_graph
 from abs_graph.parameters import declare_parameters
 from abs_graph.gating import EXPECTED_SUBSCRIBERS_DESCRIPTION, subscribe_when_matched
-from abs_graph.spin import spin_until_done
+from abs_graph.spin import run_node
 from abs_msgs.msg import RoadEstimate, RunStatus, WheelState
 from abs_estimator.observer import ObserverParameters, ThetaObserver
 from abs_plant.quarter_car import VEHICLE_PARAMETERS as PLANT_VEHICLE_PARAMETERS, VehicleParameters
@@ -164,21 +162,7 @@ class EstimatorNode(Node):
 
 
 def main(args=None) -> int:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = EstimatorNode()
-        spin_until_done(node, node.done)
-        return EXIT_OK
-    except ValueError as error:
-        print(f"{NODE_NAME}: {error}", file=sys.stderr)
-        return EXIT_BAD_PARAMETER
-    except (KeyboardInterrupt, ExternalShutdownException):
-        return EXIT_OK
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    return run_node(EstimatorNode, args, name=NODE_NAME)
 
 
 if __name__ == "__main__":

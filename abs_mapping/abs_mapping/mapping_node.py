@@ -17,15 +17,13 @@ from __future__ import annotations
 
 import sys
 
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.task import Future
 
 import abs_graph
 from abs_graph.gating import EXPECTED_SUBSCRIBERS_DESCRIPTION, subscribe_when_matched
 from abs_graph.parameters import declare_parameters
-from abs_graph.spin import spin_until_done
+from abs_graph.spin import run_node
 from abs_mapping.mapping_net import SlipMap, WeightsFileError, shipped_weights_path, surface_parameters
 from abs_mapping.slip_reference import ReferenceSettings, SlipReferenceStage
 from abs_msgs.msg import RoadEstimate, RunStatus, SlipReference, WheelState
@@ -62,15 +60,22 @@ class MappingNode(Node):
 
     def __init__(self):
         super().__init__("mapping")
-        values = declare_parameters(self, NODE_PARAMETERS + SURFACE_PARAMETERS)
-        settings = ReferenceSettings(fallback_slip_ratio=values["fallback_slip_ratio"],
-                                     slip_ratio_min=values["slip_ratio_min"],
-                                     slip_ratio_max=values["slip_ratio_max"],
-                                     buffer_size=values["pairing_buffer_size"])
+        try:
+            values = declare_parameters(self, NODE_PARAMETERS + SURFACE_PARAMETERS)
+            settings = ReferenceSettings(fallback_slip_ratio=values["fallback_slip_ratio"],
+                                         slip_ratio_min=values["slip_ratio_min"],
+                                         slip_ratio_max=values["slip_ratio_max"],
+                                         buffer_size=values["pairing_buffer_size"])
+        except ValueError as error:
+            raise ValueError(f"bad parameter: {error}") from error
         params = VehicleParameters().with_overrides(
             **{name: values[name] for name, _, _, _ in SURFACE_PARAMETERS})
         weights_path = values["weights_file"] or shipped_weights_path()
-        slip_map = SlipMap.load(weights_path, params)
+        try:
+            slip_map = SlipMap.load(weights_path, params)
+        except WeightsFileError as error:
+            raise WeightsFileError(f"refusing to start: {error} A file written elsewhere is used "
+                                   "with the parameter weights_file:=PATH.") from error
         self.stage = SlipReferenceStage(slip_map, settings)
         self.done = Future()
 
@@ -115,29 +120,11 @@ class MappingNode(Node):
         self.get_logger().info(f"run ended (reason {msg.reason}, {msg.steps} steps): "
                                f"{counts or 'no input'}")
         if not self.done.done():
-            self.done.set_result(True)
+            self.done.set_result(EXIT_OK)
 
 
 def main(args=None) -> int:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = MappingNode()
-        spin_until_done(node, node.done)
-        return EXIT_OK
-    except (KeyboardInterrupt, ExternalShutdownException):
-        return EXIT_OK
-    except WeightsFileError as error:
-        print(f"mapping: refusing to start: {error} A file written elsewhere is used with the "
-              "parameter weights_file:=PATH.", file=sys.stderr)
-        return EXIT_BAD_INPUT
-    except ValueError as error:
-        print(f"mapping: bad parameter: {error}", file=sys.stderr)
-        return EXIT_BAD_INPUT
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    return run_node(MappingNode, args, name="mapping", bad_input=(WeightsFileError, ValueError))
 
 
 if __name__ == "__main__":

@@ -20,16 +20,14 @@ import math
 import sys
 import time
 
-import rclpy
 from rclpy.duration import Duration
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
 
 import abs_graph
 from abs_graph.parameters import declare_parameters
-from abs_graph.spin import spin_until_done
+from abs_graph.spin import run_node
 from abs_msgs.msg import BrakeCommand, PlantState, RunStatus, WheelState
 from abs_plant.quarter_car import VEHICLE_PARAMETERS, VehicleParameters
 from abs_plant.road import ScenarioError, load_scenario
@@ -277,21 +275,7 @@ class PlantNode(Node):
 
 
 def main(args=None) -> int:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = PlantNode()
-        spin_until_done(node, node.done)
-        return node.exit_code
-    except (ScenarioError, ValueError) as error:
-        print(f"plant: {error}", file=sys.stderr)
-        return EXIT_BAD_INPUT
-    except (KeyboardInterrupt, ExternalShutdownException):
-        return EXIT_OK
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    return run_node(PlantNode, args, name="plant", bad_input=(ScenarioError, ValueError))
 
 
 if __name__ == "__main__":

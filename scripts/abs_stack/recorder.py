@@ -21,15 +21,14 @@ import struct
 import sys
 import time
 
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.utilities import remove_ros_args
 from rclpy.task import Future
 from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
 
 import abs_graph
 from abs_graph.parameters import declare_parameters
-from abs_graph.spin import spin_until_done
+from abs_graph.spin import run_node
 from abs_stack.bag_types import graph_typestore
 
 #: Topics of the graph and their types; the per-step ones carry exactly one message per step.
@@ -132,7 +131,7 @@ class Recorder(Node):
                 self.get_logger().warning(
                     f"closing after {self.drain_idle_s} s without messages; run had "
                     f"{self.expected_steps} steps but these topics are short: {short}")
-            self.done.set_result(True)
+            self.done.set_result(0)
 
     def close(self):
         self.writer.close()
@@ -142,22 +141,21 @@ class Recorder(Node):
 
 def main(argv=None) -> int:
     argv = sys.argv if argv is None else argv
-    rclpy.init(args=argv)
     parser = argparse.ArgumentParser(description="Record the ABS graph to a rosbag2 MCAP bag.")
     parser.add_argument("bag", help="bag directory to create (must not exist)")
-    args = parser.parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
-    node = None
+    args = parser.parse_args(remove_ros_args(argv)[1:])
+    recorder = None
+
+    def create():
+        nonlocal recorder
+        recorder = Recorder(args.bag)
+        return recorder
+
     try:
-        node = Recorder(args.bag)
-        spin_until_done(node, node.done)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        return run_node(create, argv, name="recorder")
     finally:
-        if node is not None:
-            node.close()
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+        if recorder is not None:
+            recorder.close()
 
 
 if __name__ == "__main__":

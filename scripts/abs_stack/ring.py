@@ -15,57 +15,59 @@ import sys
 import time
 
 import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.task import Future
 
 import abs_graph
-from abs_graph.spin import spin_until_done
+from abs_graph.spin import run_node
 from abs_msgs.msg import BrakeCommand
 
 
 def relay(index: int, hops: int) -> int:
     """Hop ``index``: answer every message of ring_<index> on ring_<index+1>."""
-    rclpy.init()
-    node = rclpy.create_node(f"ring_{index}")
-    qos = abs_graph.graph_qos()
-    publisher = node.create_publisher(BrakeCommand, f"ring_{(index + 1) % hops}", qos)
-    node.create_subscription(BrakeCommand, f"ring_{index}", publisher.publish, qos)
-    try:
-        spin_until_done(node, Future())
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    return 0
+    def create():
+        node = rclpy.create_node(f"ring_{index}")
+        qos = abs_graph.graph_qos()
+        publisher = node.create_publisher(BrakeCommand, f"ring_{(index + 1) % hops}", qos)
+        node.create_subscription(BrakeCommand, f"ring_{index}", publisher.publish, qos)
+        node.done = Future()  # never: a relay runs until it is stopped
+        return node
+    return run_node(create, name=f"ring_{index}")
 
 
 def lead(hops: int, laps: int) -> float:
-    """Hop 0: wait until the ring is matched, send one message around ``laps`` times."""
-    rclpy.init()
-    node = rclpy.create_node("ring_0")
-    qos = abs_graph.graph_qos()
-    publisher = node.create_publisher(BrakeCommand, "ring_1", qos)
-    done = Future()
-    state = {"laps": 0, "start": 0.0}
-    message = BrakeCommand()
+    """Hop 0: wait until its own hops are matched, send one message around ``laps`` times;
+    returns laps/s."""
+    state = {"laps": 0, "start": 0.0, "elapsed": None}
 
-    def on_lap(msg):
-        state["laps"] += 1
-        if state["laps"] >= laps:
-            done.set_result(time.perf_counter() - state["start"])
-        else:
-            publisher.publish(msg)
+    def create():
+        node = rclpy.create_node("ring_0")
+        qos = abs_graph.graph_qos()
+        publisher = node.create_publisher(BrakeCommand, "ring_1", qos)
+        node.done = Future()
 
-    subscription = node.create_subscription(BrakeCommand, f"ring_0", on_lap, qos)
+        def on_lap(msg):
+            state["laps"] += 1
+            if state["laps"] >= laps:
+                state["elapsed"] = time.perf_counter() - state["start"]
+                node.done.set_result(0)
+            else:
+                publisher.publish(msg)
 
-    def start():
-        if publisher.get_subscription_count() >= 1 and subscription.get_publisher_count() >= 1:
-            node.destroy_timer(timer)
-            # Every hop matched both ways before the first lap: give the inner hops a moment.
-            state["start"] = time.perf_counter()
-            publisher.publish(message)
+        subscription = node.create_subscription(BrakeCommand, "ring_0", on_lap, qos)
 
-    timer = node.create_timer(0.2, start)
-    spin_until_done(node, done)
-    return laps / done.result()
+        def start():
+            if publisher.get_subscription_count() >= 1 and subscription.get_publisher_count() >= 1:
+                node.destroy_timer(timer)
+                state["start"] = time.perf_counter()
+                publisher.publish(BrakeCommand())
+
+        timer = node.create_timer(0.2, start)
+        return node
+
+    run_node(create, name="ring_0")
+    if state["elapsed"] is None:
+        raise RuntimeError("the ring was stopped before it finished")
+    return laps / state["elapsed"]
 
 
 def main(argv=None) -> int:

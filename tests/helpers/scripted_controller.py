@@ -4,13 +4,11 @@ exits on run_status.  Deterministic, so two lockstep runs must give identical pl
 
 import sys
 
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.task import Future
 
 import abs_graph
-from abs_graph.spin import spin_until_done
+from abs_graph.spin import run_node
 from abs_msgs.msg import BrakeCommand, RunStatus, WheelState
 
 
@@ -21,7 +19,7 @@ class ScriptedController(Node):
         self.publisher = self.create_publisher(BrakeCommand, abs_graph.BRAKE_COMMAND, qos)
         self.create_subscription(WheelState, abs_graph.WHEEL_STATE, self.on_wheel, qos)
         self.create_subscription(RunStatus, abs_graph.RUN_STATUS, self.on_status, qos)
-        self.done = Future()
+        self.done = Future()  # result: the exit code
 
     def on_wheel(self, msg):
         command = BrakeCommand()
@@ -30,17 +28,11 @@ class ScriptedController(Node):
         self.publisher.publish(command)
 
     def on_status(self, msg):
-        self.done.set_result(True)
+        self.done.set_result(0)
 
 
 def main():
-    rclpy.init()
-    node = ScriptedController()
-    try:
-        spin_until_done(node, node.done)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    return 0
+    return run_node(ScriptedController, name="scripted_controller")
 
 
 if __name__ == "__main__":

@@ -1,43 +1,67 @@
-"""Spinning a node until it says it is done, with the EventsExecutor.
+"""Running a node process: spin with the EventsExecutor until the node is done or a signal.
 
-The EventsExecutor dispatches callbacks from C++ and costs about half as much per message as the
-default executor, which matters when one lockstep step crosses four processes.  Its
-``spin_until_future_complete`` without a timeout never returns and ignores SIGINT/SIGTERM in the
-rclpy 7.1.6 wheels (measured), so this spins in bounded slices and checks the context between
-them: Ctrl-C and SIGTERM end the loop within one slice.
+Every node of the graph ends the same way -- its ``done`` future completes with an exit code
+(0 after run_status), SIGINT/SIGTERM stop it cleanly with 0, a bad parameter or input file at
+start-up exits 2 -- so every ``main`` is ``run_node(NodeClass, ...)``.
+
+Why not ``rclpy.spin``: the EventsExecutor dispatches callbacks from C++ and costs about half as
+much per message as the default executor, which matters when one lockstep step crosses four
+processes; but its ``spin_until_future_complete`` without a timeout never returns and ignores
+signals (rclpy 7.1.6 wheels, measured).  And rclpy's own signal handler shuts the context down
+asynchronously, which makes a spin or ``try_shutdown`` caught in between fail ("context is not
+valid", "rcl_shutdown already called").  So rclpy gets no signal handler, a Python handler sets
+a flag, and the executor spins in bounded slices that check it.
 """
 
 from __future__ import annotations
 
-from rclpy.executors import ExternalShutdownException
+import signal
+import sys
+import threading
+from typing import Callable
+
+import rclpy
 from rclpy.experimental import EventsExecutor
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
-from rclpy.task import Future
+from rclpy.signals import SignalHandlerOptions
 
 #: Longest a signal waits to be noticed, s.
 SPIN_SLICE_S = 0.1
 
+EXIT_OK, EXIT_BAD_INPUT = 0, 2
 
-def spin_until_done(node, done: Future) -> None:
-    """Spin ``node`` until ``done`` completes.
 
-    Raises:
-        ExternalShutdownException: the context was shut down (SIGINT/SIGTERM via rclpy's signal
-            handlers, or rclpy.shutdown()) before ``done`` completed.
+def run_node(create_node: Callable[[], object], args=None, name: str = "node",
+             bad_input: tuple[type[BaseException], ...] = (ValueError,)) -> int:
+    """Create the node, spin it until ``node.done`` completes or SIGINT/SIGTERM; exit code.
+
+    Args:
+        create_node: builds the node (after rclpy.init); the node has a ``done`` Future whose
+            result is the process exit code.
+        args: argv for rclpy.init (``--ros-args ...``).
+        name: prefix of the one-line error printed for bad input.
+        bad_input: exceptions of create_node that mean bad parameters or files: printed in one
+            line, exit code 2 (no traceback).
     """
-    executor = EventsExecutor(context=node.context)
-    executor.add_node(node)
+    stop = threading.Event()
+    previous = {sig: signal.signal(sig, lambda *_: stop.set())
+                for sig in (signal.SIGINT, signal.SIGTERM)}
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    node = executor = None
     try:
-        while not done.done():
-            if not node.context.ok():
-                raise ExternalShutdownException()
-            try:
-                executor.spin_until_future_complete(done, timeout_sec=SPIN_SLICE_S)
-            except _rclpy.RCLError:
-                # rclpy's signal handler invalidates the context asynchronously; a spin caught
-                # in between fails with "context is not valid": that is the shutdown too.
-                if node.context.ok():
-                    raise
-                raise ExternalShutdownException() from None
+        node = create_node()
+        executor = EventsExecutor(context=node.context)
+        executor.add_node(node)
+        while not (node.done.done() or stop.is_set()):
+            executor.spin_until_future_complete(node.done, timeout_sec=SPIN_SLICE_S)
+        return int(node.done.result()) if node.done.done() else EXIT_OK
+    except bad_input as error:
+        print(f"{name}: {error}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     finally:
-        executor.shutdown()
+        if executor is not None:
+            executor.shutdown()
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
