@@ -23,11 +23,24 @@ from typing import Callable
 import rclpy
 from rclpy.experimental import EventsExecutor
 from rclpy.signals import SignalHandlerOptions
+from rclpy.task import Future
 
 #: Longest a signal waits to be noticed, s.
 SPIN_SLICE_S = 0.1
 
 EXIT_OK, EXIT_BAD_INPUT = 0, 2
+
+
+def spin_until_done(node, done: Future, stop: threading.Event | None = None) -> None:
+    """Spin ``node`` with an EventsExecutor until ``done`` completes, ``stop`` is set or the
+    node's context is shut down."""
+    executor = EventsExecutor(context=node.context)
+    executor.add_node(node)
+    try:
+        while not (done.done() or (stop is not None and stop.is_set())) and node.context.ok():
+            executor.spin_until_future_complete(done, timeout_sec=SPIN_SLICE_S)
+    finally:
+        executor.shutdown()
 
 
 def run_node(create_node: Callable[[], object], args=None, name: str = "node",
@@ -46,20 +59,15 @@ def run_node(create_node: Callable[[], object], args=None, name: str = "node",
     previous = {sig: signal.signal(sig, lambda *_: stop.set())
                 for sig in (signal.SIGINT, signal.SIGTERM)}
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    node = executor = None
+    node = None
     try:
         node = create_node()
-        executor = EventsExecutor(context=node.context)
-        executor.add_node(node)
-        while not (node.done.done() or stop.is_set()):
-            executor.spin_until_future_complete(node.done, timeout_sec=SPIN_SLICE_S)
+        spin_until_done(node, node.done, stop)
         return int(node.done.result()) if node.done.done() else EXIT_OK
     except bad_input as error:
         print(f"{name}: {error}", file=sys.stderr)
         return EXIT_BAD_INPUT
     finally:
-        if executor is not None:
-            executor.shutdown()
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
