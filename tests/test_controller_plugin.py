@@ -18,7 +18,7 @@ from typing import Callable
 import numpy as np
 import pytest
 
-from abs_controller.dafc import DafcSlipLaw
+from abs_controller.dafc import DafcGains, DafcSlipLaw
 from abs_controller.slip_control import SlipController, VehicleConstants, slip_ratio
 
 SLIP_REFERENCE = 0.12
@@ -59,6 +59,8 @@ class OtherCar:
     initial_speed_m_s: float = 27.8
     stop_speed_m_s: float = 0.5
     substep_s: float = 5e-5
+    #: tau of a leaking brake line, dP/dt = u - P/tau (s); inf: no leak.
+    brake_leak_time_constant_s: float = math.inf
 
 
 def brake_other_car(controller: SlipController, tyre, car: OtherCar, period_ns: int,
@@ -84,7 +86,8 @@ def brake_other_car(controller: SlipController, tyre, car: OtherCar, period_ns: 
             speed = max(speed - force / car.mass_kg * h, 0.0)
             omega = max(omega + (car.wheel_radius_m * force - car.brake_gain_nm_per_bar
                                  * pressure) / car.wheel_inertia_kg_m2 * h, 0.0)
-            pressure = min(max(pressure + rate * h, 0.0), car.pressure_max_bar)
+            leak = pressure / car.brake_leak_time_constant_s
+            pressure = min(max(pressure + (rate - leak) * h, 0.0), car.pressure_max_bar)
         previous_ns, stamp_ns = stamp_ns, stamp_ns + period_ns
     return np.array(rows)
 
@@ -93,14 +96,25 @@ CASES = [("burckhardt_dry_asphalt", 5_000_000), ("burckhardt_dry_asphalt", 2_000
          ("burckhardt_wet_asphalt", 5_000_000), ("magic_formula_dry", 2_000_000)]
 
 
+def law_for(car: OtherCar, **gains) -> DafcSlipLaw:
+    """The DAFC told only the other car's R, K_b and I (default gains unless overridden)."""
+    return DafcSlipLaw(vehicle=VehicleConstants(
+        wheel_radius_m=car.wheel_radius_m, brake_gain_nm_per_bar=car.brake_gain_nm_per_bar,
+        wheel_inertia_kg_m2=car.wheel_inertia_kg_m2), gains=DafcGains(**gains))
+
+
+def tracking_rms(rows) -> float:
+    tracked = (rows[:, 0] >= 0.2) & (rows[:, 1] > 3.0)
+    assert np.count_nonzero(tracked) > 200
+    return math.sqrt(float(np.mean((rows[tracked, 2] - SLIP_REFERENCE) ** 2)))
+
+
 @pytest.fixture(scope="module")
 def plugin_runs():
     car = OtherCar()
     runs = {}
     for tyre_name, period_ns in CASES:
-        law = DafcSlipLaw(vehicle=VehicleConstants(
-            wheel_radius_m=car.wheel_radius_m, brake_gain_nm_per_bar=car.brake_gain_nm_per_bar,
-            wheel_inertia_kg_m2=car.wheel_inertia_kg_m2))
+        law = law_for(car)
         runs[tyre_name, period_ns] = (brake_other_car(SlipController(law), TYRES[tyre_name], car,
                                                       period_ns), law)
     return runs
@@ -109,12 +123,8 @@ def plugin_runs():
 @pytest.mark.parametrize("tyre_name, period_ns", CASES)
 def test_default_gains_track_on_another_vehicle(plugin_runs, tyre_name, period_ns):
     rows, _ = plugin_runs[tyre_name, period_ns]
-    time_s, speed, slip = rows[:, 0], rows[:, 1], rows[:, 2]
-    assert speed[-1] <= OtherCar().stop_speed_m_s + 0.5  # it stopped, not the row limit
-    tracked = (time_s >= 0.2) & (speed > 3.0)
-    assert np.count_nonzero(tracked) > 200
-    rms = math.sqrt(float(np.mean((slip[tracked] - SLIP_REFERENCE) ** 2)))
-    assert rms <= 0.02
+    assert rows[-1, 1] <= OtherCar().stop_speed_m_s + 0.5  # it stopped, not the row limit
+    assert tracking_rms(rows) <= 0.02
 
 
 @pytest.mark.parametrize("tyre_name, period_ns", CASES)
@@ -129,20 +139,35 @@ def test_adaptation_bounded_on_another_vehicle(plugin_runs, tyre_name, period_ns
     assert rows[:, 3].max() <= law.adaptation_bound * (1.0 + 1e-12)
 
 
+def test_adaptation_learns_an_unmodelled_load():
+    """A leaking brake line (tau = 0.5 s) needs a steady pressure rate the linear law does not
+    give: the adaptation learns it within the stop and cuts the tracking error at least in half
+    (kappa = 0 is the same controller with its rule consequents frozen)."""
+    car = OtherCar(brake_leak_time_constant_s=0.5)
+    frozen = tracking_rms(brake_other_car(SlipController(law_for(car, adaptation_rate_per_s3=0.0)),
+                                          TYRES["burckhardt_dry_asphalt"], car, 5_000_000))
+    adapted = tracking_rms(brake_other_car(SlipController(law_for(car)),
+                                           TYRES["burckhardt_dry_asphalt"], car, 5_000_000))
+    assert adapted <= 0.5 * frozen
+    assert adapted <= 0.02
+
+
 def main() -> None:
     """Print the measured numbers (the tests assert them):
     ``PYTHONPATH=abs_controller python3 tests/test_controller_plugin.py``."""
     car = OtherCar()
     for tyre_name, period_ns in CASES:
-        law = DafcSlipLaw(vehicle=VehicleConstants(
-            wheel_radius_m=car.wheel_radius_m, brake_gain_nm_per_bar=car.brake_gain_nm_per_bar,
-            wheel_inertia_kg_m2=car.wheel_inertia_kg_m2))
+        law = law_for(car)
         rows = brake_other_car(SlipController(law), TYRES[tyre_name], car, period_ns)
-        tracked = (rows[:, 0] >= 0.2) & (rows[:, 1] > 3.0)
-        rms = math.sqrt(float(np.mean((rows[tracked, 2] - SLIP_REFERENCE) ** 2)))
-        print(f"{tyre_name:24s} {period_ns / 1e6:3.0f} ms  RMS {rms:.4f}  "
+        print(f"{tyre_name:24s} {period_ns / 1e6:3.0f} ms  RMS {tracking_rms(rows):.4f}  "
               f"max slip (v > 3) {rows[rows[:, 1] > 3.0, 2].max():.3f}  "
               f"max|theta_c| {rows[:, 3].max():.1f} / bound {law.adaptation_bound:.1f}")
+    leaking = OtherCar(brake_leak_time_constant_s=0.5)
+    for label, gains in (("frozen (kappa = 0)", {"adaptation_rate_per_s3": 0.0}),
+                         ("adapted (default)", {})):
+        rows = brake_other_car(SlipController(law_for(leaking, **gains)),
+                               TYRES["burckhardt_dry_asphalt"], leaking, 5_000_000)
+        print(f"leaking brake tau 0.5 s, {label:18s}: RMS {tracking_rms(rows):.4f}")
 
 
 if __name__ == "__main__":

@@ -54,7 +54,7 @@ class PairingSettings:
             command timeout, so a dead mapping node slows the loop down but never stops it.
         reference_max_age_s: a reference older than this (by stamps) than the wheel_state is not
             used; the fallback slip is tracked instead, s.  20 ms is 20 samples of the pinned
-            graph: about half a metre of road at 33 m/s.
+            graph: about 0.7 m of road at 33 m/s.
         buffer_size: wheel states that may wait, and references that may be kept, each.
     """
 

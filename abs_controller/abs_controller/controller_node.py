@@ -20,6 +20,7 @@ Exit codes: 0 after run_status or a signal, 2 for a bad parameter.
 from __future__ import annotations
 
 import math
+import signal
 import sys
 import time
 
@@ -29,6 +30,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
 import abs_graph
@@ -358,8 +360,18 @@ class LifecycleControllerNode(LifecycleNode):
             self.done.set_result(EXIT_OK)
 
 
+#: Longest the spin blocks, s: a signal is handled at most this late.
+SPIN_TIMEOUT_S = 0.1
+
+
 def _run(make_node, args, start=None) -> int:
-    rclpy.init(args=args)  # its signal handlers turn SIGINT and SIGTERM into a clean shutdown
+    # SIGINT and SIGTERM end the spin loop below.  (With rclpy's own handlers a signal shuts
+    # the context down under a running executor, which then fails in a race instead of
+    # returning.)  Installed first, so a signal during start-up is not lost either.
+    signalled: list[int] = []
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda number, frame: signalled.append(number))
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     try:
         node = make_node()
@@ -367,12 +379,13 @@ def _run(make_node, args, start=None) -> int:
             start(node)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        executor.spin_until_future_complete(node.done)
+        while not signalled and not node.done.done():
+            executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
         return EXIT_OK
     except ValueError as error:
         print(f"{NODE_NAME}: {error}", file=sys.stderr)
         return EXIT_BAD_PARAMETER
-    except (KeyboardInterrupt, ExternalShutdownException):
+    except ExternalShutdownException:  # the context was shut down from elsewhere
         return EXIT_OK
     finally:
         if node is not None:

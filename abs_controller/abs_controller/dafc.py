@@ -20,9 +20,10 @@ would give e_ddot = -K_c^T e_hat.  f is unknown and only e is measured, so (eqs.
 * supervisory part  u_sv = (1/b) * rho * sat(e_tilde1/alpha), e_tilde = e - e_hat (eq. 22);
 * adaptive law  theta_c_dot = kappa * e_tilde1 * phi(e_hat) (eq. 23), with e_tilde1 bounded to
   the boundary layer [-alpha, alpha] (identical to eq. 23 inside the layer, where the steady
-  observer error lives; outside it -- the brake-onset transient, where e_tilde1 is ten times
-  larger and is not an approximation error of a function of e_hat -- the step is capped, which
-  is what lets kappa be large enough to learn within one stop), projected onto the ball
+  observer error lives; outside it -- the brake-onset transient, where e_tilde1 reaches a
+  hundred times alpha and is not an approximation error of a function of e_hat -- the step is
+  capped, which is what lets kappa be large enough to learn within one stop), projected onto
+  the ball
   ||theta_c|| <= M: when ||theta_c|| >= M and e_tilde1 * theta_c^T phi > 0 (the plain law would
   grow the norm; the report prints both conditions with "<"), the radial component is removed;
   after each discrete step the estimate is put back on the ball if the step left it (the exact
