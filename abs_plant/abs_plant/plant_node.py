@@ -179,9 +179,11 @@ class PlantNode(Node):
 
     def send_messages(self):
         clock, wheel, truth = self.messages
+        # wheel_state starts the step's critical path (estimator -> mapping -> controller):
+        # it goes out first; /clock and the ground truth only feed the recorder.
+        self.wheel_pub.publish(wheel)
         self.clock_pub.publish(clock)
         self.truth_pub.publish(truth)
-        self.wheel_pub.publish(wheel)
 
     def checked_command(self, pressure_rate_bar_s: float) -> float:
         """The command to apply: NaN/inf is rejected (the pressure is held: 0 bar/s), a value

@@ -279,7 +279,7 @@ def report(out: Path, scenario, result: RunResult, plots: bool) -> int:
     write_summary(out, summary)
     if plots:
         from abs_stack.run_figures import draw_run_figures
-        draw_run_figures(run, out / "plots")
+        draw_run_figures(run, out / "plots", scenario_name=scenario.name)
     print(summary_line(summary))
     print(f"run folder: {out}")
     return result.exit_code
