@@ -9,10 +9,12 @@ from abs_plant.road import load_scenario
 from abs_plant.simulation import simulate
 
 
-def pressure_ramp_then_hold(target_bar: float, rate_bar_s: float = 2000.0):
-    """Ramp the brake pressure to a fixed value at the given rate, then hold it."""
+def pressure_ramp_then_hold(target_bar: float, rate_bar_s: float = 2000.0,
+                            period_s: float = 1e-3):
+    """Ramp the brake pressure to a fixed value at the given rate, then hold it (the last ramp
+    step lands exactly on the target, so rounding in P cannot add a step of 2 bar)."""
     def controller(time_s, measured, state):
-        return rate_bar_s if state.brake_pressure_bar < target_bar else 0.0
+        return min(rate_bar_s, max(0.0, (target_bar - state.brake_pressure_bar) / period_s))
     return controller
 
 
