@@ -208,7 +208,7 @@ def test_diagnostics_are_published_in_sim_time(ros_graph):
     assert float(diag["command_rate_hz_sim"]) == pytest.approx(1000.0)
     assert diag["controller_type"] == "dafc"
     for key in ("rejected_samples", FALLBACK, LATEST, "saturated_samples", "adaptation_norm",
-                "adaptation_bound", "command_rate_hz_wall"):
+                "adaptation_bound"):
         assert key in diag
     assert float(diag["adaptation_norm"]) <= float(diag["adaptation_bound"])
     assert ros_graph.stop(node) == 0
@@ -347,3 +347,19 @@ def test_closes_the_loop_with_the_plant_node_until_the_stop(ros_graph):
     assert statuses[0].reason == RunStatus.REASON_STOPPED
     assert len(commands) == statuses[0].steps
     assert all(math.isfinite(c.pressure_rate) for c in commands)
+
+
+def test_inputs_are_subscribed_only_once_the_command_has_its_readers(ros_graph):
+    from abs_msgs.msg import BrakeCommand
+    node = ros_graph.start(PLAIN, args=["--ros-args", "--params-file", str(CONFIG),
+                                        "-p", "expected_subscribers:=2"])
+    ros_graph.collect(BrakeCommand, "brake_command")                 # the first reader
+    ros_graph.wait_for_matched("brake_command", publishers=1, subscribers=1)
+    probe_settle = time.monotonic() + 0.5
+    while time.monotonic() < probe_settle:
+        ros_graph.spin_once(0.02)
+    assert ros_graph.node.count_subscribers("wheel_state") == 0
+    ros_graph.collect(BrakeCommand, "brake_command")                 # the second reader
+    ros_graph.wait_for_matched("wheel_state", subscribers=1)
+    ros_graph.wait_for_matched("slip_reference", subscribers=1)
+    assert ros_graph.stop(node) == 0

@@ -4,8 +4,10 @@ Subscribes ``wheel_state`` and ``slip_reference``, publishes one ``brake_command
 wheel_state with its stamp (the pairing, waiting and fallbacks are in
 :mod:`abs_controller.command_stage`, the control law in :mod:`abs_controller.dafc` /
 :mod:`abs_controller.baselines`), ``/diagnostics`` every ``diagnostics_period_s`` of sim time,
-and exits 0 when the plant's ``run_status`` arrives (or on Ctrl-C / SIGTERM).  Topic names are
-relative (remappable, namespaced), QoS is ``abs_graph.graph_qos()``.  Interface: README.md.
+and exits 0 when the plant's ``run_status`` arrives (or on Ctrl-C / SIGTERM, through
+``abs_graph.spin.run_node``).  The inputs are subscribed once ``brake_command`` has
+``expected_subscribers`` matched readers (``abs_graph.gating``).  Topic names are relative
+(remappable, namespaced), QoS is ``abs_graph.graph_qos()``.  Interface: README.md.
 
 * ``main``: a plain node that is running as soon as it starts.
 * ``lifecycle_main``: an ``rclpy.lifecycle.LifecycleNode``; ``on_configure`` reads the
@@ -20,21 +22,20 @@ Exit codes: 0 after run_status or a signal, 2 for a bad parameter.
 from __future__ import annotations
 
 import math
-import signal
 import sys
 import time
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.node import Node
-from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
 import abs_graph
+from abs_graph.gating import EXPECTED_SUBSCRIBERS_DESCRIPTION, subscribe_when_matched
 from abs_graph.parameters import declare_parameters
+from abs_graph.spin import run_node
 from abs_msgs.msg import BrakeCommand, RunStatus, SlipReference, WheelState
 from abs_controller.baselines import DEFAULT_HYSTERESIS_SLIP, PidGains
 from abs_controller.command_stage import BrakeCommandStage, PairingSettings
@@ -45,7 +46,7 @@ from abs_controller.slip_control import (ActuatorLimits, GuardSettings, SlipCont
 
 NODE_NAME = "controller"
 DIAGNOSTICS_TOPIC = "/diagnostics"
-EXIT_OK, EXIT_BAD_PARAMETER = 0, 2
+EXIT_OK = 0
 #: Resolution of the lockstep wait (wall time), s.
 WAIT_TIMER_PERIOD_S = 0.005
 
@@ -83,6 +84,7 @@ PARAMETERS = [
      "pressure a positive command counts as saturated, bar", (1.0, 1000.0)),
     ("diagnostics_period_s", 0.1, "sim time between two /diagnostics messages, s",
      (0.001, 60.0)),
+    ("expected_subscribers", 1, "brake_command: " + EXPECTED_SUBSCRIBERS_DESCRIPTION, (0, 100)),
     ("dafc.slip_error_gain_per_s2", _DAFC.slip_error_gain_per_s2, "DAFC k2 of K_c, 1/s^2",
      (1e-3, 1e7)),
     ("dafc.slip_rate_error_gain_per_s", _DAFC.slip_rate_error_gain_per_s,
@@ -163,7 +165,7 @@ class ControllerShell:
         self.diagnostics_pub = diagnostics_pub
         self.diagnostics_period_ns = round(diagnostics_period_s * 1e9)
         self.controller_type = controller_type
-        self._window_start: tuple[int, float, dict] | None = None  # stamp, wall s, values
+        self._window_start: tuple[int, dict] | None = None  # stamp ns, values
 
     # --- inputs --------------------------------------------------------------------------------
     def on_wheel_state(self, msg: WheelState) -> None:
@@ -192,21 +194,20 @@ class ControllerShell:
     def _maybe_publish_diagnostics(self, stamp_ns: int) -> None:
         if self._window_start is None or stamp_ns < self._window_start[0]:
             # First command, or the stamps went back (replay): a new window starts here.
-            self._window_start = (stamp_ns, time.monotonic(), self.stage.diagnostic_values())
+            self._window_start = (stamp_ns, self.stage.diagnostic_values())
             return
         if stamp_ns - self._window_start[0] >= self.diagnostics_period_ns:
             self.publish_diagnostics(stamp_ns)
 
     def publish_diagnostics(self, stamp_ns: int | None = None) -> None:
-        """Publish one DiagnosticArray (also called once at the end of the run)."""
+        """Publish one DiagnosticArray (also called once at the end of the run).  Only sim time
+        and counters go in, so a recorded run repeats bit for bit."""
         values = self.stage.diagnostic_values()
-        wall_s = time.monotonic()
         if stamp_ns is None:
             stamp_ns = self.stage.last_answered_stamp_ns or 0
-        start_stamp, start_wall, start_values = self._window_start or (stamp_ns, wall_s, values)
+        start_stamp, start_values = self._window_start or (stamp_ns, values)
         commands = values["commands"] - start_values["commands"]
         sim_span_s = (stamp_ns - start_stamp) * 1e-9
-        wall_span_s = wall_s - start_wall
         grown = [name for name in _WARN_COUNTERS if values[name] > start_values[name]]
         status = DiagnosticStatus()
         status.name = f"{self.node.get_name()}: slip control"
@@ -216,7 +217,6 @@ class ControllerShell:
         pairs = {
             "controller_type": self.controller_type,
             "command_rate_hz_sim": commands / sim_span_s if sim_span_s > 0 else 0.0,
-            "command_rate_hz_wall": commands / wall_span_s if wall_span_s > 0 else 0.0,
             **values,
         }
         status.values = [KeyValue(key=key, value=_format(value)) for key, value in pairs.items()]
@@ -224,7 +224,7 @@ class ControllerShell:
         array.header.stamp = abs_graph.ns_to_stamp(stamp_ns)
         array.status = [status]
         self.diagnostics_pub.publish(array)
-        self._window_start = (stamp_ns, wall_s, values)
+        self._window_start = (stamp_ns, values)
 
 
 def _format(value) -> str:
@@ -253,12 +253,18 @@ class ControllerNode(Node):
             self, stage, self.create_publisher(BrakeCommand, abs_graph.BRAKE_COMMAND, qos),
             self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, qos),
             values["diagnostics_period_s"], values["controller_type"])
-        self.create_subscription(WheelState, abs_graph.WHEEL_STATE, self.shell.on_wheel_state,
-                                 qos)
-        self.create_subscription(SlipReference, abs_graph.SLIP_REFERENCE,
-                                 self.shell.on_slip_reference, qos)
         self.create_subscription(RunStatus, abs_graph.RUN_STATUS, self.on_run_status, qos)
         self.create_timer(WAIT_TIMER_PERIOD_S, self.shell.on_wait_timer, clock=_wall_clock())
+
+        def subscribe_inputs():
+            self.create_subscription(WheelState, abs_graph.WHEEL_STATE,
+                                     self.shell.on_wheel_state, qos)
+            self.create_subscription(SlipReference, abs_graph.SLIP_REFERENCE,
+                                     self.shell.on_slip_reference, qos)
+
+        # No first command lost to discovery: the inputs come once brake_command is matched.
+        subscribe_when_matched(self, self.shell.command_pub, values["expected_subscribers"],
+                               subscribe_inputs)
         self.get_logger().info(f"{values['controller_type']} slip controller, lockstep="
                                f"{values['lockstep']}, R={values['wheel_radius_m']} m, K_b="
                                f"{values['brake_gain_nm_per_bar']} N*m/bar, I="
@@ -299,18 +305,28 @@ class LifecycleControllerNode(LifecycleNode):
         self.shell = ControllerShell(self, stage, command_pub, diagnostics_pub,
                                      self.values["diagnostics_period_s"],
                                      self.values["controller_type"])
+        shell = self.shell
         self._entities = [
             ("publisher", command_pub), ("publisher", diagnostics_pub),
-            ("subscription", self.create_subscription(
-                WheelState, abs_graph.WHEEL_STATE, self._when_active(self.shell.on_wheel_state),
-                qos)),
-            ("subscription", self.create_subscription(
-                SlipReference, abs_graph.SLIP_REFERENCE,
-                self._when_active(self.shell.on_slip_reference), qos)),
             ("timer", self.create_timer(WAIT_TIMER_PERIOD_S,
-                                        self._when_active(self.shell.on_wait_timer),
+                                        self._when_active(shell.on_wait_timer),
                                         clock=_wall_clock())),
         ]
+
+        def subscribe_inputs():
+            if self.shell is not shell:
+                return  # cleaned up (or configured again) before the output was matched
+            self._entities += [
+                ("subscription", self.create_subscription(
+                    WheelState, abs_graph.WHEEL_STATE, self._when_active(shell.on_wheel_state),
+                    qos)),
+                ("subscription", self.create_subscription(
+                    SlipReference, abs_graph.SLIP_REFERENCE,
+                    self._when_active(shell.on_slip_reference), qos)),
+            ]
+
+        subscribe_when_matched(self, command_pub, self.values["expected_subscribers"],
+                               subscribe_inputs)
         self.get_logger().info(f"configured: {self.values['controller_type']} slip controller")
         return TransitionCallbackReturn.SUCCESS
 
@@ -360,53 +376,21 @@ class LifecycleControllerNode(LifecycleNode):
             self.done.set_result(EXIT_OK)
 
 
-#: Longest the spin blocks, s: a signal is handled at most this late.
-SPIN_TIMEOUT_S = 0.1
-
-
-def _run(make_node, args, start=None) -> int:
-    # SIGINT and SIGTERM end the spin loop below.  (With rclpy's own handlers a signal shuts
-    # the context down under a running executor, which then fails in a race instead of
-    # returning.)  Installed first, so a signal during start-up is not lost either.
-    signalled: list[int] = []
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, lambda number, frame: signalled.append(number))
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    node = None
-    try:
-        node = make_node()
-        if start is not None:
-            start(node)
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        while not signalled and not node.done.done():
-            executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
-        return EXIT_OK
-    except ValueError as error:
-        print(f"{NODE_NAME}: {error}", file=sys.stderr)
-        return EXIT_BAD_PARAMETER
-    except ExternalShutdownException:  # the context was shut down from elsewhere
-        return EXIT_OK
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-
-
-def _autostart(node: LifecycleControllerNode) -> None:
+def _autostarted(node: LifecycleControllerNode) -> LifecycleControllerNode:
     if node.values["autostart"]:
         node.trigger_configure()
         node.trigger_activate()
+    return node
 
 
 def main(args=None) -> int:
     """Console script ``controller_node``."""
-    return _run(ControllerNode, args)
+    return run_node(ControllerNode, args, name=NODE_NAME)
 
 
 def lifecycle_main(args=None) -> int:
     """Console script ``lifecycle_controller_node``."""
-    return _run(LifecycleControllerNode, args, start=_autostart)
+    return run_node(lambda: _autostarted(LifecycleControllerNode()), args, name=NODE_NAME)
 
 
 if __name__ == "__main__":

@@ -17,6 +17,7 @@ controller:
     pressure_rate_max_bar_s: 2000.0
     pressure_max_bar: 200.0
     diagnostics_period_s: 0.1
+    expected_subscribers: 1     # brake_command readers to wait for before subscribing to the inputs (run_stack: 2)
     autostart: true             # lifecycle_controller_node only (ignored by controller_node)
     dafc:
       slip_error_gain_per_s2: 3600.0
