@@ -33,7 +33,7 @@ def burckhardt(c1: float, c2: float, c3: float, c4: float) -> Callable[[float, f
 
 
 def magic_formula(b: float, c: float, d: float, e: float) -> Callable[[float, float], float]:
-    """Pacejka's magic formula mu(lambda) = D*sin(C*atan(B*lambda - E*(B*lambda - atan(B*lambda))))."""
+    """Pacejka's magic formula mu(lambda) = D*sin(C*atan(x - E*(x - atan(x)))), x = B*lambda."""
     def mu(slip: float, speed_m_s: float) -> float:
         x = b * slip
         return d * math.sin(c * math.atan(x - e * (x - math.atan(x))))

@@ -172,7 +172,8 @@ class GuardSettings:
 
     def __post_init__(self):
         if not 0.0 <= self.fallback_slip_ratio <= 1.0:
-            raise ValueError(f"fallback_slip_ratio must be in [0, 1], got {self.fallback_slip_ratio}")
+            raise ValueError("fallback_slip_ratio must be in [0, 1], got "
+                             f"{self.fallback_slip_ratio}")
         if not (math.isfinite(self.min_control_speed_m_s) and self.min_control_speed_m_s > 0.0):
             raise ValueError(f"min_control_speed_m_s must be > 0, got {self.min_control_speed_m_s}")
         if not (math.isfinite(self.max_step_s) and self.max_step_s > 0.0):
