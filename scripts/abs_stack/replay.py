@@ -2,8 +2,9 @@
 
 Replay publishes the messages of a rosbag2 bag as they were recorded (serialised bytes, graph QoS)
 at their recorded sim times (each message's log time, which the recorder sets to its header
-stamp), paced on the wall clock and scaled by ``--rate``.  ``/clock`` from the bag is always
-published, as the time base of nodes on sim time; the options mirror ``ros2 bag play``::
+stamp), paced on the wall clock and scaled by ``--rate``; ``/clock`` is one of the recorded
+topics, so nodes on sim time follow the bag.  Topics without messages get no publisher.  The
+options mirror ``ros2 bag play`` (``--topics`` selects every published topic, /clock included)::
 
     scripts/replay.sh BAG [--rate R] [--topics T ...] [--loop] [--start-offset S]
                           [--wait-for-subscribers N] [--start-timeout S] [--ros-args ...]
@@ -71,22 +72,42 @@ INSTALL = REPO / "ros2_ws" / "install"
 PACING_SLICE_S = 0.05
 #: Wall time to let reliable subscribers take the last messages before the replay exits, s.
 FLUSH_TIMEOUT_S = 5.0
+#: History depth of the replay's publishers (graph QoS otherwise).  Paced on the wall clock, the
+#: replay runs ahead of its readers; with the graph's depth of 10 a reader whose process stalls
+#: for 10 messages (a loaded machine, 10 ms at 1 kHz) would lose the samples a reliable writer
+#: must re-send.  Depth only sizes the writer's buffer: every graph reader still matches.
+REPLAY_HISTORY_DEPTH = 1000
 
-#: The re-simulated nodes in the order of the chain: (node name, package, console script,
-#: shipped parameter file, the topic that answers each wheel_state sample).
+
+@dataclasses.dataclass(frozen=True)
+class ResimNode:
+    """A re-simulated node: its console script, its shipped parameter file (repo-relative), the
+    topic that answers each wheel_state sample, and that topic's readers in a re-simulation --
+    the ``expected_subscribers`` it waits for before it subscribes to its inputs."""
+
+    name: str
+    package: str
+    script: str
+    shipped_parameters: str
+    output_topic: str
+    output_readers: tuple[str, ...]
+
+
+#: The chain in order.  No plant here, so the recorder alone reads brake_command.
 RESIM_NODES = (
-    ("estimator", "abs_estimator", "estimator_node", "abs_estimator/config/estimator.yaml",
-     abs_graph.ROAD_ESTIMATE),
-    ("mapping", "abs_mapping", "mapping_node", "abs_mapping/config/mapping.yaml",
-     abs_graph.SLIP_REFERENCE),
-    ("controller", "abs_controller", "controller_node", "abs_controller/config/controller.yaml",
-     abs_graph.BRAKE_COMMAND),
+    ResimNode("estimator", "abs_estimator", "estimator_node",
+              "abs_estimator/config/estimator.yaml", abs_graph.ROAD_ESTIMATE,
+              ("mapping", "recorder")),
+    ResimNode("mapping", "abs_mapping", "mapping_node", "abs_mapping/config/mapping.yaml",
+              abs_graph.SLIP_REFERENCE, ("controller", "recorder")),
+    ResimNode("controller", "abs_controller", "controller_node",
+              "abs_controller/config/controller.yaml", abs_graph.BRAKE_COMMAND, ("recorder",)),
 )
-ANSWER_TOPICS = tuple(node[4] for node in RESIM_NODES)
+ANSWER_TOPICS = tuple(node.output_topic for node in RESIM_NODES)
 #: Topics the resim report compares with the original bag (the fed one checks the feed).
 COMPARED_TOPICS = ("/" + abs_graph.WHEEL_STATE,) + tuple("/" + topic for topic in ANSWER_TOPICS)
 #: Readers of wheel_state and run_status in a re-simulation: the three nodes and the recorder.
-RESIM_READERS = tuple(node[0] for node in RESIM_NODES) + ("recorder",)
+RESIM_READERS = tuple(node.name for node in RESIM_NODES) + ("recorder",)
 #: Resolution of the lockstep's watchdog (start-up matching, timeouts, dead nodes), wall s.
 WATCHDOG_PERIOD_S = 0.02
 #: Wall time the nodes get to exit after the RunStatus, s.
@@ -150,18 +171,25 @@ def resolved_topic(name: str) -> str:
     return name if name.startswith("/") else "/" + name
 
 
+def topic_messages(reader: AnyReader, topic: str):
+    """(connection, log time ns, serialised data) of ``topic`` in log-time order; nothing when
+    the bag lacks the topic (rosbags' messages() without connections reads every topic)."""
+    connections = [c for c in reader.connections if c.topic == topic]
+    return reader.messages(connections) if connections else iter(())
+
+
 def select_connections(reader: AnyReader, topics: list[str] | None) -> list:
-    """The bag's connections of ``topics`` (all when None) plus /clock; UsageError for a topic
-    the bag does not have."""
+    """The bag's connections of ``topics`` (every topic when None) that hold messages;
+    UsageError for a topic the bag does not have."""
     available = sorted({connection.topic for connection in reader.connections})
-    if topics is None:
-        return list(reader.connections)
-    wanted = {resolved_topic(topic) for topic in topics} | {abs_graph.CLOCK}
-    unknown = sorted(wanted - set(available) - {abs_graph.CLOCK})
-    if unknown:
-        raise UsageError(f"the bag has no topic {', '.join(unknown)}; it has: "
-                         f"{', '.join(available)}")
-    return [connection for connection in reader.connections if connection.topic in wanted]
+    if topics is not None:
+        unknown = sorted({resolved_topic(topic) for topic in topics} - set(available))
+        if unknown:
+            raise UsageError(f"the bag has no topic {', '.join(unknown)}; it has: "
+                             f"{', '.join(available)}")
+    wanted = set(available) if topics is None else {resolved_topic(topic) for topic in topics}
+    return [connection for connection in reader.connections
+            if connection.topic in wanted and connection.msgcount > 0]
 
 
 # --- replay --------------------------------------------------------------------------------------
@@ -197,17 +225,19 @@ def play(reader: AnyReader, args, ros_argv: list[str], stop: threading.Event) ->
     connections = select_connections(reader, args.topics)
     topics = sorted({connection.topic for connection in connections})
     start_ns = reader.start_time + round(args.start_offset * 1e9)
-    if next(iter(reader.messages(connections, start=start_ns)), None) is None:
+    if not connections or next(reader.messages(connections, start=start_ns), None) is None:
         raise UsageError(f"nothing to replay: no message of {', '.join(topics)} at or after "
                          f"{args.start_offset:g} s into the bag")
     rclpy.init(args=ros_argv, signal_handler_options=SignalHandlerOptions.NO)
     node = Node("replay")
     try:
+        qos = abs_graph.graph_qos()
+        qos.depth = REPLAY_HISTORY_DEPTH
         publishers = {topic: None for topic in topics}
         for connection in connections:
             if publishers[connection.topic] is None:
                 publishers[connection.topic] = node.create_publisher(
-                    message_class(connection.msgtype), connection.topic, abs_graph.graph_qos())
+                    message_class(connection.msgtype), connection.topic, qos)
         try:
             if not wait_for_subscribers(publishers, args.wait_for_subscribers,
                                         args.start_timeout, stop):
@@ -276,18 +306,18 @@ def wait_all(processes: list[NodeProcess], timeout_s: float) -> list[NodeProcess
 
 def resim_processes(log_dir: Path, parameter_file: Path | None) -> list[NodeProcess]:
     """The three nodes (not started): installed console scripts with the shipped parameter
-    files, gated on two readers of their output (the next node and the recorder), then the
-    user's parameter file."""
+    files, gated on the readers of their output, then the user's parameter file."""
     processes = []
-    for name, package, script, shipped, _ in RESIM_NODES:
-        executable = INSTALL / package / "lib" / package / script
+    for node in RESIM_NODES:
+        executable = INSTALL / node.package / "lib" / node.package / node.script
         if not executable.is_file():
             raise UsageError(f"{executable} is missing: run scripts/setup.sh")
-        argv = [sys.executable, str(executable), "--ros-args", "--params-file",
-                str(REPO / shipped), "-p", "expected_subscribers:=2"]
+        argv = [sys.executable, str(executable), "--ros-args",
+                "--params-file", str(REPO / node.shipped_parameters),
+                "-p", f"expected_subscribers:={len(node.output_readers)}"]
         if parameter_file is not None:
             argv += ["--params-file", str(parameter_file)]
-        processes.append(NodeProcess(name, argv, log_dir / f"{name}.log"))
+        processes.append(NodeProcess(node.name, argv, log_dir / f"{node.name}.log"))
     return processes
 
 
@@ -308,24 +338,31 @@ def load_feed(reader: AnyReader) -> tuple[list[Sample], int, object | None]:
     the nodes drop duplicates, so it would never be answered.  Returns (samples, skipped
     duplicates, the bag's first RunStatus decoded or None).
     """
-    wheel = [c for c in reader.connections if c.topic == "/" + abs_graph.WHEEL_STATE]
-    clock = [c for c in reader.connections if c.topic == abs_graph.CLOCK]
-    status = [c for c in reader.connections if c.topic == "/" + abs_graph.RUN_STATUS]
     clocks = {}
-    for _, _, data in reader.messages(clock):
+    for _, _, data in topic_messages(reader, abs_graph.CLOCK):
         clocks.setdefault(header_stamp_ns(data), data)
     samples, duplicates = [], 0
-    for _, _, data in reader.messages(wheel):
+    for _, _, data in topic_messages(reader, "/" + abs_graph.WHEEL_STATE):
         stamp_ns = header_stamp_ns(data)
         if samples and samples[-1].stamp_ns == stamp_ns:
             duplicates += 1
             continue
         samples.append(Sample(stamp_ns, data, clocks.get(stamp_ns)))
     run_status = None
-    for connection, _, data in reader.messages(status):
+    for connection, _, data in topic_messages(reader, "/" + abs_graph.RUN_STATUS):
         run_status = reader.deserialize(data, connection.msgtype)
         break
     return samples, duplicates, run_status
+
+
+def feed_gaps(samples: list[Sample]) -> list[tuple[int, int]]:
+    """(stamp before, stamp after) of every step between consecutive samples that is longer than
+    the shortest one (the sample period): samples the recording lost.  A gap makes the nodes see
+    a different input sequence than the original nodes did, so outputs after it differ."""
+    steps = [b.stamp_ns - a.stamp_ns for a, b in zip(samples, samples[1:])]
+    period_ns = min((step for step in steps if step > 0), default=None)
+    return [(samples[i].stamp_ns, samples[i + 1].stamp_ns)
+            for i, step in enumerate(steps) if period_ns is not None and step > period_ns]
 
 
 class LockstepRecorder(Recorder):
@@ -384,19 +421,28 @@ class Lockstep:
         for publisher in (self.wheel_pub, self.status_pub):
             matched = publisher.get_subscription_count()
             if matched < len(RESIM_READERS):
-                present = {info.node_name for info in
-                           self.feeder.get_subscriptions_info_by_topic(publisher.topic_name)}
+                present = self.subscribed_nodes(publisher.topic_name)
                 absent = [name for name in RESIM_READERS if name not in present]
                 missing.append(f"{publisher.topic_name}: {matched} of {len(RESIM_READERS)} "
                                "readers matched" +
                                (f" (no subscription from {', '.join(absent)})" if absent else ""))
         if self.feeds_clock and self.clock_pub.get_subscription_count() < 1:
             missing.append(f"{abs_graph.CLOCK}: the recorder is not matched")
-        for name, _, _, _, topic in RESIM_NODES:
-            subscription, _ = self.recorder.subscriptions_by_topic[topic]
+        for node in RESIM_NODES:
+            subscription, _ = self.recorder.subscriptions_by_topic[node.output_topic]
             if subscription.get_publisher_count() < 1:
-                missing.append(f"{topic}: no publisher matched ({name} not up yet)")
+                missing.append(f"{node.output_topic}: no publisher matched ({node.name} not up)")
+            elif node.name not in self.subscribed_nodes("/" + abs_graph.WHEEL_STATE):
+                # A gated node subscribes to its inputs only once its output is matched.
+                readers = self.subscribed_nodes("/" + node.output_topic)
+                missing.append(f"{node.name} waits for {', '.join(node.output_readers)} to read "
+                               f"{node.output_topic} (readers seen: "
+                               f"{', '.join(sorted(readers)) or 'none'})")
         return missing
+
+    def subscribed_nodes(self, topic: str) -> set[str]:
+        """Names of the nodes with a subscription on ``topic`` (as discovery shows the graph)."""
+        return {info.node_name for info in self.feeder.get_subscriptions_info_by_topic(topic)}
 
     # -- the steps ------------------------------------------------------------------------------
     def publish_sample(self) -> None:
@@ -456,9 +502,8 @@ class Lockstep:
                           + "; ".join(missing))
         elif now > self.deadline_s:
             if self.phase == self.STEPPING:
-                by_topic = {node[4]: node for node in RESIM_NODES}
-                silent = [f"{topic} (from {describe(self.process(by_topic[topic][0]))})"
-                          for topic in ANSWER_TOPICS if topic in self.pending]
+                silent = [f"{node.output_topic} (from {describe(self.process(node.name))})"
+                          for node in RESIM_NODES if node.output_topic in self.pending]
                 sample = self.samples[self.index]
                 self.fail(f"no answer within {self.answer_timeout_s:g} s to the wheel_state "
                           f"stamped {sample.stamp_ns} ns (sample {self.index + 1} of "
@@ -479,8 +524,7 @@ class Lockstep:
 def messages_by_stamp(reader: AnyReader, topic: str) -> dict[int, object]:
     """Decoded messages of ``topic`` keyed by header stamp (ns); the first of a repeated stamp."""
     result = {}
-    for connection, _, data in reader.messages(
-            [c for c in reader.connections if c.topic == topic]):
+    for connection, _, data in topic_messages(reader, topic):
         result.setdefault(header_stamp_ns(data), (connection, data))
     return {stamp: reader.deserialize(data, connection.msgtype)
             for stamp, (connection, data) in result.items()}
@@ -568,6 +612,14 @@ def resim(reader: AnyReader, bag: Path, args, ros_argv: list[str], stop: StopOnS
     nodes = resim_processes(out / "logs", args.ros_args_file)
     print(f"resim: {bag} -> {out} ({len(samples)} wheel_state samples"
           f"{f', {duplicates} re-sent duplicates skipped' if duplicates else ''})", flush=True)
+    gaps = feed_gaps(samples)
+    if gaps:
+        print(f"resim: warning: the bag's wheel_state has {len(gaps)} gap(s), the first after "
+              f"{gaps[0][0]} ns up to {gaps[0][1]} ns"
+              + (f" ({original_status.steps - len(samples)} of the run's {original_status.steps} "
+                 "samples are missing)" if original_status is not None else "")
+              + ": the nodes see an input the original nodes did not, so their outputs differ "
+              "after it", file=sys.stderr, flush=True)
 
     rclpy.init(args=ros_argv, signal_handler_options=SignalHandlerOptions.NO)
     feeder = recorder = lockstep = None
@@ -601,7 +653,8 @@ def resim(reader: AnyReader, bag: Path, args, ros_argv: list[str], stop: StopOnS
             clean_shared_memory()
 
     interrupted = stop.signum
-    report = write_report(out, bag, samples, duplicates, lockstep, nodes, outcome, interrupted)
+    report = write_report(out, bag, samples, duplicates, gaps, lockstep, nodes, outcome,
+                          interrupted)
     if interrupted is not None:
         print(f"resim: interrupted by {signal.Signals(interrupted).name}; every node it started "
               "is stopped", file=sys.stderr)
@@ -627,7 +680,7 @@ def nodes_exit_failure(nodes: list[NodeProcess]) -> str | None:
                      f"{log_tail(p)}" for p in failed) or None
 
 
-def write_report(out: Path, bag: Path, samples, duplicates, lockstep, nodes, outcome,
+def write_report(out: Path, bag: Path, samples, duplicates, gaps, lockstep, nodes, outcome,
                  interrupted) -> dict:
     """Compare the new bag with the original, print the table, write DIR/resim_report.json."""
     wall_s = 0.0
@@ -640,6 +693,7 @@ def write_report(out: Path, bag: Path, samples, duplicates, lockstep, nodes, out
         "interrupted_by": None if interrupted is None else signal.Signals(interrupted).name,
         "samples": len(samples), "answered": answered,
         "duplicate_wheel_states_skipped": duplicates,
+        "wheel_state_gaps": [list(gap) for gap in gaps],
         "unexpected_answers": 0 if lockstep is None else lockstep.unexpected_answers,
         "wall_s": wall_s, "steps_per_s": answered / wall_s if wall_s > 0 else 0.0,
         "nodes": {p.name: {"pid": p.popen.pid, "exit_code": p.popen.returncode,
@@ -692,7 +746,8 @@ def parser() -> argparse.ArgumentParser:
     result.add_argument("--rate", type=positive_float,
                         help="sim seconds per wall second (default 1)")
     result.add_argument("--topics", nargs="+", metavar="T",
-                        help="publish only these topics (with or without '/'; /clock always)")
+                        help="publish only these topics (with or without the leading '/'; include "
+                        "/clock for nodes on sim time)")
     result.add_argument("--loop", action="store_true",
                         help="start over at the end, until Ctrl-C (stamps then go backwards)")
     result.add_argument("--start-offset", type=non_negative_float, metavar="S",
