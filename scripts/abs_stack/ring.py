@@ -18,6 +18,7 @@ import rclpy
 from rclpy.task import Future
 
 import abs_graph
+from abs_graph.gating import subscribe_when_matched
 from abs_graph.spin import run_node
 from abs_msgs.msg import BrakeCommand
 
@@ -28,14 +29,17 @@ def relay(index: int, hops: int) -> int:
         node = rclpy.create_node(f"ring_{index}")
         qos = abs_graph.graph_qos()
         publisher = node.create_publisher(BrakeCommand, f"ring_{(index + 1) % hops}", qos)
-        node.create_subscription(BrakeCommand, f"ring_{index}", publisher.publish, qos)
+        # Like the graph's nodes: listen only once the next hop is matched, so the lead's
+        # first match means the whole ring is (no first message lost).
+        subscribe_when_matched(node, publisher, 1, lambda: node.create_subscription(
+            BrakeCommand, f"ring_{index}", publisher.publish, qos))
         node.done = Future()  # never: a relay runs until it is stopped
         return node
     return run_node(create, name=f"ring_{index}")
 
 
 def lead(hops: int, laps: int) -> float:
-    """Hop 0: wait until its own hops are matched, send one message around ``laps`` times;
+    """Hop 0: wait until the ring is matched, send one message around ``laps`` times;
     returns laps/s."""
     state = {"laps": 0, "start": 0.0, "elapsed": None}
 
@@ -53,15 +57,15 @@ def lead(hops: int, laps: int) -> float:
             else:
                 publisher.publish(msg)
 
-        subscription = node.create_subscription(BrakeCommand, "ring_0", on_lap, qos)
+        node.create_subscription(BrakeCommand, "ring_0", on_lap, qos)
 
         def start():
-            if publisher.get_subscription_count() >= 1 and subscription.get_publisher_count() >= 1:
+            if publisher.get_subscription_count() >= 1:
                 node.destroy_timer(timer)
                 state["start"] = time.perf_counter()
                 publisher.publish(BrakeCommand())
 
-        timer = node.create_timer(0.2, start)
+        timer = node.create_timer(0.005, start)
         return node
 
     run_node(create, name="ring_0")
