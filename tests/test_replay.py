@@ -261,6 +261,33 @@ def test_bad_options_exit_2_naming_the_option(tmp_path, options, message):
 
 
 # --- re-simulation --------------------------------------------------------------------------------
+@pytest.mark.parametrize("case, message", [
+    ("out_below_a_file", "is not writable"),
+    ("out_not_empty", "exists and is not an empty folder"),
+    ("missing_ros_args_file", "--ros-args-file"),
+    ("ros_args_file_for_an_unknown_node", "unknown node 'gravel'"),
+])
+def test_bad_resim_input_exits_2_before_any_node_starts(tmp_path, case, message):
+    bag = wheel_state_bag(tmp_path / "bag", braking_rows(0.05))
+    (tmp_path / "file").write_text("")
+    (tmp_path / "full").mkdir()
+    (tmp_path / "full" / "old_report.json").write_text("{}")
+    (tmp_path / "gravel.yaml").write_text("gravel:\n  ros__parameters:\n    x: 1\n")
+    options = {
+        "out_below_a_file": ["--out", tmp_path / "file" / "resim"],
+        "out_not_empty": ["--out", tmp_path / "full"],
+        "missing_ros_args_file": ["--out", tmp_path / "resim", "--ros-args-file",
+                                  tmp_path / "none.yaml"],
+        "ros_args_file_for_an_unknown_node": ["--out", tmp_path / "resim", "--ros-args-file",
+                                              tmp_path / "gravel.yaml"],
+    }[case]
+    result = run_replay_cli(bag, "--resim", *options)
+    assert result.returncode == 2
+    assert message in result.stderr and "Traceback" not in result.stderr
+    assert "started" not in result.stdout
+    assert not (tmp_path / "resim").exists()
+
+
 def road_estimate(stamp, theta_hat, speed_hat, valid):
     from abs_stack.bag_types import graph_typestore
     return graph_typestore().types["abs_msgs/msg/RoadEstimate"](
