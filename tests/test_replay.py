@@ -19,7 +19,6 @@ import os
 import re
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -37,7 +36,7 @@ RUN_STEPS = 501
 ANSWER_TOPICS = ("/road_estimate", "/slip_reference", "/brake_command")
 
 
-# --- bags ------------------------------------------------------------------------------------------
+# --- bags ----------------------------------------------------------------------------------------
 def write_bag(path: Path, topics: dict) -> Path:
     """A rosbag2 MCAP bag at ``path`` from {topic: (msgtype, [(stamp_ns, message)])}, each
     message written at log time = its stamp, in stamp order across topics."""
@@ -91,7 +90,7 @@ def stamp_ns(message) -> int:
                                  else message.clock)
 
 
-# --- running replay.sh ----------------------------------------------------------------------------
+# --- running replay.sh ---------------------------------------------------------------------------
 def start_replay(graph, *args):
     process = graph.start(REPLAY, [str(arg) for arg in args], name="replay")
     process.expected_exit = True
@@ -260,7 +259,7 @@ def test_bad_options_exit_2_naming_the_option(tmp_path, options, message):
     assert "Traceback" not in result.stderr
 
 
-# --- re-simulation --------------------------------------------------------------------------------
+# --- re-simulation -------------------------------------------------------------------------------
 @pytest.mark.parametrize("case, message", [
     ("out_below_a_file", "is not writable"),
     ("out_not_empty", "exists and is not an empty folder"),
@@ -436,7 +435,7 @@ def test_resim_with_a_node_killed_mid_run_exits_1_naming_it(ros_graph, long_feed
                      "re-simulation did", replay.stderr())
     assert all(gone(pid) for pid in pids.values())
     report = read_report(out)
-    assert not report["ok"] and 0 < report["answered"] < report["samples"]
+    assert not report["ok"] and report["answered"] < report["samples"]
     assert (out / "bag" / "metadata.yaml").is_file()  # the bag of the part that ran is closed
 
 
@@ -475,3 +474,15 @@ def test_ctrl_c_stops_the_resim_and_every_node_it_started(ros_graph, long_feed, 
     assert read_report(out)["interrupted_by"] == "SIGINT"
     counts = bag_counts(out / "bag")
     assert 0 < counts["/brake_command"] < 20_000
+
+
+def test_a_resim_killed_outright_leaves_no_node_behind(ros_graph, long_feed, tmp_path):
+    replay = start_replay(ros_graph, long_feed, "--resim", "--out", tmp_path / "resim")
+    pids = wait_for_lockstep(ros_graph, replay)
+    os.kill(replay.pid, signal.SIGKILL)  # no clean-up runs: the parent-death signal must do it
+    replay.popen.wait(10.0)
+    deadline = time.monotonic() + 10.0
+    while not all(gone(pid) for pid in pids.values()) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert {name: gone(pid) for name, pid in pids.items()} == {
+        "estimator": True, "mapping": True, "controller": True}

@@ -40,6 +40,7 @@ import dataclasses
 import json
 import math
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -112,6 +113,11 @@ RESIM_READERS = tuple(node.name for node in RESIM_NODES) + ("recorder",)
 WATCHDOG_PERIOD_S = 0.02
 #: Wall time the nodes get to exit after the RunStatus, s.
 NODE_EXIT_TIMEOUT_S = 10.0
+#: Runs a node with SIGTERM as its parent-death signal (util-linux setpriv, then exec), so even a
+#: replay.py killed outright (SIGKILL, no clean-up) leaves no node behind.  Without setpriv the
+#: clean-up on exit, error and signals still stops every node.
+_SETPRIV = shutil.which("setpriv")
+PDEATHSIG_PREFIX = [_SETPRIV, "--pdeathsig", "TERM", "--"] if _SETPRIV else []
 
 
 class BagError(Exception):
@@ -274,7 +280,7 @@ def play(reader: AnyReader, args, ros_argv: list[str], stop: threading.Event) ->
         rclpy.try_shutdown()
 
 
-# --- re-simulation: the node processes ----------------------------------------------------------
+# --- re-simulation: the node processes -----------------------------------------------------------
 def describe(process: NodeProcess) -> str:
     """'name (pid N, running | exit code C | killed by SIGNAME)'."""
     code = process.popen.poll()
@@ -312,7 +318,7 @@ def resim_processes(log_dir: Path, parameter_file: Path | None) -> list[NodeProc
         executable = INSTALL / node.package / "lib" / node.package / node.script
         if not executable.is_file():
             raise UsageError(f"{executable} is missing: run scripts/setup.sh")
-        argv = [sys.executable, str(executable), "--ros-args",
+        argv = [*PDEATHSIG_PREFIX, sys.executable, str(executable), "--ros-args",
                 "--params-file", str(REPO / node.shipped_parameters),
                 "-p", f"expected_subscribers:={len(node.output_readers)}"]
         if parameter_file is not None:
@@ -321,7 +327,7 @@ def resim_processes(log_dir: Path, parameter_file: Path | None) -> list[NodeProc
     return processes
 
 
-# --- re-simulation: the feed and the lockstep ---------------------------------------------------
+# --- re-simulation: the feed and the lockstep ----------------------------------------------------
 @dataclasses.dataclass(frozen=True)
 class Sample:
     """One fed step: the recorded wheel_state and the /clock of its stamp (serialised)."""
@@ -587,7 +593,7 @@ def format_report(topics: dict) -> str:
                      for row in rows)
 
 
-# --- re-simulation: the run ---------------------------------------------------------------------
+# --- re-simulation: the run ----------------------------------------------------------------------
 def resim_run_status(samples: list[Sample], original: object | None, bag: Path) -> RunStatus:
     """The RunStatus that ends the re-simulated nodes: the fed steps, the last fed stamp, and the
     original run's end reason."""
