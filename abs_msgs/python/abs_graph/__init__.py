@@ -32,8 +32,12 @@ RUN_STATUS = 'run_status'          # abs_msgs/RunStatus, plant, once at the end 
 CLOCK = '/clock'                   # rosgraph_msgs/Clock, plant (sim time)
 
 # --- QoS -----------------------------------------------------------------------------------------
-#: History depth of every graph topic (DESIGN.md section 6 asks for >= 10).
-GRAPH_QOS_DEPTH = 10
+#: History depth of every graph topic (DESIGN.md section 6 asks for >= 10).  The writers keep
+#: 1000 samples because a reliable keep-last writer drops a sample its slowest reader has not yet
+#: acknowledged once the history is full: the recorder (keep-all, outside the lockstep) may lag
+#: the graph by up to this many steps (1 s at T_s = 1 ms) without losing anything (with 10, a
+#: loaded machine lost 23 consecutive steps of a recording).
+GRAPH_QOS_DEPTH = 1000
 
 _NS_PER_S = 1_000_000_000
 #: Range of ns_to_stamp: Time.sec is int32, Time.nanosec in [0, 1e9).
