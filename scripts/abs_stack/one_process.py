@@ -1,0 +1,354 @@
+"""The graph's control loop in one process, without ROS: same cores, same order, same numbers.
+
+Per sample k the lockstep graph does (DESIGN.md §6; the node callbacks named in brackets):
+
+    plant:      sample k, publish wheel_state (omega_k, P_k, v_k)          [PlantRun.sample]
+    estimator:  ThetaObserver.step(omega_k, P_k, dt) with dt = (t_k - t_{k-1})*1e-9, 0 at k = 0
+                                                                   [EstimatorNode.on_wheel_state]
+    mapping:    SlipReferenceStage.on_wheel_state(t_k, omega_k), then
+                .on_road_estimate(t_k, theta_hat_k, valid_k) -> lambda_d,k     [MappingNode]
+    controller: BrakeCommandStage.on_wheel_state(t_k, omega_k, P_k, v_k), then
+                .on_slip_reference(t_k, lambda_d,k) -> u_k (its own dt from the stamps)
+                                                                            [ControllerShell]
+    plant:      PlantRun.advance(u_k), unless sample k ended the run          [PlantNode.apply]
+
+This module calls those cores in that order with the parameter values the graph's nodes get
+(:func:`graph_parameters` builds them with run_stack's own :func:`run_parameters`), so a run here
+reproduces a ``run_stack.sh`` run's recorded values; ``tests/test_bench_one_process.py`` checks
+it against a real graph run.  The wall-clock wait of the controller's lockstep pairing never
+decides anything here: every reference is there when its wheel state is answered.
+
+Results come back as :class:`abs_stack.summary.RunData`, the type ``read_run`` makes of a bag,
+so :func:`abs_stack.summary.summarize` gives the graph's metrics with the graph's definitions.
+The baselines (locked wheel, the full-state oracle) run through
+:func:`abs_plant.simulation.simulate` and are converted the same way (:func:`trajectory_run`).
+
+No rclpy import (the node modules import it, so the few lines of each node that turn
+parameter values into a core are mirrored in the ``build_*`` functions;
+``tests/test_bench_one_process.py`` checks them against the nodes' own).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from abs_controller.baselines import PidGains
+from abs_controller.command_stage import BrakeCommandStage, PairingSettings
+from abs_controller.dafc import DafcGains
+from abs_controller.laws import make_slip_law
+from abs_controller.slip_control import (ActuatorLimits, GuardSettings, SlipController,
+                                         VehicleConstants)
+from abs_estimator.observer import ObserverParameters, ThetaObserver
+from abs_mapping.mapping_net import SlipMap, shipped_weights_path, surface_parameters
+from abs_mapping.slip_reference import ReferenceSettings, SlipReferenceStage
+from abs_plant.oracle import FullStateSlipTracker
+from abs_plant.quarter_car import VEHICLE_PARAMETERS, VehicleParameters
+from abs_plant.road import Scenario
+from abs_plant.simulation import PlantRun, Trajectory, simulate
+from abs_stack.run_stack import run_parameters
+from abs_stack.summary import (BrakeCommandSeries, PlantStateSeries, RoadEstimateSeries,
+                               RunData, RunEnd, Series, SlipReferenceSeries, WheelStateSeries,
+                               paired_indices)
+
+NS_PER_S = 1_000_000_000
+
+
+# --- parameters ---------------------------------------------------------------------------------
+def flatten_parameters(section: dict, prefix: str = "") -> dict:
+    """ROS parameter names of a nested ``ros__parameters`` mapping: {"tire": {"kappa_per_m": 1}}
+    -> {"tire.kappa_per_m": 1} (how rclpy names nested YAML keys)."""
+    flat = {}
+    for key, value in section.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, dict):
+            flat.update(flatten_parameters(value, name + "."))
+        else:
+            flat[name] = value
+    return flat
+
+
+def graph_parameters(user: dict | None = None) -> dict[str, dict]:
+    """Flat parameter values of each node of a run_stack.sh run.
+
+    Args:
+        user: what a ``--ros-args-file`` holds, as {node name or "/**": {parameter: value}}
+            (nested or dotted names; the ``ros__parameters`` level left out).
+    Returns:
+        {"plant" | "estimator" | "mapping" | "controller": {parameter name: value}}: the
+        shipped defaults, run_stack's wiring, then ``user``, exactly as run_stack.sh writes
+        DIR/params.yaml (the plant's ``scenario`` is not used here: the scenario is passed in).
+    """
+    nested = {node: _nest(values) for node, values in (user or {}).items()}
+    sections = run_parameters(Path("scenario.yaml"), nested)
+    return {node: flatten_parameters(sections[node]["ros__parameters"])
+            for node in ("plant", "estimator", "mapping", "controller")}
+
+
+def _nest(values: dict) -> dict:
+    """{"dafc.boundary_layer": x} -> {"dafc": {"boundary_layer": x}} (run_parameters merges
+    nested mappings)."""
+    nested: dict = {}
+    for name, value in values.items():
+        if isinstance(value, dict):
+            value = _nest(value)
+        *path, last = str(name).split(".")
+        target = nested
+        for part in path:
+            target = target.setdefault(part, {})
+        if isinstance(value, dict) and isinstance(target.get(last), dict):
+            target[last].update(value)
+        else:
+            target[last] = value
+    return nested
+
+
+def _vehicle(values: dict, names) -> VehicleParameters:
+    return VehicleParameters().with_overrides(**{name: values[name] for name in names
+                                                 if name in values})
+
+
+def build_plant(scenario: Scenario, values: dict) -> PlantRun:
+    """The plant node's PlantRun (abs_plant/plant_node.py, PlantNode.__init__)."""
+    params = _vehicle(values, [name for name, _, _ in VEHICLE_PARAMETERS])
+    return PlantRun(scenario, params, period_ns=round(values["period_s"] * 1e9),
+                    substeps=values["substeps"], stop_speed_m_s=values["stop_speed_m_s"],
+                    time_limit_s=values["time_limit_s"])
+
+
+def build_observer(values: dict) -> ThetaObserver:
+    """The estimator node's ThetaObserver (abs_estimator/estimator_node.py)."""
+    fields = [f.name for f in dataclasses.fields(ObserverParameters)]
+    params = ObserverParameters(**{name: values[name] for name in fields if name in values})
+    return ThetaObserver(_vehicle(values, VehicleParameters().as_dict()), params)
+
+
+def build_mapping(values: dict) -> SlipReferenceStage:
+    """The mapping node's SlipReferenceStage (abs_mapping/mapping_node.py)."""
+    settings = ReferenceSettings(fallback_slip_ratio=values["fallback_slip_ratio"],
+                                 slip_ratio_min=values["slip_ratio_min"],
+                                 slip_ratio_max=values["slip_ratio_max"],
+                                 buffer_size=values["pairing_buffer_size"])
+    params = _vehicle(values, surface_parameters(VehicleParameters()))
+    slip_map = SlipMap.load(values["weights_file"] or shipped_weights_path(), params)
+    return SlipReferenceStage(slip_map, settings)
+
+
+def build_controller(values: dict) -> BrakeCommandStage:
+    """The controller node's BrakeCommandStage (abs_controller/controller_node.py, build_stage)."""
+    vehicle = VehicleConstants(values["wheel_radius_m"], values["brake_gain_nm_per_bar"],
+                               values["wheel_inertia_kg_m2"])
+    limits = ActuatorLimits(values["pressure_rate_max_bar_s"], values["pressure_max_bar"])
+    dafc = DafcGains(**{name[5:]: (tuple(value) if isinstance(value, (list, tuple)) else value)
+                        for name, value in values.items() if name.startswith("dafc.")})
+    pid = PidGains(**{name[4:]: value for name, value in values.items()
+                      if name.startswith("pid.")})
+    law = make_slip_law(values["controller_type"], vehicle, limits, dafc_gains=dafc,
+                        pid_gains=pid, hysteresis_slip=values["bang_bang.hysteresis_slip"])
+    guard = GuardSettings(values["fallback_slip_ratio"], values["min_control_speed_m_s"],
+                          values["max_step_s"], values["max_vehicle_speed_m_s"])
+    pairing = PairingSettings(values["lockstep"], values["reference_wait_s"],
+                              values["reference_max_age_s"])
+    return BrakeCommandStage(SlipController(law, guard), vehicle.wheel_radius_m, pairing)
+
+
+# --- the loop -----------------------------------------------------------------------------------
+@dataclass
+class _Columns:
+    """Per-sample values appended by the loop (what each topic carried)."""
+
+    wheel: list
+    truth: list
+    estimate: list
+    reference: list
+    command: list
+
+
+def run_stack_loop(scenario: Scenario, user: dict | None = None,
+                   fixed_slip_ratio: float | None = None) -> RunData:
+    """One braking run of the graph's cores in one process (see the module docstring).
+
+    Args:
+        scenario: the road, v0 and sensors (the plant's ``scenario`` parameter is ignored).
+        user: parameter overrides, as for :func:`graph_parameters`.
+        fixed_slip_ratio: None for the stack (estimator -> mapping -> controller); a slip ratio
+            to replace the estimator and the mapping by that constant reference (the fixed-slip
+            baselines: the controller node's law tracks it; no road_estimate is produced).
+    Returns:
+        the run as :class:`RunData` (``bag_dir`` is ``Path("<one-process>")``).
+    """
+    values = graph_parameters(user)
+    plant = build_plant(scenario, values["plant"])
+    controller = build_controller(values["controller"])
+    observer = mapping = None
+    if fixed_slip_ratio is None:
+        observer = build_observer(values["estimator"])
+        mapping = build_mapping(values["mapping"])
+    columns = _Columns([], [], [], [], [])
+    last_stamp_ns = None
+    # The controller's lockstep wait is wall time; a constant clock never lets it run out.
+    now_s = 0.0
+    while True:
+        sample = plant.sample()
+        stamp, measured, state = sample.time_ns, sample.measurement, sample.state
+        columns.wheel.append((stamp, measured.omega_rad_s, measured.brake_pressure_bar,
+                              measured.vehicle_speed_m_s))
+        columns.truth.append((stamp, state.vehicle_speed_m_s, state.omega_rad_s,
+                              sample.slip_ratio, state.bristle_deflection_m,
+                              state.brake_pressure_bar, sample.theta,
+                              sample.friction_coefficient, state.distance_m))
+        if fixed_slip_ratio is None:
+            dt_s = 0.0 if last_stamp_ns is None else (stamp - last_stamp_ns) * 1e-9
+            estimate = observer.step(measured.omega_rad_s, measured.brake_pressure_bar, dt_s)
+            columns.estimate.append((stamp, estimate.theta_hat, estimate.vehicle_speed_hat_m_s,
+                                     estimate.valid))
+            references = mapping.on_wheel_state(stamp, measured.omega_rad_s)
+            references += mapping.on_road_estimate(stamp, estimate.theta_hat,
+                                                   bool(estimate.valid))
+            reference = _only(references, stamp, "slip_reference").slip_ratio
+        else:
+            reference = fixed_slip_ratio
+        last_stamp_ns = stamp
+        columns.reference.append((stamp, float(reference)))
+        commands = controller.on_wheel_state(stamp, measured.omega_rad_s,
+                                             measured.brake_pressure_bar,
+                                             measured.vehicle_speed_m_s, now_s)
+        commands += controller.on_slip_reference(stamp, float(reference), now_s)
+        command = _only(commands, stamp, "brake_command").pressure_rate_bar_s
+        columns.command.append((stamp, command))
+        if sample.end_reason is not None:
+            break
+        plant.advance(command)
+    return _run_data(columns, sample)
+
+
+def _only(outputs, stamp_ns: int, topic: str):
+    """The one output of this stamp (every input gets exactly one; anything else is a bug)."""
+    if len(outputs) != 1 or outputs[0].stamp_ns != stamp_ns:
+        raise AssertionError(f"expected one {topic} stamped {stamp_ns} ns, got "
+                             f"{[(o.stamp_ns, o) for o in outputs]}")
+    return outputs[0]
+
+
+def _series(series_class, rows: list[tuple]):
+    """A summary Series from rows (stamp_ns, field, ...) in the dataclass's field order, with the
+    dtypes read_run gives (the fields' metadata)."""
+    fields = dataclasses.fields(series_class)
+    columns = list(zip(*rows)) if rows else [()] * len(fields)
+    return series_class(**{
+        f.name: np.array(column, dtype=np.int64 if f.name == "stamp_ns" else f.metadata["dtype"])
+        for f, column in zip(fields, columns)})
+
+
+def _run_data(columns: _Columns, last_sample) -> RunData:
+    steps = last_sample.step_index + 1
+    series = {
+        "clock": Series(stamp_ns=np.array([row[0] for row in columns.wheel], dtype=np.int64)),
+        "wheel_state": _series(WheelStateSeries, columns.wheel),
+        "plant_state": _series(PlantStateSeries, columns.truth),
+        "road_estimate": _series(RoadEstimateSeries, columns.estimate),
+        "slip_reference": _series(SlipReferenceSeries, columns.reference),
+        "brake_command": _series(BrakeCommandSeries, columns.command),
+    }
+    topics = {name: ("/clock" if name == "clock" else f"/{name}") for name, s in series.items()
+              if len(s)}
+    # The plant's end reasons ("stopped", "time_limit") are RunStatus's names in the summary.
+    run_end = RunEnd(steps=steps, reason=last_sample.end_reason,
+                     detail=last_sample.end_reason, sim_time_s=last_sample.time_ns / NS_PER_S,
+                     stamp_ns=last_sample.time_ns)
+    return RunData(bag_dir=Path("<one-process>"), run_end=run_end, topics=topics,
+                   topic_counts={topic: len(series[name]) for name, topic in topics.items()},
+                   **series)
+
+
+# --- baselines through abs_plant.simulation -----------------------------------------------------
+def trajectory_run(trajectory: Trajectory, period_ns: int,
+                   slip_reference: np.ndarray | None = None) -> RunData:
+    """A :func:`abs_plant.simulation.simulate` trajectory as :class:`RunData`.
+
+    Args:
+        trajectory: the run.
+        period_ns: its sample period, integer ns.
+        slip_reference: the slip ratio the controller aimed for at each sample, shape
+            (steps,), or None (no slip_reference series: no slip RMS error).
+    """
+    t = trajectory
+    stamps = np.arange(t.steps, dtype=np.int64) * period_ns
+    columns = _Columns(
+        wheel=list(zip(stamps, t.measured_omega_rad_s, t.brake_pressure_bar,
+                       t.measured_vehicle_speed_m_s)),
+        truth=list(zip(stamps, t.vehicle_speed_m_s, t.omega_rad_s, t.slip_ratio,
+                       t.bristle_deflection_m, t.brake_pressure_bar, t.theta,
+                       t.friction_coefficient, t.distance_m)),
+        estimate=[],
+        reference=[] if slip_reference is None else list(zip(stamps, slip_reference)),
+        command=list(zip(stamps, t.pressure_rate_bar_s)))
+    last = _LastSample(step_index=t.steps - 1, time_ns=int(stamps[-1]), end_reason=t.stop_reason)
+    return _run_data(columns, last)
+
+
+@dataclass(frozen=True)
+class _LastSample:
+    step_index: int
+    time_ns: int
+    end_reason: str
+
+
+def oracle_run(scenario: Scenario, params: VehicleParameters | None = None,
+               constant_slip_ratio: float | None = None, period_ns: int = 1_000_000) -> RunData:
+    """The full-state oracle (:class:`abs_plant.oracle.FullStateSlipTracker`): true
+    lambda*(theta, v), or a constant slip, tracked with full state under the actuator limits;
+    its slip_reference series is what it aimed for."""
+    tracker = FullStateSlipTracker(scenario, params, slip_reference=constant_slip_ratio)
+    trajectory = simulate(scenario, tracker, params, period_s=period_ns * 1e-9)
+    if constant_slip_ratio is None:
+        target = np.array([tracker.table(theta, v) for theta, v in
+                           zip(trajectory.theta, trajectory.vehicle_speed_m_s)])
+    else:
+        target = np.full(trajectory.steps, float(constant_slip_ratio))
+    return trajectory_run(trajectory, period_ns, target)
+
+
+
+# --- agreement with a recorded graph run --------------------------------------------------------
+#: The per-step topics compared by :func:`compare_runs` (clock carries only stamps).
+COMPARED_TOPICS = ("wheel_state", "plant_state", "road_estimate", "slip_reference",
+                   "brake_command")
+
+
+def compare_runs(first: RunData, second: RunData) -> dict:
+    """How far two runs of the same scenario are apart, topic by topic and field by field.
+
+    Returns:
+        a JSON-ready dict: ``identical`` (every compared topic has the same stamps and
+        bit-equal values), ``steps`` ([first, second]), ``stamps_equal`` (per topic) and
+        ``max_relative_difference`` per ``topic.field``: max |a - b| over the samples both
+        runs have, divided by max |a| of the first (0 for equal arrays; a field missing from
+        one run, or with other stamps, compares over the common stamps).
+    """
+    report = {"steps": [first.run_end.steps if first.run_end else None,
+                        second.run_end.steps if second.run_end else None],
+              "stamps_equal": {}, "max_relative_difference": {}}
+    identical = True
+    for topic in COMPARED_TOPICS:
+        a, b = getattr(first, topic), getattr(second, topic)
+        same_stamps = a.stamp_ns.shape == b.stamp_ns.shape and np.array_equal(a.stamp_ns,
+                                                                                b.stamp_ns)
+        report["stamps_equal"][topic] = bool(same_stamps)
+        identical &= same_stamps
+        index_a, index_b = paired_indices(a.stamp_ns, b.stamp_ns)
+        for field in dataclasses.fields(a):
+            if field.name == "stamp_ns":
+                continue
+            x = getattr(a, field.name)[index_a].astype(float)
+            y = getattr(b, field.name)[index_b].astype(float)
+            identical &= same_stamps and bool(np.array_equal(x, y))
+            scale = float(np.max(np.abs(x))) if x.size else 0.0
+            difference = float(np.max(np.abs(x - y))) if x.size else 0.0
+            report["max_relative_difference"][f"{topic}.{field.name}"] = (
+                0.0 if difference == 0.0 else difference / scale if scale > 0.0 else float("inf"))
+    report["identical"] = bool(identical)
+    return report
