@@ -1,0 +1,301 @@
+#!/usr/bin/env python3
+"""Scenario sweep: the stack (one-process loop) against the oracle over a grid of roads, initial
+speeds and theta jumps (issue 8).
+
+    . scripts/env.sh
+    python scripts/bench_sweep.py [--workers 2] [--out bench_results/sweep]
+                                  [--set NODE.PARAMETER=VALUE ...] [--limit N] [--no-profile]
+
+The grid (:func:`sweep_scenarios`, 504 scenarios):
+
+* uniform roads: 12 theta log-spaced from 0.425 (dry) to 10 (beyond ice) x v0 10, 15, ..., 40 m/s;
+* jumps: every ordered pair of distinct theta in (0.425, 1, 2.5, 5, 10) x a jump at 5, 20 or
+  60 m of travelled distance x the same seven v0 (a jump the stop never reaches is a uniform
+  road of the first theta, kept so the grid stays regular).
+
+Each scenario runs the graph's cores in one process (:func:`abs_stack.one_process.run_stack_loop`)
+and the full-state oracle (:func:`abs_stack.one_process.oracle_run`), in ``--workers``
+processes with a tqdm progress bar, longest stops first.  Writes OUT/results.json (every row),
+OUT/table.md and OUT/figures/sweep_ratio.png (stop distance / oracle over the grid), and, unless
+--no-profile, a cProfile of one stack run that says where a step's time goes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import itertools
+import json
+import pstats
+import statistics
+import sys
+import time
+from multiprocessing import Pool
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path[:0] = [str(REPO / name) for name in ("abs_plant", "abs_estimator", "abs_mapping",
+                                              "abs_controller", "scripts")]
+
+import numpy as np  # noqa: E402
+from tqdm import tqdm  # noqa: E402
+
+from abs_plant.metrics import ideal_stop  # noqa: E402
+from abs_plant.road import RoadSegment, Scenario  # noqa: E402
+from abs_stack.one_process import oracle_run, run_stack_loop  # noqa: E402
+from abs_stack.summary import summarize  # noqa: E402
+from bench_braking import (machine_line, machine_summary, markdown_table, number,  # noqa: E402
+                           parse_overrides)
+
+DEFAULT_OUT = REPO / "bench_results" / "sweep"
+UNIFORM_THETAS = tuple(float(x) for x in np.geomspace(0.425, 10.0, 12))
+JUMP_THETAS = (0.425, 1.0, 2.5, 5.0, 10.0)
+JUMP_DISTANCES_M = (5.0, 20.0, 60.0)
+INITIAL_SPEEDS_M_S = (10.0, 15.0, 20.0, 25.0, 30.0, 35.0, 40.0)
+#: Target of issue 8: the whole sweep within this wall time.
+WALL_TARGET_S = 300.0
+ORACLE_RATIO_TARGET = 1.03
+
+
+def sweep_scenarios() -> list[Scenario]:
+    """The grid of the module docstring, uniform roads first."""
+    scenarios = [Scenario(name=f"theta{theta:.3g}_v{v0:g}", road=(RoadSegment(0.0, theta),),
+                          initial_speed_m_s=v0)
+                 for theta in UNIFORM_THETAS for v0 in INITIAL_SPEEDS_M_S]
+    for (first, second), jump_m, v0 in itertools.product(
+            itertools.permutations(JUMP_THETAS, 2), JUMP_DISTANCES_M, INITIAL_SPEEDS_M_S):
+        scenarios.append(Scenario(name=f"theta{first:g}to{second:g}_at{jump_m:g}m_v{v0:g}",
+                                  road=(RoadSegment(0.0, first), RoadSegment(jump_m, second)),
+                                  initial_speed_m_s=v0))
+    return scenarios
+
+
+def sweep_row(job: tuple[int, Scenario, dict]) -> tuple[int, dict]:
+    """One scenario: the stack and the oracle (a worker's job); its index and a JSON-ready row."""
+    index, scenario, user = job
+    started = time.perf_counter()
+    stack = summarize(run_stack_loop(scenario, user), scenario)
+    stack_wall = time.perf_counter() - started
+    oracle = summarize(oracle_run(scenario), scenario)
+    road = scenario.road
+    return index, {
+        "name": scenario.name, "v0_m_s": scenario.initial_speed_m_s,
+        "theta_first": road[0].theta, "theta_second": road[-1].theta if len(road) > 1 else None,
+        "jump_m": road[1].from_x_m if len(road) > 1 else None,
+        "jump_reached": len(stack["road_segments"]) > 1,
+        "stop_distance_m": stack["stop_distance_m"], "stop_time_s": stack["stop_time_s"],
+        "oracle_stop_distance_m": oracle["stop_distance_m"],
+        "ideal_stop_distance_m": stack["ideal_stop_distance_m"],
+        "ratio_to_oracle": stack["stop_distance_m"] / oracle["stop_distance_m"],
+        "ratio_to_ideal": stack["stop_distance_m"] / stack["ideal_stop_distance_m"],
+        "locked_time_s": stack["locked_time_s"], "slip_rms_error": stack["slip_rms_error"],
+        "theta_hat_settling_s": stack["theta_hat_settling_s"], "end_reason": stack["end_reason"],
+        "steps": stack["steps"], "oracle_steps": oracle["steps"],
+        "stack_wall_s": stack_wall, "wall_s": time.perf_counter() - started,
+    }
+
+
+def run_sweep(scenarios: list[Scenario], user: dict | None = None, workers: int = 2,
+              progress: bool = True) -> list[dict]:
+    """Rows of :func:`sweep_row` for ``scenarios`` (in their order), computed in ``workers``
+    processes, the longest stops (closed-form ideal time) first."""
+    order = sorted(range(len(scenarios)), key=lambda i: -ideal_stop(scenarios[i]).stop_time_s)
+    jobs = [(i, scenarios[i], user or {}) for i in order]
+    rows: dict[int, dict] = {}
+    with Pool(workers) as pool:
+        for index, row in tqdm(pool.imap_unordered(sweep_row, jobs), total=len(jobs),
+                               disable=not progress, desc="sweep", unit="scenario",
+                               smoothing=0.05):
+            rows[index] = row
+    return [rows[i] for i in range(len(scenarios))]
+
+
+# --- where a step's time goes ------------------------------------------------------------------
+#: Functions of the one-process loop whose cumulative time is reported (file, function).
+LOOP_PARTS = {
+    "plant (PlantRun.sample + advance)": [("simulation.py", "sample"), ("simulation.py", "advance")],
+    "estimator (ThetaObserver.step)": [("observer.py", "step")],
+    "mapping (SlipReferenceStage)": [("slip_reference.py", "on_wheel_state"),
+                                     ("slip_reference.py", "on_road_estimate")],
+    "controller (BrakeCommandStage)": [("command_stage.py", "on_wheel_state"),
+                                       ("command_stage.py", "on_slip_reference")],
+}
+
+
+def profile_loop(scenario: Scenario, user: dict) -> dict:
+    """cProfile of one stack run and one oracle run: us per step of each part of the loop."""
+    profiler = cProfile.Profile()
+    profiler.enable()
+    run = run_stack_loop(scenario, user)
+    profiler.disable()
+    steps = run.run_end.steps
+    stats = pstats.Stats(profiler).stats
+    parts = {}
+    for label, functions in LOOP_PARTS.items():
+        parts[label] = sum(row[3] for (file, _, name), row in stats.items()
+                           if any(file.endswith(f) and name == n for f, n in functions)) / steps
+    total = sum(row[2] for row in stats.values()) / steps
+    parts["loop and recording"] = total - sum(parts.values())
+    timed = time.perf_counter()
+    run_stack_loop(scenario, user)
+    unprofiled = (time.perf_counter() - timed) / steps
+    timed = time.perf_counter()
+    oracle = oracle_run(scenario)
+    oracle_per_step = (time.perf_counter() - timed) / oracle.run_end.steps
+    return {"scenario": scenario.name, "steps": steps, "profiled_s_per_step": parts,
+            "profiled_total_s_per_step": total, "stack_s_per_step": unprofiled,
+            "oracle_s_per_step": oracle_per_step}
+
+
+# --- tables and the figure ----------------------------------------------------------------------
+def _key(row: dict) -> tuple:
+    return row["theta_first"], row["theta_second"], row["jump_m"], row["v0_m_s"]
+
+
+def _lookup(rows: list[dict], field: str, default=float("nan")):
+    """(theta_first, theta_second or None, jump_m or None, v0) -> row[field] (default if the
+    grid point was not run, e.g. with --limit)."""
+    by_key = {_key(r): r[field] for r in rows}
+    return lambda *key: by_key.get(key, default)
+
+
+def summary_tables(rows: list[dict]) -> list[str]:
+    uniform = [r for r in rows if r["theta_second"] is None]
+    jumps = [r for r in rows if r["theta_second"] is not None]
+    reached = [r for r in jumps if r["jump_reached"]]
+
+    def stats_row(label, subset):
+        values = np.array([r["ratio_to_oracle"] for r in subset])
+        worst = max(subset, key=lambda r: r["ratio_to_oracle"])
+        return [label, len(subset), f"{np.median(values):.3f}", f"{np.percentile(values, 90):.3f}",
+                f"{values.max():.3f} ({worst['name']})",
+                f"{np.mean(values <= ORACLE_RATIO_TARGET):.0%}",
+                sum(r["locked_time_s"] > 0 for r in subset)]
+
+    groups = [("all", rows), ("uniform roads", uniform), ("jumps (all)", jumps),
+              ("jumps the stop reaches", reached)]
+    groups += [(f"jump {a:g} → {b:g} (reached)",
+                [r for r in reached if (r["theta_first"], r["theta_second"]) == (a, b)])
+               for a, b in itertools.permutations(JUMP_THETAS, 2)]
+    overview = markdown_table(
+        ["scenarios", "count", "median ÷ oracle", "90th percentile", "worst", "≤ 1.03",
+         "with a locked wheel"],
+        [stats_row(label, subset) for label, subset in groups if subset])
+    ratio = _lookup(uniform, "ratio_to_oracle")
+    grid = markdown_table(
+        ["θ \\ v0 (m/s)"] + [f"{v:g}" for v in INITIAL_SPEEDS_M_S],
+        [[f"{theta:.3g}"] + [number(ratio(theta, None, None, v), ".3f")
+                             for v in INITIAL_SPEEDS_M_S] for theta in UNIFORM_THETAS])
+    worst = sorted(rows, key=lambda r: -r["ratio_to_oracle"])[:10]
+    worst_table = markdown_table(
+        ["scenario", "stop (m)", "oracle (m)", "÷ oracle", "÷ ideal", "locked (s)", "θ̂ settling (s)"],
+        [[r["name"], f"{r['stop_distance_m']:.2f}", f"{r['oracle_stop_distance_m']:.2f}",
+          f"{r['ratio_to_oracle']:.3f}", f"{r['ratio_to_ideal']:.3f}", f"{r['locked_time_s']:.2f}",
+          " / ".join(number(s, ".3f") if s is not None else "never"
+                     for s in r["theta_hat_settling_s"])] for r in worst])
+    return [overview, "Uniform roads, stop distance ÷ oracle:\n\n" + grid,
+            "The ten worst scenarios:\n\n" + worst_table]
+
+
+def draw_figure(rows: list[dict], path: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import TwoSlopeNorm
+
+    ratios = [r["ratio_to_oracle"] for r in rows]
+    norm = TwoSlopeNorm(vmin=min(0.99, min(ratios)), vcenter=1.03, vmax=max(1.06, max(ratios)))
+    pairs = list(itertools.permutations(JUMP_THETAS, 2))
+    fig, axes = plt.subplots(1, 1 + len(JUMP_DISTANCES_M), figsize=(15, 6.2),
+                             gridspec_kw={"width_ratios": [1.1] + [1.0] * len(JUMP_DISTANCES_M)})
+    ratio, reached_at = _lookup(rows, "ratio_to_oracle"), _lookup(rows, "jump_reached", True)
+    uniform = np.array([[ratio(theta, None, None, v) for v in INITIAL_SPEEDS_M_S]
+                        for theta in UNIFORM_THETAS])
+    image = axes[0].imshow(uniform, cmap="RdYlGn_r", norm=norm, aspect="auto", origin="lower")
+    axes[0].set_yticks(range(len(UNIFORM_THETAS)), [f"{t:.3g}" for t in UNIFORM_THETAS])
+    axes[0].set_ylabel("road θ (uniform)")
+    axes[0].set_title("uniform roads")
+    for ax, jump_m in zip(axes[1:], JUMP_DISTANCES_M):
+        grid = np.array([[ratio(*pair, jump_m, v) for v in INITIAL_SPEEDS_M_S]
+                         for pair in pairs])
+        reached = np.array([[reached_at(*pair, jump_m, v) for v in INITIAL_SPEEDS_M_S]
+                            for pair in pairs], dtype=bool)
+        ax.imshow(grid, cmap="RdYlGn_r", norm=norm, aspect="auto", origin="lower")
+        for (i, j) in zip(*np.nonzero(~reached)):
+            ax.text(j, i, "·", ha="center", va="center", fontsize=9, color="0.3")
+        ax.set_yticks(range(len(pairs)), [f"{a:g} → {b:g}" for a, b in pairs], fontsize=7)
+        ax.set_title(f"θ jump at {jump_m:g} m")
+    for ax in axes:
+        ax.set_xticks(range(len(INITIAL_SPEEDS_M_S)), [f"{v:g}" for v in INITIAL_SPEEDS_M_S])
+        ax.set_xlabel("v0 (m/s)")
+    for i, row in enumerate(uniform):
+        for j, value in enumerate(row):
+            if np.isfinite(value):
+                axes[0].text(j, i, f"{value:.3f}", ha="center", va="center", fontsize=6)
+    fig.colorbar(image, ax=axes, shrink=0.85, label="stop distance ÷ oracle (1.03 = target)")
+    fig.suptitle(f"Stack (one-process loop) stopping distance ÷ full-state oracle, "
+                 f"{len(rows)} scenarios ('·': stop ends before the jump)")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--out", type=Path, default=DEFAULT_OUT)
+    parser.add_argument("--set", dest="overrides", action="append", default=[],
+                        metavar="NODE.PARAMETER=VALUE", help="parameter override (repeatable)")
+    parser.add_argument("--limit", type=int, help="only the first N scenarios of the grid")
+    parser.add_argument("--no-profile", action="store_true", help="skip the loop profile")
+    args = parser.parse_args(argv)
+    user = parse_overrides(args.overrides)
+    scenarios = sweep_scenarios()[:args.limit]
+    out = args.out.resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    machine = machine_summary()
+    started = time.monotonic()
+    rows = run_sweep(scenarios, user, args.workers)
+    wall = time.monotonic() - started
+    steps = sum(r["steps"] + r["oracle_steps"] for r in rows)
+    stack_share = sum(r["stack_wall_s"] for r in rows) / sum(r["wall_s"] for r in rows)
+    timing = (f"{len(rows)} scenarios in {wall:.0f} s wall with {args.workers} workers "
+              f"({'met' if wall < WALL_TARGET_S else 'MISSED'}: target < {WALL_TARGET_S:.0f} s); "
+              f"{sum(r['steps'] for r in rows)} stack steps + "
+              f"{sum(r['oracle_steps'] for r in rows)} oracle steps, "
+              f"{sum(r['wall_s'] for r in rows) / steps * 1e6:.0f} us of worker time per step "
+              f"on average; the stack runs take {stack_share:.0%} of the worker time, the "
+              f"oracle runs the rest; median {statistics.median(r['wall_s'] for r in rows):.2f} s "
+              "per scenario.")
+    tables = summary_tables(rows)
+    profile = None
+    if not args.no_profile:
+        # A typical stop: the uniform road nearest to wet at 30 m/s.
+        typical = min(scenarios, key=lambda s: (len(s.road), abs(s.initial_speed_m_s - 30.0),
+                                                abs(np.log(s.road[0].theta / 1.667))))
+        profile = profile_loop(typical, user)
+        parts = profile["profiled_s_per_step"]
+        tables.append(
+            f"Where a step of the one-process loop goes (cProfile of {profile['scenario']}, "
+            f"{profile['steps']} steps; unprofiled the stack takes "
+            f"{profile['stack_s_per_step'] * 1e6:.0f} us per step and the oracle "
+            f"{profile['oracle_s_per_step'] * 1e6:.0f} us):\n\n"
+            + markdown_table(["part", "us per step (profiled)", "share"],
+                             [[label, f"{value * 1e6:.0f}",
+                               f"{value / profile['profiled_total_s_per_step']:.0%}"]
+                              for label, value in parts.items()]))
+    figure = out / "figures" / "sweep_ratio.png"
+    draw_figure(rows, figure)
+    results = {"machine": machine, "overrides": user, "wall_s": wall, "workers": args.workers,
+               "wall_target_s": WALL_TARGET_S, "rows": rows, "profile": profile}
+    (out / "results.json").write_text(json.dumps(results, indent=1) + "\n")
+    text = (f"Measured {machine_line(machine)}."
+            + (f" Overrides: `{json.dumps(user)}`." if user else "") + f" {timing}\n\n"
+            + "\n\n".join(tables) + f"\n\nFigure: {figure}\n")
+    (out / "table.md").write_text(text)
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
