@@ -14,8 +14,8 @@ import yaml
 
 from abs_plant.metrics import ideal_stop
 from abs_plant.road import RoadSegment, Scenario, load_scenario
-from abs_stack.one_process import (compare_runs, flatten_parameters, graph_parameters,
-                                   build_controller, oracle_run, run_stack_loop)
+from abs_stack.one_process import (compare_runs, flatten_parameters, graph_parameters, oracle_run,
+                                   run_stack_loop)
 from abs_stack.summary import read_run, summarize
 from bench_sweep import run_sweep, sweep_scenarios
 from ros_harness import REPO
@@ -89,23 +89,6 @@ def test_the_overrides_change_the_run():
     comparison = compare_runs(default, changed)
     assert not comparison["identical"]
     assert comparison["max_relative_difference"]["plant_state.distance_m"] > 1e-4
-
-
-@pytest.mark.parametrize("controller_type", ["dafc", "pid", "bang_bang"])
-def test_controller_builder_matches_the_node(controller_type):
-    from abs_controller.controller_node import build_stage
-    values = graph_parameters({"controller": {
-        "controller_type": controller_type, "reference_max_age_s": 0.01,
-        "min_control_speed_m_s": 0.7, "pid": {"integral_per_s3": 9000.0},
-        "bang_bang": {"hysteresis_slip": 0.004}, "dafc": {"boundary_layer": 2e-4}}})["controller"]
-    node, mine = build_stage(values), build_controller(values)
-    assert type(mine.controller.law) is type(node.controller.law)
-    assert mine.controller.settings == node.controller.settings
-    assert mine.settings == node.settings
-    assert mine.wheel_radius_m == node.wheel_radius_m
-    for attribute in ("gains", "vehicle", "limits", "hysteresis_slip"):
-        assert getattr(mine.controller.law, attribute, None) == \
-            getattr(node.controller.law, attribute, None), attribute
 
 
 def test_fixed_slip_baseline_tracks_its_constant():

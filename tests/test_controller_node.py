@@ -18,7 +18,8 @@ import yaml
 from ros_harness import REPO
 
 from abs_controller.command_stage import FALLBACK, LATEST, PAIRED
-from abs_controller.controller_node import LIFECYCLE_PARAMETERS, PARAMETERS, build_stage
+from abs_controller.controller_node import LIFECYCLE_PARAMETERS, PARAMETERS
+from abs_controller.laws import build_command_stage
 from abs_controller.slip_control import SlipController, slip_ratio
 
 PLAIN = ("abs_controller", "controller_node")
@@ -111,7 +112,7 @@ def start(graph, what=PLAIN, *extra, wheel_topic="wheel_state", command_topic="b
 
 
 def core(**overrides):
-    return build_stage({**DEFAULTS, **overrides})
+    return build_command_stage({**DEFAULTS, **overrides})
 
 
 def test_one_command_per_wheel_state_paired_by_stamp_and_equal_to_the_core(ros_graph):

@@ -39,9 +39,8 @@ from abs_msgs.msg import BrakeCommand, RunStatus, SlipReference, WheelState
 from abs_controller.baselines import DEFAULT_HYSTERESIS_SLIP, PidGains
 from abs_controller.command_stage import BrakeCommandStage, PairingSettings
 from abs_controller.dafc import DafcGains
-from abs_controller.laws import CONTROLLER_TYPES, make_slip_law
-from abs_controller.slip_control import (ActuatorLimits, GuardSettings, SlipController,
-                                         VehicleConstants)
+from abs_controller.laws import CONTROLLER_TYPES, build_command_stage
+from abs_controller.slip_control import ActuatorLimits, GuardSettings, VehicleConstants
 
 NODE_NAME = "controller"
 DIAGNOSTICS_TOPIC = "/diagnostics"
@@ -119,24 +118,6 @@ LIFECYCLE_PARAMETERS = [
     ("autostart", True, "configure and activate at start (there is no lifecycle CLI here; "
      "false waits for transitions on the <node>/change_state service)", None),
 ]
-
-
-def build_stage(values: dict) -> BrakeCommandStage:
-    """The controller's core object from the parameter values (ValueError on bad ones)."""
-    vehicle = VehicleConstants(values["wheel_radius_m"], values["brake_gain_nm_per_bar"],
-                               values["wheel_inertia_kg_m2"])
-    limits = ActuatorLimits(values["pressure_rate_max_bar_s"], values["pressure_max_bar"])
-    dafc = DafcGains(**{name[5:]: (tuple(value) if isinstance(value, (list, tuple)) else value)
-                        for name, value in values.items() if name.startswith("dafc.")})
-    pid = PidGains(**{name[4:]: value for name, value in values.items()
-                      if name.startswith("pid.")})
-    law = make_slip_law(values["controller_type"], vehicle, limits, dafc_gains=dafc,
-                        pid_gains=pid, hysteresis_slip=values["bang_bang.hysteresis_slip"])
-    guard = GuardSettings(values["fallback_slip_ratio"], values["min_control_speed_m_s"],
-                          values["max_step_s"], values["max_vehicle_speed_m_s"])
-    pairing = PairingSettings(values["lockstep"], values["reference_wait_s"],
-                              values["reference_max_age_s"])
-    return BrakeCommandStage(SlipController(law, guard), vehicle.wheel_radius_m, pairing)
 
 
 # Counters whose growth during a diagnostics window makes the status WARN.
@@ -245,7 +226,7 @@ class ControllerNode(Node):
     def __init__(self):
         super().__init__(NODE_NAME)
         values = declare_parameters(self, PARAMETERS)
-        stage = build_stage(values)
+        stage = build_command_stage(values)
         qos = abs_graph.graph_qos()
         self.done = Future()
         self.shell = ControllerShell(
@@ -290,11 +271,11 @@ class LifecycleControllerNode(LifecycleNode):
         self.create_subscription(RunStatus, abs_graph.RUN_STATUS, self.on_run_status,
                                  abs_graph.graph_qos())
         # Reject bad parameters at start, not only at configure time.
-        build_stage(self.values)
+        build_command_stage(self.values)
 
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         try:
-            stage = build_stage(self.values)
+            stage = build_command_stage(self.values)
         except ValueError as error:
             self.get_logger().error(f"configure failed: {error}")
             return TransitionCallbackReturn.FAILURE

@@ -36,12 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from abs_controller.baselines import PidGains
-from abs_controller.command_stage import BrakeCommandStage, PairingSettings
-from abs_controller.dafc import DafcGains
-from abs_controller.laws import make_slip_law
-from abs_controller.slip_control import (ActuatorLimits, GuardSettings, SlipController,
-                                         VehicleConstants)
+from abs_controller.laws import build_command_stage
 from abs_estimator.observer import ObserverParameters, ThetaObserver
 from abs_mapping.mapping_net import SlipMap, shipped_weights_path, surface_parameters
 from abs_mapping.slip_reference import ReferenceSettings, SlipReferenceStage
@@ -137,24 +132,6 @@ def build_mapping(values: dict) -> SlipReferenceStage:
     return SlipReferenceStage(slip_map, settings)
 
 
-def build_controller(values: dict) -> BrakeCommandStage:
-    """The controller node's BrakeCommandStage (abs_controller/controller_node.py, build_stage)."""
-    vehicle = VehicleConstants(values["wheel_radius_m"], values["brake_gain_nm_per_bar"],
-                               values["wheel_inertia_kg_m2"])
-    limits = ActuatorLimits(values["pressure_rate_max_bar_s"], values["pressure_max_bar"])
-    dafc = DafcGains(**{name[5:]: (tuple(value) if isinstance(value, (list, tuple)) else value)
-                        for name, value in values.items() if name.startswith("dafc.")})
-    pid = PidGains(**{name[4:]: value for name, value in values.items()
-                      if name.startswith("pid.")})
-    law = make_slip_law(values["controller_type"], vehicle, limits, dafc_gains=dafc,
-                        pid_gains=pid, hysteresis_slip=values["bang_bang.hysteresis_slip"])
-    guard = GuardSettings(values["fallback_slip_ratio"], values["min_control_speed_m_s"],
-                          values["max_step_s"], values["max_vehicle_speed_m_s"])
-    pairing = PairingSettings(values["lockstep"], values["reference_wait_s"],
-                              values["reference_max_age_s"])
-    return BrakeCommandStage(SlipController(law, guard), vehicle.wheel_radius_m, pairing)
-
-
 # --- the loop -----------------------------------------------------------------------------------
 @dataclass
 class _Columns:
@@ -182,7 +159,7 @@ def run_stack_loop(scenario: Scenario, user: dict | None = None,
     """
     values = graph_parameters(user)
     plant = build_plant(scenario, values["plant"])
-    controller = build_controller(values["controller"])
+    controller = build_command_stage(values["controller"])
     observer = mapping = None
     if fixed_slip_ratio is None:
         observer = build_observer(values["estimator"])
