@@ -24,8 +24,8 @@ import abs_graph
 from abs_graph.gating import EXPECTED_SUBSCRIBERS_DESCRIPTION, subscribe_when_matched
 from abs_graph.parameters import declare_parameters
 from abs_graph.spin import run_node
-from abs_mapping.mapping_net import SlipMap, WeightsFileError, shipped_weights_path, surface_parameters
-from abs_mapping.slip_reference import ReferenceSettings, SlipReferenceStage
+from abs_mapping.mapping_net import WeightsFileError, shipped_weights_path, surface_parameters
+from abs_mapping.slip_reference import ReferenceSettings, build_reference_stage
 from abs_msgs.msg import RoadEstimate, RunStatus, SlipReference, WheelState
 from abs_plant.quarter_car import VehicleParameters
 
@@ -62,21 +62,14 @@ class MappingNode(Node):
         super().__init__("mapping")
         try:
             values = declare_parameters(self, NODE_PARAMETERS + SURFACE_PARAMETERS)
-            settings = ReferenceSettings(fallback_slip_ratio=values["fallback_slip_ratio"],
-                                         slip_ratio_min=values["slip_ratio_min"],
-                                         slip_ratio_max=values["slip_ratio_max"],
-                                         buffer_size=values["pairing_buffer_size"])
-        except ValueError as error:
-            raise ValueError(f"bad parameter: {error}") from error
-        params = VehicleParameters().with_overrides(
-            **{name: values[name] for name, _, _, _ in SURFACE_PARAMETERS})
-        weights_path = values["weights_file"] or shipped_weights_path()
-        try:
-            slip_map = SlipMap.load(weights_path, params)
+            self.stage = build_reference_stage(values)
         except WeightsFileError as error:
             raise WeightsFileError(f"refusing to start: {error} A file written elsewhere is used "
                                    "with the parameter weights_file:=PATH.") from error
-        self.stage = SlipReferenceStage(slip_map, settings)
+        except ValueError as error:
+            raise ValueError(f"bad parameter: {error}") from error
+        slip_map, settings = self.stage.slip_map, self.stage.settings
+        weights_path = values["weights_file"] or shipped_weights_path()
         self.done = Future()
 
         qos = abs_graph.graph_qos()

@@ -30,7 +30,8 @@ import math
 from collections import Counter, OrderedDict
 from dataclasses import dataclass
 
-from abs_mapping.mapping_net import SlipMap
+from abs_mapping.mapping_net import SlipMap, shipped_weights_path, surface_parameters
+from abs_plant.quarter_car import VehicleParameters
 
 # Why a reference took its value (also the keys of SlipReferenceStage.counts).
 MAPPED = "mapped"
@@ -201,3 +202,22 @@ class SlipReferenceStage:
             slip = min(max(slip, low), high)
         self.counts[MAPPED] += 1
         return SlipReferenceOutput(stamp_ns, slip, MAPPED)
+
+
+def build_reference_stage(values: dict) -> SlipReferenceStage:
+    """The mapping node's core from its parameter values (names as in mapping_node; the plant
+    parameters the surface depends on are optional and default to the pinned ones).  The node and
+    the one-process loop of the benchmarks both build it here.
+
+    Raises:
+        ValueError: inconsistent settings (e.g. the fallback outside the clip range).
+        WeightsFileError: a missing, corrupt or mismatched weights file.
+    """
+    settings = ReferenceSettings(fallback_slip_ratio=values["fallback_slip_ratio"],
+                                 slip_ratio_min=values["slip_ratio_min"],
+                                 slip_ratio_max=values["slip_ratio_max"],
+                                 buffer_size=values["pairing_buffer_size"])
+    params = VehicleParameters().with_overrides(
+        **{name: values[name] for name in surface_parameters(VehicleParameters()) if name in values})
+    slip_map = SlipMap.load(values["weights_file"] or shipped_weights_path(), params)
+    return SlipReferenceStage(slip_map, settings)

@@ -38,8 +38,7 @@ import numpy as np
 
 from abs_controller.laws import build_command_stage
 from abs_estimator.observer import ObserverParameters, ThetaObserver
-from abs_mapping.mapping_net import SlipMap, shipped_weights_path, surface_parameters
-from abs_mapping.slip_reference import ReferenceSettings, SlipReferenceStage
+from abs_mapping.slip_reference import build_reference_stage
 from abs_plant.oracle import FullStateSlipTracker
 from abs_plant.quarter_car import VEHICLE_PARAMETERS, VehicleParameters
 from abs_plant.road import Scenario
@@ -121,17 +120,6 @@ def build_observer(values: dict) -> ThetaObserver:
     return ThetaObserver(_vehicle(values, VehicleParameters().as_dict()), params)
 
 
-def build_mapping(values: dict) -> SlipReferenceStage:
-    """The mapping node's SlipReferenceStage (abs_mapping/mapping_node.py)."""
-    settings = ReferenceSettings(fallback_slip_ratio=values["fallback_slip_ratio"],
-                                 slip_ratio_min=values["slip_ratio_min"],
-                                 slip_ratio_max=values["slip_ratio_max"],
-                                 buffer_size=values["pairing_buffer_size"])
-    params = _vehicle(values, surface_parameters(VehicleParameters()))
-    slip_map = SlipMap.load(values["weights_file"] or shipped_weights_path(), params)
-    return SlipReferenceStage(slip_map, settings)
-
-
 # --- the loop -----------------------------------------------------------------------------------
 @dataclass
 class _Columns:
@@ -163,7 +151,7 @@ def run_stack_loop(scenario: Scenario, user: dict | None = None,
     observer = mapping = None
     if fixed_slip_ratio is None:
         observer = build_observer(values["estimator"])
-        mapping = build_mapping(values["mapping"])
+        mapping = build_reference_stage(values["mapping"])
     columns = _Columns([], [], [], [], [])
     last_stamp_ns = None
     # The controller's lockstep wait is wall time; a constant clock never lets it run out.
