@@ -14,7 +14,7 @@ The grid (:func:`sweep_scenarios`, 504 scenarios):
   road of the first theta, kept so the grid stays regular).
 
 Each scenario runs the graph's cores in one process (:func:`abs_stack.one_process.run_stack_loop`)
-and the full-state oracle (:func:`abs_stack.one_process.oracle_run`), in ``--workers``
+and the full-state oracle (:class:`abs_plant.oracle.FullStateSlipTracker`), in ``--workers``
 processes with a tqdm progress bar, longest stops first.  Writes OUT/results.json (every row),
 OUT/table.md and OUT/figures/sweep_ratio.png (stop distance / oracle over the grid), and, unless
 --no-profile, a cProfile of one stack run that says where a step's time goes.
@@ -40,9 +40,11 @@ sys.path[:0] = [str(REPO / name) for name in ("abs_plant", "abs_estimator", "abs
 import numpy as np  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
-from abs_plant.metrics import ideal_stop  # noqa: E402
+from abs_plant.metrics import stop_metrics  # noqa: E402
+from abs_plant.oracle import FullStateSlipTracker  # noqa: E402
 from abs_plant.road import RoadSegment, Scenario  # noqa: E402
-from abs_stack.one_process import oracle_run, run_stack_loop  # noqa: E402
+from abs_plant.simulation import simulate  # noqa: E402
+from abs_stack.one_process import run_stack_loop  # noqa: E402
 from abs_stack.summary import summarize  # noqa: E402
 from bench_braking import (machine_line, machine_summary, markdown_table, number,  # noqa: E402
                            parse_overrides)
@@ -76,7 +78,11 @@ def sweep_row(job: tuple[int, Scenario, dict]) -> tuple[int, dict]:
     started = time.perf_counter()
     stack = summarize(run_stack_loop(scenario, user), scenario)
     stack_wall = time.perf_counter() - started
-    oracle = summarize(oracle_run(scenario), scenario)
+    # Only the oracle's stop is needed: straight from its trajectory (summarize would also
+    # compute the closed-form ideal again, ~60 ms a call).
+    oracle = simulate(scenario, FullStateSlipTracker(scenario))
+    oracle_stop = stop_metrics(oracle.time_s, oracle.vehicle_speed_m_s, oracle.slip_ratio,
+                               oracle.distance_m)
     road = scenario.road
     return index, {
         "name": scenario.name, "v0_m_s": scenario.initial_speed_m_s,
@@ -84,22 +90,28 @@ def sweep_row(job: tuple[int, Scenario, dict]) -> tuple[int, dict]:
         "jump_m": road[1].from_x_m if len(road) > 1 else None,
         "jump_reached": len(stack["road_segments"]) > 1,
         "stop_distance_m": stack["stop_distance_m"], "stop_time_s": stack["stop_time_s"],
-        "oracle_stop_distance_m": oracle["stop_distance_m"],
+        "oracle_stop_distance_m": oracle_stop.stop_distance_m,
         "ideal_stop_distance_m": stack["ideal_stop_distance_m"],
-        "ratio_to_oracle": stack["stop_distance_m"] / oracle["stop_distance_m"],
+        "ratio_to_oracle": stack["stop_distance_m"] / oracle_stop.stop_distance_m,
         "ratio_to_ideal": stack["stop_distance_m"] / stack["ideal_stop_distance_m"],
         "locked_time_s": stack["locked_time_s"], "slip_rms_error": stack["slip_rms_error"],
         "theta_hat_settling_s": stack["theta_hat_settling_s"], "end_reason": stack["end_reason"],
-        "steps": stack["steps"], "oracle_steps": oracle["steps"],
+        "steps": stack["steps"], "oracle_steps": oracle.steps,
         "stack_wall_s": stack_wall, "wall_s": time.perf_counter() - started,
     }
+
+
+def expected_cost(scenario: Scenario) -> float:
+    """A rough stop time for ordering the jobs: v0 over a friction that falls with the most
+    slippery theta of the road (mu* ~ theta^-0.85 on the shipped roads)."""
+    return scenario.initial_speed_m_s * max(segment.theta for segment in scenario.road) ** 0.85
 
 
 def run_sweep(scenarios: list[Scenario], user: dict | None = None, workers: int = 2,
               progress: bool = True) -> list[dict]:
     """Rows of :func:`sweep_row` for ``scenarios`` (in their order), computed in ``workers``
-    processes, the longest stops (closed-form ideal time) first."""
-    order = sorted(range(len(scenarios)), key=lambda i: -ideal_stop(scenarios[i]).stop_time_s)
+    processes, the longest stops first."""
+    order = sorted(range(len(scenarios)), key=lambda i: -expected_cost(scenarios[i]))
     jobs = [(i, scenarios[i], user or {}) for i in order]
     rows: dict[int, dict] = {}
     with Pool(workers) as pool:
@@ -140,8 +152,8 @@ def profile_loop(scenario: Scenario, user: dict) -> dict:
     run_stack_loop(scenario, user)
     unprofiled = (time.perf_counter() - timed) / steps
     timed = time.perf_counter()
-    oracle = oracle_run(scenario)
-    oracle_per_step = (time.perf_counter() - timed) / oracle.run_end.steps
+    oracle = simulate(scenario, FullStateSlipTracker(scenario))
+    oracle_per_step = (time.perf_counter() - timed) / oracle.steps
     return {"scenario": scenario.name, "steps": steps, "profiled_s_per_step": parts,
             "profiled_total_s_per_step": total, "stack_s_per_step": unprofiled,
             "oracle_s_per_step": oracle_per_step}
@@ -197,46 +209,75 @@ def summary_tables(rows: list[dict]) -> list[str]:
             "The ten worst scenarios:\n\n" + worst_table]
 
 
-def draw_figure(rows: list[dict], path: Path) -> None:
+#: Colour range of the figure: green up to the 1.03 target, red from FIGURE_RATIO_MAX on.
+FIGURE_RATIO_MIN, FIGURE_RATIO_MAX = 0.99, 1.20
+#: Cells of the jump panels at or above this ratio carry their value.
+FIGURE_LABEL_FROM = 1.10
+
+
+def overrides_label(user: dict) -> str:
+    """"shipped defaults" or the overrides as NODE.PARAMETER=VALUE, for the figure's title."""
+    if not user:
+        return "shipped defaults"
+    return ", ".join(f"{node}.{name}={value}" for node, values in user.items()
+                     for name, value in values.items())
+
+
+def draw_figure(rows: list[dict], path: Path, label: str) -> None:
+    """Heat maps of stop distance / oracle: uniform roads (theta x v0) and one panel per jump
+    distance (theta pair x v0); ``label`` says which parameters (a line of the title)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from matplotlib.colors import TwoSlopeNorm
 
-    ratios = [r["ratio_to_oracle"] for r in rows]
-    norm = TwoSlopeNorm(vmin=min(0.99, min(ratios)), vcenter=1.03, vmax=max(1.06, max(ratios)))
+    norm = TwoSlopeNorm(vmin=FIGURE_RATIO_MIN, vcenter=ORACLE_RATIO_TARGET, vmax=FIGURE_RATIO_MAX)
+    cmap = plt.get_cmap("RdYlGn_r").copy()
     pairs = list(itertools.permutations(JUMP_THETAS, 2))
-    fig, axes = plt.subplots(1, 1 + len(JUMP_DISTANCES_M), figsize=(15, 6.2),
-                             gridspec_kw={"width_ratios": [1.1] + [1.0] * len(JUMP_DISTANCES_M)})
+    # A narrow empty column leaves room for the theta-pair labels of the first jump panel.
+    fig, columns = plt.subplots(1, 2 + len(JUMP_DISTANCES_M), figsize=(16, 7),
+                                gridspec_kw={"width_ratios": [1.0, 0.3] + [1.0] * len(JUMP_DISTANCES_M),
+                                             "wspace": 0.1, "left": 0.05, "right": 0.9,
+                                             "top": 0.87})
+    columns[1].axis("off")
+    axes = [columns[0], *columns[2:]]
     ratio, reached_at = _lookup(rows, "ratio_to_oracle"), _lookup(rows, "jump_reached", True)
     uniform = np.array([[ratio(theta, None, None, v) for v in INITIAL_SPEEDS_M_S]
                         for theta in UNIFORM_THETAS])
-    image = axes[0].imshow(uniform, cmap="RdYlGn_r", norm=norm, aspect="auto", origin="lower")
+    image = axes[0].imshow(uniform, cmap=cmap, norm=norm, aspect="auto", origin="lower")
     axes[0].set_yticks(range(len(UNIFORM_THETAS)), [f"{t:.3g}" for t in UNIFORM_THETAS])
-    axes[0].set_ylabel("road θ (uniform)")
+    axes[0].set_ylabel("road θ")
     axes[0].set_title("uniform roads")
-    for ax, jump_m in zip(axes[1:], JUMP_DISTANCES_M):
+    for i, row in enumerate(uniform):
+        for j, value in enumerate(row):
+            if np.isfinite(value):
+                axes[0].text(j, i, f"{value:.3f}", ha="center", va="center", fontsize=6.5)
+    for k, (ax, jump_m) in enumerate(zip(axes[1:], JUMP_DISTANCES_M)):
         grid = np.array([[ratio(*pair, jump_m, v) for v in INITIAL_SPEEDS_M_S]
                          for pair in pairs])
         reached = np.array([[reached_at(*pair, jump_m, v) for v in INITIAL_SPEEDS_M_S]
                             for pair in pairs], dtype=bool)
-        ax.imshow(grid, cmap="RdYlGn_r", norm=norm, aspect="auto", origin="lower")
-        for (i, j) in zip(*np.nonzero(~reached)):
-            ax.text(j, i, "·", ha="center", va="center", fontsize=9, color="0.3")
-        ax.set_yticks(range(len(pairs)), [f"{a:g} → {b:g}" for a, b in pairs], fontsize=7)
+        ax.imshow(grid, cmap=cmap, norm=norm, aspect="auto", origin="lower")
+        for i, j in zip(*np.nonzero(grid >= FIGURE_LABEL_FROM)):
+            ax.text(j, i, f"{grid[i, j]:.2f}", ha="center", va="center", fontsize=6)
+        for i, j in zip(*np.nonzero(~reached & ~(grid >= FIGURE_LABEL_FROM))):
+            ax.text(j, i, "·", ha="center", va="center", fontsize=10, color="0.35")
+        ax.set_yticks(range(len(pairs)), [f"{a:g} → {b:g}" for a, b in pairs] if k == 0 else [],
+                      fontsize=7.5)
+        if k == 0:
+            ax.set_ylabel("road θ before → after the jump")
         ax.set_title(f"θ jump at {jump_m:g} m")
     for ax in axes:
         ax.set_xticks(range(len(INITIAL_SPEEDS_M_S)), [f"{v:g}" for v in INITIAL_SPEEDS_M_S])
         ax.set_xlabel("v0 (m/s)")
-    for i, row in enumerate(uniform):
-        for j, value in enumerate(row):
-            if np.isfinite(value):
-                axes[0].text(j, i, f"{value:.3f}", ha="center", va="center", fontsize=6)
-    fig.colorbar(image, ax=axes, shrink=0.85, label="stop distance ÷ oracle (1.03 = target)")
-    fig.suptitle(f"Stack (one-process loop) stopping distance ÷ full-state oracle, "
-                 f"{len(rows)} scenarios ('·': stop ends before the jump)")
+    fig.colorbar(image, cax=fig.add_axes([0.92, 0.15, 0.015, 0.7]), extend="both",
+                 label=f"stop distance ÷ oracle (target ≤ {ORACLE_RATIO_TARGET}; "
+                       f"red from {FIGURE_RATIO_MAX})")
+    fig.suptitle(f"Stack (one-process loop) stopping distance ÷ full-state oracle, {len(rows)} "
+                 f"scenarios (jump cells: value shown from {FIGURE_LABEL_FROM}, '·' = the stop "
+                 f"ends before the jump)\n{label}")
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=80)
+    fig.savefig(path, dpi=75)
     plt.close(fig)
 
 
@@ -285,7 +326,7 @@ def main(argv=None) -> int:
                                f"{value / profile['profiled_total_s_per_step']:.0%}"]
                               for label, value in parts.items()]))
     figure = out / "figures" / "sweep_ratio.png"
-    draw_figure(rows, figure)
+    draw_figure(rows, figure, overrides_label(user))
     results = {"machine": machine, "overrides": user, "wall_s": wall, "workers": args.workers,
                "wall_target_s": WALL_TARGET_S, "rows": rows, "profile": profile}
     (out / "results.json").write_text(json.dumps(results, indent=1) + "\n")
