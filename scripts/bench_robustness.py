@@ -23,8 +23,9 @@ The estimator is given the true plant (this part is about the slip law; part 2 i
 estimator), and each plant's own oracle (full state, true parameters and limits) is the yardstick.
 
 Part 2, estimator: nominal plant and DAFC, the estimator's K_b and I off by +-5 %: theta_hat's
-error per road segment (median of |theta_hat - theta|/theta from 0.3 s after entering the segment
-while v > 3 m/s) and the stop-distance cost against the nominal stack.
+error per road segment (median of (theta_hat - theta)/theta from 0.3 s after entering the
+segment while v > 3 m/s, if that leaves at least 0.2 s) and the stop-distance cost against the
+nominal stack.
 
 Writes OUT/results.json and OUT/table.md and prints the tables.
 """
@@ -82,6 +83,7 @@ ESTIMATOR_VARIANTS = {
     "I x1.05": {"wheel_inertia_kg_m2": 1.05},
 }
 THETA_ERROR_SKIP_S = 0.3
+THETA_ERROR_MIN_JUDGED_S = 0.2
 THETA_ERROR_MIN_SPEED_M_S = 3.0
 
 
@@ -108,7 +110,7 @@ def merged(user: dict, extra: dict) -> dict:
 
 
 def theta_errors(run) -> list[float | None]:
-    """Per road segment: median |theta_hat - theta|/theta (see the module docstring)."""
+    """Per road segment: median (theta_hat - theta)/theta, or None (see the module docstring)."""
     truth, estimate = run.plant_state, run.road_estimate
     theta_hat = estimate.theta_hat  # same stamps as plant_state in a one-process run
     starts = np.concatenate(([0], np.flatnonzero(np.diff(truth.theta) != 0.0) + 1))
@@ -118,8 +120,12 @@ def theta_errors(run) -> list[float | None]:
         index = np.arange(start, end)
         judged = index[(truth.time_s[index] >= truth.time_s[start] + THETA_ERROR_SKIP_S)
                        & (truth.vehicle_speed_m_s[index] > THETA_ERROR_MIN_SPEED_M_S)]
+        # A segment left within THETA_ERROR_MIN_JUDGED_S of the skip (dry_to_ice's first 10 m)
+        # has no settled estimate to speak of.
+        long_enough = judged.size and (truth.time_s[judged[-1]] - truth.time_s[judged[0]]
+                                       >= THETA_ERROR_MIN_JUDGED_S)
         errors.append(float(np.median((theta_hat[judged] - truth.theta[judged])
-                                      / truth.theta[judged])) if judged.size else None)
+                                      / truth.theta[judged])) if long_enough else None)
     return errors
 
 
@@ -203,7 +209,8 @@ def estimator_table(results: list[dict], scenarios: list[str]) -> str:
                          f"{r['stop_distance_m'] / exact['stop_distance_m'] - 1:+.2%}",
                          f"{r['locked_time_s']:.2f}"])
     return ("Estimator with its own K_b or I off (plant nominal, DAFC): θ̂ error per road "
-            "segment (median of (θ̂ - θ)/θ from 0.3 s into the segment, v > 3 m/s) and the "
+            "segment (median of (θ̂ - θ)/θ from 0.3 s into the segment while v > 3 m/s; – for "
+            "a segment left less than 0.2 s after that) and the "
             "stop-distance cost against the exact estimator:\n\n"
             + markdown_table(["estimator", "scenario", "θ̂ error", "stop (m)", "cost",
                               "locked (s)"], rows))
