@@ -23,9 +23,11 @@ so :func:`abs_stack.summary.summarize` gives the graph's metrics with the graph'
 The baselines (locked wheel, the full-state oracle) run through
 :func:`abs_plant.simulation.simulate` and are converted the same way (:func:`trajectory_run`).
 
-No rclpy import (the node modules import it, so the few lines of each node that turn
-parameter values into a core are mirrored in the ``build_*`` functions;
-``tests/test_bench_one_process.py`` checks them against the nodes' own).
+No rclpy import.  The controller's and the mapping's cores come from their packages' builders
+(``abs_controller.laws.build_command_stage``, ``abs_mapping.slip_reference.build_reference_stage``),
+which their nodes use too; the plant and estimator nodes build theirs in ``__init__``, so those
+few lines are mirrored in :func:`build_plant` and :func:`build_observer` (the graph test runs with
+non-default parameters on every node, so a difference shows there).
 """
 
 from __future__ import annotations
