@@ -279,8 +279,9 @@ def main(argv=None) -> int:
                 profile_rows.append([node, f"`{row['function']}`", f"{row['share']:.0%}",
                                      f"{row['us_per_step']:.0f}", f"{row['calls_per_step']:.1f}"])
         tables.append(
-            "Top functions by own time under cProfile (full run; profiler overhead included, "
-            "shares of each process's profiled time):\n\n"
+            "Top functions by own CPU time under cProfile (full run; the profiler's overhead is "
+            "included and slows Python more than C; shares of each process's profiled CPU "
+            "time):\n\n"
             + markdown_table(["process", "function", "share", "us per step",
                               "calls per step"], profile_rows))
     split = {}
