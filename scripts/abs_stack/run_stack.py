@@ -25,7 +25,7 @@ import signal
 import subprocess
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import yaml
@@ -72,7 +72,6 @@ class NodeProcess:
     argv: list[str]
     log_path: Path
     popen: subprocess.Popen | None = None
-    stop_sent: bool = False
 
     def start(self, env: dict[str, str]) -> None:
         with open(self.log_path, "wb") as log:
@@ -84,7 +83,6 @@ class NodeProcess:
 
     def stop(self) -> None:
         """SIGINT to the group, then SIGTERM, then SIGKILL; returns when it is gone."""
-        self.stop_sent = True
         for sig, wait_s in STOP_SIGNALS:
             if self.popen.poll() is not None:
                 break
@@ -108,7 +106,6 @@ class RunResult:
     exit_code: int
     failure: str | None = None
     stepping_wall_s: float | None = None
-    processes: dict[str, int | None] = field(default_factory=dict)
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
@@ -243,8 +240,7 @@ def supervise(processes: list[NodeProcess]) -> RunResult:
                 break
     if failure:
         stop_all(processes)
-    return RunResult(EXIT_NODE_FAILED if failure else EXIT_OK, failure,
-                     processes={p.name: p.popen.returncode for p in processes})
+    return RunResult(EXIT_NODE_FAILED if failure else EXIT_OK, failure)
 
 
 def stop_all(processes: list[NodeProcess]) -> None:
