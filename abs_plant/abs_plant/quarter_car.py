@@ -110,9 +110,6 @@ class PlantState:
     distance_m: float = 0.0
     friction_force_n: float = 0.0
 
-    def copy(self) -> "PlantState":
-        return replace(self)
-
 
 def free_rolling_state(vehicle_speed_m_s: float, params: VehicleParameters) -> PlantState:
     """Wheel rolling freely at speed v: omega = v/R, z = 0, P = 0 (the pinned initial state)."""
