@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import sys
 
-from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.task import Future
 
@@ -149,8 +148,6 @@ class EstimatorNode(Node):
         self.published += 1
 
     def on_run_status(self, msg: RunStatus) -> None:
-        # Reliable QoS: let the subscribers take the last estimates before the process ends.
-        self.estimate_pub.wait_for_all_acked(Duration(seconds=2.0))
         counters = self.observer.counters
         self.get_logger().info(
             f"run ended ({msg.detail or msg.reason}): {self.published} estimates, rejected "

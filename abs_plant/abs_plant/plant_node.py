@@ -20,7 +20,6 @@ import math
 import sys
 import time
 
-from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
@@ -263,9 +262,6 @@ class PlantNode(Node):
         status.detail = detail
         status.sim_time = sim_time_ns * 1e-9
         self.status_pub.publish(status)
-        # Reliable QoS: make sure the subscribers got the last messages before the process ends.
-        for publisher in (self.status_pub, self.wheel_pub, self.truth_pub, self.clock_pub):
-            publisher.wait_for_all_acked(Duration(seconds=2.0))
         log = self.get_logger().info if exit_code == EXIT_OK else self.get_logger().error
         wall_s = 0.0 if self.stepping_started is None else time.monotonic() - self.stepping_started
         log(f"run ended after {steps} steps at t = {sim_time_ns * 1e-9:.3f} s: {detail}; "

@@ -50,14 +50,13 @@ from contextlib import contextmanager
 from pathlib import Path
 
 import rclpy
-from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 from rosbags.highlevel import AnyReader, AnyReaderError
 
 import abs_graph
-from abs_graph.spin import spin_until_done
+from abs_graph.spin import spin_until_done, wait_for_acknowledgements
 from abs_msgs.msg import RunStatus, WheelState
 from abs_stack.bag_types import graph_typestore
 from abs_stack.recorder import Recorder, header_stamp_ns, message_class
@@ -268,9 +267,7 @@ def play(reader: AnyReader, args, ros_argv: list[str], stop: threading.Event) ->
                 if not args.loop:
                     break
         wall_s = time.monotonic() - wall_start_s
-        for publisher in publishers.values():
-            # Reliable QoS: let the subscribers take the last messages before the process ends.
-            publisher.wait_for_all_acked(Duration(seconds=FLUSH_TIMEOUT_S))
+        wait_for_acknowledgements(node, FLUSH_TIMEOUT_S)
         print(f"replay: published {published} messages of {', '.join(topics)} in {wall_s:.3f} "
               f"s wall ({published / wall_s if wall_s > 0 else 0.0:.0f} messages/s), {passes} "
               f"complete pass(es) at rate {args.rate:g}", flush=True)

@@ -11,6 +11,11 @@ signals (rclpy 7.1.6 wheels, measured).  And rclpy's own signal handler shuts th
 asynchronously, which makes a spin or ``try_shutdown`` caught in between fail ("context is not
 valid", "rcl_shutdown already called").  So rclpy gets no signal handler, a Python handler sets
 a flag, and the executor spins in bounded slices that check it.
+
+When the node ends by itself (not by a signal), ``run_node`` waits (bounded) until every reliable
+subscriber has acknowledged every message the node published: a node that exits on ``run_status`` right after
+its last publish would otherwise take that message with it from a subscriber that lags -- the
+recorder lost the last ``slip_reference`` and ``brake_command`` of a run that way.
 """
 
 from __future__ import annotations
@@ -18,15 +23,20 @@ from __future__ import annotations
 import signal
 import sys
 import threading
+import time
 from typing import Callable
 
 import rclpy
+from rclpy.duration import Duration
 from rclpy.experimental import EventsExecutor
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
 #: Longest a signal waits to be noticed, s.
 SPIN_SLICE_S = 0.1
+#: Longest a node waits at exit for its subscribers to acknowledge what it published, s (all
+#: publishers together; a subscriber that died is only unmatched after its lease expires).
+ACK_TIMEOUT_S = 2.0
 
 EXIT_OK, EXIT_BAD_INPUT = 0, 2
 
@@ -41,6 +51,17 @@ def spin_until_done(node, done: Future, stop: threading.Event | None = None) -> 
             executor.spin_until_future_complete(done, timeout_sec=SPIN_SLICE_S)
     finally:
         executor.shutdown()
+
+
+def wait_for_acknowledgements(node, timeout_s: float = ACK_TIMEOUT_S) -> bool:
+    """Wait until the matched reliable subscribers of every publisher of ``node`` acknowledged
+    all its messages, at most ``timeout_s`` wall seconds in all; True if they all did."""
+    deadline = time.monotonic() + timeout_s
+    acknowledged = True
+    for publisher in node.publishers:
+        remaining_s = max(0.0, deadline - time.monotonic())
+        acknowledged &= publisher.wait_for_all_acked(Duration(seconds=remaining_s))
+    return acknowledged
 
 
 def run_node(create_node: Callable[[], object], args=None, name: str = "node",
@@ -63,7 +84,11 @@ def run_node(create_node: Callable[[], object], args=None, name: str = "node",
     try:
         node = create_node()
         spin_until_done(node, node.done, stop)
-        return int(node.done.result()) if node.done.done() else EXIT_OK
+        if not node.done.done():
+            return EXIT_OK  # stopped by a signal: the run is torn down, nobody waits for it
+        # An orderly end: a reader that lags may still lack the last messages.
+        wait_for_acknowledgements(node)
+        return int(node.done.result())
     except bad_input as error:
         print(f"{name}: {error}", file=sys.stderr)
         return EXIT_BAD_INPUT

@@ -1,0 +1,105 @@
+"""A node that ends on run_status does not take its last messages with it (abs_graph.spin).
+
+The graph nodes exit as soon as the plant's run_status arrives, which can be before a lagging
+reliable subscriber (the recorder) has acknowledged the node's last message; a CI run lost the
+last slip_reference and brake_command of a bag that way.  ``run_node`` therefore waits, bounded by
+``ACK_TIMEOUT_S``, for every subscriber's acknowledgement before destroying the node.  The
+lagging subscriber here is the echo helper, frozen with SIGSTOP."""
+
+from __future__ import annotations
+
+import os
+import signal
+import time
+
+from ros_harness import HELPERS, REPO
+
+ESTIMATOR = ("abs_estimator", "estimator_node")
+CONFIG = REPO / "abs_estimator" / "config" / "estimator.yaml"
+RUN_ENDED_LOG = "run ended"
+PERIOD_NS = 1_000_000
+
+
+class FrozenSubscriberGraph:
+    """An estimator whose road_estimate has a second, reliable subscriber (the echo helper) that
+    is frozen after the first estimate went through it; then one more estimate and run_status."""
+
+    def __init__(self, graph):
+        from abs_msgs.msg import RoadEstimate, RunStatus, WheelState
+        self.graph = graph
+        self.estimator = graph.start(ESTIMATOR, ["--ros-args", "--params-file", str(CONFIG)])
+        self.echo = graph.start(HELPERS / "echo_node.py")
+        self.wheel_type = WheelState
+        self.wheel_pub = graph.publisher(WheelState, "wheel_state")
+        self.status_pub = graph.publisher(RunStatus, "run_status")
+        self.status = RunStatus(steps=2, reason=RunStatus.REASON_STOPPED, detail="stopped")
+        direct_sub, self.direct = graph.collect(RoadEstimate, "road_estimate")
+        echo_sub, self.echoed = graph.collect(RoadEstimate, "road_estimate_echo")
+        # The echo waits (blocking) for a reader of each echo topic it republishes on.
+        self.unread = [graph.collect(WheelState, "wheel_state_echo"),
+                       graph.collect(RunStatus, "run_status_echo")]
+        graph.wait_for_subscribers(self.wheel_pub, 2, timeout=30.0)  # estimator and echo
+        graph.wait_for_subscribers(self.status_pub, 2, timeout=30.0)  # estimator and echo
+        graph.wait_for_publishers(direct_sub, 1, timeout=30.0)
+        graph.wait_for_publishers(echo_sub, 1, timeout=30.0)
+        # Volatile QoS: estimates sent before the echo's reader matched are not its; send until
+        # one comes through.
+        deadline = time.monotonic() + 30.0
+        self.sent = 0
+        while not self.echoed:
+            assert time.monotonic() < deadline, "no road_estimate came through the echo in 30 s"
+            self.send(self.sent * PERIOD_NS)
+            for _ in range(50):
+                graph.spin_once(0.02)
+        self.echoed_before_freeze = len(self.echoed)
+        os.killpg(self.echo.pid, signal.SIGSTOP)
+        self.send(self.sent * PERIOD_NS)
+
+    def send(self, stamp_ns: int) -> None:
+        import abs_graph
+        msg = self.wheel_type()
+        msg.header.stamp = abs_graph.ns_to_stamp(stamp_ns)
+        msg.omega, msg.brake_pressure, msg.vehicle_speed = 30.0, 10.0, -1.0
+        before = len(self.direct)
+        self.wheel_pub.publish(msg)
+        self.sent += 1
+        self.graph.spin_until(lambda: len(self.direct) > before, timeout=10.0,
+                              what=f"road_estimate for {stamp_ns} ns")
+
+    def end_run(self) -> float:
+        """Publish run_status; wall time (monotonic) at which the estimator logged it."""
+        self.estimator.expected_exit = True
+        self.status_pub.publish(self.status)
+        self.graph.spin_until(lambda: RUN_ENDED_LOG in self.estimator.stderr(), timeout=10.0,
+                              what="the estimator's run-ended log line")
+        return time.monotonic()
+
+    def thaw(self) -> None:
+        os.killpg(self.echo.pid, signal.SIGCONT)
+
+
+def test_a_node_ending_on_run_status_waits_for_a_lagging_subscriber(ros_graph):
+    from abs_graph.spin import ACK_TIMEOUT_S
+    graph = FrozenSubscriberGraph(ros_graph)
+    try:
+        graph.end_run()
+        time.sleep(ACK_TIMEOUT_S / 2)
+        assert graph.estimator.alive(), "the estimator exited with an unacknowledged estimate"
+    finally:
+        graph.thaw()
+    assert graph.estimator.wait(ACK_TIMEOUT_S + 5.0) == 0
+    # The estimate the echo had not acknowledged reached it after all.
+    ros_graph.spin_until(lambda: len(graph.echoed) == graph.echoed_before_freeze + 1, timeout=10.0,
+                         what="the last road_estimate through the thawed echo")
+
+
+def test_the_wait_for_a_subscriber_that_never_answers_is_bounded(ros_graph):
+    from abs_graph.spin import ACK_TIMEOUT_S
+    graph = FrozenSubscriberGraph(ros_graph)
+    try:
+        logged_at = graph.end_run()
+        assert graph.estimator.wait(ACK_TIMEOUT_S + 5.0) == 0
+        waited_s = time.monotonic() - logged_at
+    finally:
+        graph.thaw()
+    assert ACK_TIMEOUT_S * 0.8 < waited_s < ACK_TIMEOUT_S + 3.0, waited_s
