@@ -148,3 +148,21 @@ def test_sweep_runner_on_tiny_scenarios():
     # The oracle rows are the oracle's own runs.
     assert rows[1]["oracle_stop_distance_m"] == summarize(
         oracle_run(scenarios[1]), scenarios[1])["stop_distance_m"]
+
+
+@pytest.mark.parametrize("min_control_speed_m_s", [1.0, 2.0])
+@pytest.mark.parametrize("theta_after", [5.0, 10.0])
+def test_the_sweeps_creep_scenarios_stop(theta_after, min_control_speed_m_s):
+    """Dry to a slippery road at 5 m from 10 m/s: the brake, released for the mu drop, was near
+    0 bar as the car fell below the controller's control speed, and a guard that held the
+    pressure there let the car roll on at 0.71 m/s to the 60 s limit.  Below the control speed
+    the guard now brakes at the full rate: the run stops, about a second later."""
+    scenario = Scenario(f"theta1to{theta_after:g}_at5m_v10",
+                        (RoadSegment(0.0, 1.0), RoadSegment(5.0, theta_after)),
+                        initial_speed_m_s=10.0)
+    run = run_stack_loop(scenario, {"controller": {"min_control_speed_m_s": min_control_speed_m_s}})
+    assert run.run_end.reason == "stopped"
+    speed = run.plant_state.vehicle_speed_m_s
+    time_s = run.plant_state.time_s
+    time_below_s = time_s[-1] - time_s[np.argmax(speed < min_control_speed_m_s)]
+    assert time_below_s < 1.5, time_below_s

@@ -16,7 +16,7 @@ from hypothesis import given, settings, strategies as st
 from abs_controller.baselines import BangBangSlipLaw, PidSlipLaw
 from abs_controller.dafc import DafcSlipLaw
 from abs_controller.slip_control import (STATUS_LOW_SPEED, STATUS_OK, STATUS_REJECTED,
-                                         ActuatorLimits, GuardSettings, SlipController,
+                                         STATUS_STANDSTILL, ActuatorLimits, GuardSettings, SlipController,
                                          slip_ratio)
 
 LAWS = {"dafc": DafcSlipLaw, "bang_bang": BangBangSlipLaw, "pid": PidSlipLaw}
@@ -70,22 +70,37 @@ def test_bad_vehicle_speed_is_rejected(controller, speed):
     assert controller.diagnostics.rejected_samples == 1
 
 
-@pytest.mark.parametrize("speed", [0.0, 0.5, 0.999])
-def test_zero_and_low_speed_hold_the_pressure(controller, speed):
-    run_good(controller)
-    slip = slip_ratio(0.0, speed, 0.25)  # NaN at standstill: slip is undefined there
-    command = controller.step(slip, 0.12, speed, PERIOD_S, 60.0)
-    assert command == 0.0
+@pytest.mark.parametrize("speed", [0.01, 0.3, 0.999])
+def test_below_the_control_speed_the_brake_goes_to_full_pressure(controller, speed):
+    # Released first (slip far above its reference), so a held pressure would stay low.
+    assert run_good(controller, error=-0.05) < 0.0
+    for wheel_speed_fraction in (1.0, 0.5, 0.0):  # rolling, slipping, locked
+        slip = slip_ratio(wheel_speed_fraction * speed / 0.25, speed, 0.25)
+        command = controller.step(slip, 0.12, speed, PERIOD_S, 60.0)
+        assert command == U_MAX
     diag = controller.diagnostics
-    assert diag.low_speed_samples == 1 and diag.rejected_samples == 0
+    assert diag.low_speed_samples == 3 and diag.rejected_samples == 0
     assert diag.last_status == STATUS_LOW_SPEED
 
 
-def test_control_resumes_above_the_speed_threshold(controller):
-    for k in range(20):
-        assert controller.step(1.0, 0.12, 0.5, 0.0 if k == 0 else PERIOD_S, 60.0) == 0.0
-    command = controller.step(0.05, 0.12, 5.0, PERIOD_S, 60.0)
-    assert command > 0.0 and controller.diagnostics.last_status == STATUS_OK
+def test_at_standstill_the_pressure_is_held(controller):
+    run_good(controller)
+    command = controller.step(slip_ratio(0.0, 0.0, 0.25), 0.12, 0.0, PERIOD_S, 60.0)
+    assert command == 0.0  # the slip is undefined at v = 0: nothing to check the wheel against
+    diag = controller.diagnostics
+    assert diag.low_speed_samples == 1 and diag.rejected_samples == 0
+    assert diag.last_status == STATUS_STANDSTILL
+
+
+def test_a_slow_car_with_a_fast_wheel_is_rejected_not_braked(controller):
+    # 0.5 m/s with the wheel at 20 m/s: a glitch of the speed signal, full brake would lock the
+    # wheel of a car that is in fact fast.
+    raising = run_good(controller)
+    assert raising > 0.0
+    command = controller.step(slip_ratio(80.0, 0.5, 0.25), 0.12, 0.5, PERIOD_S, 60.0)
+    assert command == 0.0
+    assert controller.diagnostics.rejected_samples == 1
+    assert controller.diagnostics.low_speed_samples == 0
 
 
 @pytest.mark.parametrize("dt_s", [0.0, -PERIOD_S, -10.0, math.nan, -math.inf])

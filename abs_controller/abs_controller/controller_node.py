@@ -65,7 +65,8 @@ PARAMETERS = [
     ("fallback_slip_ratio", _GUARD.fallback_slip_ratio, "slip ratio tracked with no usable "
      "slip_reference (none yet, too old, NaN/inf or outside [0, 1])", (0.0, 1.0)),
     ("min_control_speed_m_s", _GUARD.min_control_speed_m_s, "below this vehicle speed slip is "
-     "ill-defined: the brake pressure is held (command 0), m/s", (0.01, 20.0)),
+     "ill-defined: slip control ends and the brake goes to full pressure (+U_max; at v = 0 the "
+     "pressure is held), m/s", (0.01, 20.0)),
     ("max_step_s", _GUARD.max_step_s, "a gap between wheel_state stamps longer than this "
      "restarts the law's error state instead of integrating over it, s", (1e-6, 10.0)),
     ("max_vehicle_speed_m_s", _GUARD.max_vehicle_speed_m_s, "a vehicle_speed above this is a "

@@ -21,8 +21,8 @@ Layers:
   limits itself through :func:`limit_pressure_rate` because it must know when it is saturated
   (adaptation freeze, anti-windup);
 * the :class:`SlipController` guard validates each sample, picks the reference (or the fallback
-  slip), handles the time step, holds the brake at low speed, counts every anomaly, and never
-  returns anything but a finite command inside the limits.
+  slip), handles the time step, hands the brake back to full pressure at low speed, counts every
+  anomaly, and never returns anything but a finite command inside the limits.
 """
 
 from __future__ import annotations
@@ -127,6 +127,9 @@ class SlipLaw(Protocol):
     ``reset`` or ``restart`` gets dt_s = 0 and must not integrate).
     """
 
+    #: The actuator limits the law clips to; the guard's low-speed full brake is +U_max of them.
+    limits: ActuatorLimits
+
     def update(self, slip_error: float, vehicle_speed_m_s: float, dt_s: float,
                brake_pressure_bar: float) -> float:
         """Pressure-rate command (bar/s, within the limits) for the error e = lambda_d - lambda."""
@@ -136,7 +139,7 @@ class SlipLaw(Protocol):
 
     def restart(self) -> None:
         """Forget the error history (observer, integrators, filters) but keep what was learned;
-        used after a gap in time or a low-speed hold."""
+        used after a gap in time or a low-speed phase."""
 
     @property
     def saturated(self) -> bool:
@@ -157,8 +160,9 @@ class GuardSettings:
             pinned roads at speed (ice 0.07 at 33 m/s, higher everywhere else) and in the usual
             ABS band; a low slip keeps the wheel far from lock and keeps lateral grip.
         min_control_speed_m_s: below this vehicle speed the slip ratio is ill-conditioned
-            (lambda = (v - R*omega)/v divides by v): the law is paused and the brake pressure is
-            held (command 0), m/s.
+            (lambda = (v - R*omega)/v divides by v): the law is paused and the brake pressure
+            rises at the full rate (+U_max) to P_max -- slip control ends, the car must stop --
+            m/s.
         max_step_s: a time step longer than this (a gap in the samples) is not integrated: the
             law restarts its error state from the new sample, s.
         max_vehicle_speed_m_s: a vehicle speed above this is a sensor fault (no road vehicle is
@@ -187,7 +191,8 @@ class GuardSettings:
 #: What the last sample was, for diagnostics (``ControllerDiagnostics.last_status``).
 STATUS_OK = "ok"
 STATUS_REJECTED = "rejected_sample"
-STATUS_LOW_SPEED = "low_speed_hold"
+STATUS_LOW_SPEED = "low_speed_full_brake"
+STATUS_STANDSTILL = "standstill_hold"
 
 
 @dataclass
@@ -199,7 +204,8 @@ class ControllerDiagnostics:
         rejected_samples: samples with a vehicle speed that is not finite, negative or above
             ``max_vehicle_speed_m_s``, or a non-finite or impossible slip ratio (outside
             [-1, 1]); answered with a held command.
-        low_speed_samples: samples below the control speed (pressure held).
+        low_speed_samples: samples below the control speed (full brake, or at standstill the
+            pressure held).
         reference_fallbacks: samples that used the fallback slip (reference missing, stale,
             non-finite or outside [0, 1]).
         invalid_references: of those, the samples whose reference was given but non-finite or
@@ -210,7 +216,7 @@ class ControllerDiagnostics:
         saturated_samples: samples on which the law hit an actuator limit.
         saturated: whether the last sample did.
         adaptation_norm: the law's adaptation norm after the last sample.
-        last_status: one of STATUS_OK, STATUS_REJECTED, STATUS_LOW_SPEED.
+        last_status: one of STATUS_OK, STATUS_REJECTED, STATUS_LOW_SPEED, STATUS_STANDSTILL.
         last_command_bar_s: the last command returned, bar/s.
     """
 
@@ -240,8 +246,12 @@ class SlipController:
       [-1, 1] (a wheel turning backwards or twice as fast as the car is a sensor fault): the
       last command is held, except that a pressure increase becomes 0 -- raising the brake
       pressure blind is the one way a bad sample could lock the wheel;
-    * 0 <= speed < min_control_speed_m_s (standstill included): command 0, the pressure is held,
-      the law pauses and restarts from the next sample above the threshold;
+    * 0 < speed < min_control_speed_m_s with a plausible slip: command +U_max, the pressure rises
+      to P_max (slip control has ended, what is left is to stop: holding the pressure would let
+      a car whose brake had just been released for a mu drop roll on); the law pauses and
+      restarts from the next sample above the threshold;
+    * speed 0 (standstill; the slip is undefined, so the wheel cannot be checked against it):
+      command 0, the pressure is held;
     * slip reference None, non-finite or outside [0, 1]: the fallback slip is tracked;
     * dt_s <= 0 or non-finite (a looped replay, a clock reset): the law is reset and the sample is
       answered without integration; dt_s > max_step_s: the law restarts (keeps what it learned).
@@ -286,12 +296,19 @@ class SlipController:
 
         if not 0.0 <= vehicle_speed_m_s <= self.settings.max_vehicle_speed_m_s:
             return self._hold_rejected()  # NaN fails the comparison too
+        if vehicle_speed_m_s == 0.0:
+            diag.low_speed_samples += 1
+            self._resume = True
+            return self._finish(0.0, STATUS_STANDSTILL, saturated=False)
+        # Checked before the low-speed branch: a wheel far faster than a slow car is a glitch
+        # of the speed signal, and full brake on it would lock a wheel at speed.
+        if not math.isfinite(slip_ratio) or not -1.0 <= slip_ratio <= 1.0:
+            return self._hold_rejected()
         if vehicle_speed_m_s < self.settings.min_control_speed_m_s:
             diag.low_speed_samples += 1
             self._resume = True
-            return self._finish(0.0, STATUS_LOW_SPEED, saturated=False)
-        if not math.isfinite(slip_ratio) or not -1.0 <= slip_ratio <= 1.0:
-            return self._hold_rejected()
+            return self._finish(self.law.limits.pressure_rate_max_bar_s, STATUS_LOW_SPEED,
+                                saturated=False)
 
         reference = slip_reference
         if reference is None or not 0.0 <= reference <= 1.0:  # NaN fails the comparison too
