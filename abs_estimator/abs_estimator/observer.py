@@ -38,7 +38,6 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from abs_plant.quarter_car import VehicleParameters
-from abs_plant.tire import bristle_decay_rate, bristle_step, stribeck
 
 
 @dataclass(frozen=True)
@@ -190,6 +189,16 @@ class ThetaObserver:
             raise ValueError("the observer's coordinates assume wheel_viscous_damping_nms = 0")
         self._r_m = v.mass_kg * v.wheel_radius_m
         self._z_to_chi = v.wheel_radius_m * v.normal_force_n * v.tire.sigma1_s_per_m
+        p, tire = self.params, v.tire
+        radius, fz = v.wheel_radius_m, v.normal_force_n
+        # Products _propagate needs in every sub-step, grouped as its formulas group them (so
+        # the results are bit-identical to evaluating them in place).
+        self._sub = (radius, v.wheel_inertia_kg_m2, self._z_to_chi, self._r_m,
+                     -v.brake_gain_nm_per_bar, tire.mu_static - tire.mu_coulomb,
+                     tire.kappa_per_m * radius, -radius * fz * tire.sigma0_per_m,
+                     radius * fz * tire.sigma2_s_per_m,
+                     v.wheel_inertia_kg_m2 * p.wheel_speed_injection_per_s,
+                     radius * fz * tire.sigma0_per_m, p.sensitivity_floor_rad_s2 ** 2)
         self.counters = ObserverCounters()
         self._forget()
 
@@ -288,62 +297,96 @@ class ThetaObserver:
 
     def _propagate(self, omega_end: float, pressure_end: float, dt: float, substeps: int,
                    adapt: bool) -> None:
-        v, p, tire = self.vehicle, self.params, self.vehicle.tire
-        radius, inertia, kb = v.wheel_radius_m, v.wheel_inertia_kg_m2, v.brake_gain_nm_per_bar
-        fz = v.normal_force_n
-        sigma0, sigma1, sigma2 = tire.sigma0_per_m, tire.sigma1_s_per_m, tire.sigma2_s_per_m
+        # Runs 10 times per sample in the lockstep graph: every constant comes precomputed from
+        # __init__ (self._sub), and the tyre arithmetic of abs_plant.tire is written out here.
+        (radius, inertia, z_to_chi, r_m, neg_kb, stribeck_drop, kappa_radius,
+         neg_radius_fz_sigma0, radius_fz_sigma2, inertia_injection, sensitivity_gain,
+         floor_sq) = self._sub
+        p, tire = self.params, self.vehicle.tire
+        mu_c, v_s, sigma0 = tire.mu_coulomb, tire.stribeck_speed_m_s, tire.sigma0_per_m
+        theta_min, theta_max, gain = p.theta_min, p.theta_max, p.adaptation_gain
+        normalise, k1, k3 = p.normalise_adaptation, p.momentum_injection, p.bristle_injection
+        neg_v_r_min, speed_min = -p.relative_speed_min_m_s, p.vehicle_speed_min_m_s
+        omega_min, alpha_on, exp = p.wheel_speed_min_rad_s, p.alpha_scale != 0.0, math.exp
         h = dt / substeps
         decay_tau = math.exp(-h / p.residual_time_constant_s)
+        residual_weight = 1.0 - decay_tau
+        mean_square = self._mean_square_residual
         eta, chi, z, theta = (self.state.eta_n_m_s, self.state.chi_n_m_s,
                               self.state.bristle_deflection_m, self.state.theta_hat)
         omega0, pressure0 = self._last_omega_rad_s, self._last_pressure_bar
+        omega_change, pressure_change = omega_end - omega0, pressure_end - pressure0
         excited_any = False
+        w_end = 0.0
         for j in range(substeps):
-            w_start, w_end = j / substeps, (j + 1) / substeps
-            omega = omega0 + (omega_end - omega0) * w_start
-            pressure_mean = pressure0 + (pressure_end - pressure0) * 0.5 * (w_start + w_end)
-            speed = self._speed_hat(eta, omega)
+            w_start, w_end = w_end, (j + 1) / substeps
+            omega = omega0 + omega_change * w_start
+            pressure_mean = pressure0 + pressure_change * 0.5 * (w_start + w_end)
+            speed = (eta - inertia * omega) / r_m                 # v_hat
             v_r = radius * omega - speed
-            error = omega - self._omega_hat(chi, z)          # taken at the start of the sub-step
-            g = stribeck(v_r, tire)
-            phi = sigma0 * abs(v_r) * z / g
-            rate = bristle_decay_rate(v_r, omega, theta, radius, tire)
+            error = omega - (chi - z_to_chi * z) / inertia      # taken at the start of the sub-step
+            abs_v_r = abs(v_r)
+            # g = tire.stribeck(v_r) and a = tire.bristle_decay_rate(v_r, omega, theta), the same
+            # arithmetic in the same order (bit-identical), g computed once instead of twice.
+            g = mu_c + stribeck_drop * exp(-abs_v_r / v_s)
+            phi = sigma0 * abs_v_r * z / g
+            rate = theta * sigma0 * abs_v_r / g + kappa_radius * abs(omega)
 
             # Braking slip only: a braked wheel running ahead of the vehicle (v_r_hat > 0) means
             # the model has lost v (e.g. a wrong K_b); learning there only makes theta_hat worse.
-            excited = (v_r <= -p.relative_speed_min_m_s and speed >= p.vehicle_speed_min_m_s
-                       and omega >= p.wheel_speed_min_rad_s)
-            if adapt and excited:
+            if adapt and v_r <= neg_v_r_min and speed >= speed_min and omega >= omega_min:
                 excited_any = True
-                theta = self._adapt(theta, phi, rate, error, h)
+                # theta_hat_dot = gamma*phi*e over the sub-step, projected onto [theta_min, theta_max].
+                if normalise:
+                    # Quasi-steady sensitivity of omega_dot to theta: z_ss = v_r/a, d z_ss/d theta
+                    # = -phi/a, and omega_dot depends on z through -R*F_z*sigma0/I.
+                    sensitivity = sensitivity_gain * phi / (rate * inertia)
+                    step = gain * sensitivity * error / (sensitivity ** 2 + floor_sq)
+                else:
+                    step = gain * phi * error
+                theta = theta + step * h
+                if theta < theta_min:
+                    theta = theta_min
+                elif theta > theta_max:
+                    theta = theta_max
 
             # z channel: k3*e - alpha*(1+theta)*e with e = omega - (chi - c*z)/I is linear in z,
             # so it joins the exact exponential update (stable for any injection gain).
-            injection = p.bristle_injection - self._alpha(v_r, omega) * (1.0 + theta)
-            total_rate = rate - injection * self._z_to_chi / inertia
-            forcing = v_r + injection * (omega - chi / inertia)
-            z_new, z_integral = bristle_step(z, forcing, total_rate, h)
+            injection = k3 - self._alpha(v_r, omega) * (1.0 + theta) if alpha_on else k3
+            if injection == 0.0:
+                forcing, total_rate = v_r, rate   # no injection (the default): exactly the plant's
+            else:
+                total_rate = rate - injection * z_to_chi / inertia
+                forcing = v_r + injection * (omega - chi / inertia)
+            # tire.bristle_step(z, forcing, total_rate, h), the same arithmetic.
+            if total_rate * h < 1e-9:
+                z_new = z + forcing * h
+                z_integral = 0.5 * (z + z_new) * h
+            else:
+                z_ss = forcing / total_rate
+                decay = exp(-total_rate * h)
+                z_new = z_ss + (z - z_ss) * decay
+                z_integral = z_ss * h + (z - z_ss) * (1.0 - decay) / total_rate
 
-            torque_input = -kb * pressure_mean
-            eta_new = eta + (torque_input + p.momentum_injection * error) * h
+            torque_input = neg_kb * pressure_mean
+            eta_new = eta + (torque_input + k1 * error) * h
             # chi_dot = -(sigma0/sigma1)(chi - I*omega) - ... + k2*e is, with omega_hat's
             # definition, -R*F_z*sigma0*z + (I*sigma0/sigma1 + k2)*e = ... + I*b*e; written so,
             # the bristle integral keeps it exact in z.
-            chi_new = chi + (-radius * fz * sigma0 * z_integral - radius * fz * sigma2 * v_r * h
-                             + torque_input * h
-                             + inertia * p.wheel_speed_injection_per_s * error * h)
+            chi_new = chi + (neg_radius_fz_sigma0 * z_integral - radius_fz_sigma2 * v_r * h
+                             + torque_input * h + inertia_injection * error * h)
             eta, chi, z = eta_new, chi_new, z_new
 
             # The wheel cannot turn backwards (the brake is a friction torque): as in the plant,
             # a predicted negative omega_hat is clipped, the clipped momentum going to the brake.
-            omega_hat = self._omega_hat(chi, z)
+            omega_hat = (chi - z_to_chi * z) / inertia
             if omega_hat < 0.0:
                 eta -= inertia * omega_hat
                 chi -= inertia * omega_hat
-            if self._speed_hat(eta, omega) < 0.0:
+            if (eta - inertia * omega) / r_m < 0.0:
                 eta = inertia * omega
-            self._mean_square_residual = (decay_tau * self._mean_square_residual
-                                          + (1.0 - decay_tau) * error * error)
+            mean_square = decay_tau * mean_square + residual_weight * error * error
+        self._mean_square_residual = mean_square
         self.state = ObserverState(eta_n_m_s=eta, chi_n_m_s=chi, bristle_deflection_m=z,
                                    theta_hat=theta)
         self._excited = excited_any
@@ -359,28 +402,12 @@ class ThetaObserver:
         """alpha(y) = (theta_max*rho_phi^2 + rho_psi^2) * alpha_scale, eqs. (15)-(16) fixed.
 
         rho_phi = sigma0*|v_r|/mu_c bounds the z-Lipschitz constant of phi (g >= mu_c);
-        rho_psi = kappa*R*|omega| is that of psi (eq. 16).
+        rho_psi = kappa*R*|omega| is that of psi (eq. 16).  (Not called when alpha_scale = 0.)
         """
         p, tire = self.params, self.vehicle.tire
-        if p.alpha_scale == 0.0:
-            return 0.0
         rho_phi = tire.sigma0_per_m * abs(v_r) / tire.mu_coulomb
         rho_psi = tire.kappa_per_m * self.vehicle.wheel_radius_m * abs(omega)
         return p.alpha_scale * (p.theta_max * rho_phi ** 2 + rho_psi ** 2)
-
-    def _adapt(self, theta: float, phi: float, rate: float, error: float, h: float) -> float:
-        """One sub-step of theta_hat_dot = gamma*phi*e, projected onto [theta_min, theta_max]."""
-        p, v = self.params, self.vehicle
-        if p.normalise_adaptation:
-            # Quasi-steady sensitivity of omega_dot to theta: z_ss = v_r/a, d z_ss/d theta =
-            # -phi/a, and omega_dot depends on z through -R*F_z*sigma0/I.
-            sensitivity = (v.wheel_radius_m * v.normal_force_n * v.tire.sigma0_per_m * phi
-                           / (rate * v.wheel_inertia_kg_m2))
-            step = p.adaptation_gain * sensitivity * error / (sensitivity ** 2
-                                                              + p.sensitivity_floor_rad_s2 ** 2)
-        else:
-            step = p.adaptation_gain * phi * error
-        return min(max(theta + step * h, p.theta_min), p.theta_max)
 
     def _output(self, omega: float) -> RoadEstimate:
         p, s = self.params, self.state
