@@ -24,7 +24,7 @@ from ros_harness import REPO
 OVERRIDES = {
     "plant": {"time_limit_s": 0.5, "substeps": 12},
     "estimator": {"valid_excited_time_s": 0.1, "adaptation_gain": 1600.0},
-    "mapping": {"fallback_slip_ratio": 0.07},
+    "mapping": {"fallback_slip_ratio": 0.07, "conservative_reference": False},
     "controller": {"dafc": {"supervisory_gain_per_s2": 4.0}, "fallback_slip_ratio": 0.07},
 }
 

@@ -97,7 +97,8 @@ def test_one_reference_per_estimate_paired_by_stamp_in_either_order(ros_graph):
 
 
 def test_fallback_while_invalid_and_for_nan_inputs(ros_graph):
-    node, probe = _start(ros_graph, "-p", "fallback_slip_ratio:=0.05")
+    node, probe = _start(ros_graph, "-p", "fallback_slip_ratio:=0.05",
+                         "-p", "conservative_reference:=false")
     cases = [(1.0, 80.0, False), (math.nan, 80.0, True), (1.0, math.nan, True),
              (math.inf, 80.0, True), (1.0, 80.0, True)]
     for k, (theta, omega, valid) in enumerate(cases):

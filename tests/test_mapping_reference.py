@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from abs_mapping.mapping_net import SlipMap, shipped_weights_path
-from abs_mapping.slip_reference import (ESTIMATE_NOT_VALID, MAPPED, NON_FINITE_INPUT,
+from abs_mapping.slip_reference import (ESTIMATE_DESCENDING, ESTIMATE_NOT_VALID, MAPPED,
+                                        NON_FINITE_INPUT, RISE_TOLERANCE,
                                         WHEEL_STATE_MISSING, ReferenceSettings,
                                         SlipReferenceOutput, SlipReferenceStage)
 from abs_mapping.surface import peak_locus_samples, peak_on_locus
@@ -81,11 +82,72 @@ def test_stored_wheel_states_are_bounded():
     assert stage.on_road_estimate(9 * MS, 1.0, True)[0].reason == MAPPED
 
 
-def test_not_valid_estimate_gives_the_fallback():
-    stage = _stage(fallback_slip_ratio=0.05)
+def _references(stage, estimates, omega=130.0, start_k=0):
+    """Feed (theta_hat, valid) estimates with their wheel states; the outputs, in order."""
+    outputs = []
+    for k, (theta, valid) in enumerate(estimates, start=start_k):
+        stage.on_wheel_state(k * MS, omega)
+        outputs += stage.on_road_estimate(k * MS, theta, valid)
+    return outputs
+
+
+def test_not_valid_estimate_gives_the_fallback_when_the_conservative_reference_is_off():
+    stage = _stage(fallback_slip_ratio=0.05, conservative_reference=False)
     stage.on_wheel_state(0, 130.0)
     assert stage.on_road_estimate(0, 0.425, False) == [SlipReferenceOutput(0, 0.05, ESTIMATE_NOT_VALID)]
     assert stage.counts[ESTIMATE_NOT_VALID] == 1
+
+
+def test_a_falling_estimate_that_is_not_valid_yet_is_mapped_with_the_fallback_as_floor():
+    stage = _stage(fallback_slip_ratio=0.07)
+    thetas = [12.0, 8.0, 3.0, 1.0, 0.6, 0.425]
+    outputs = _references(stage, [(theta, False) for theta in thetas])
+    assert [o.reason for o in outputs] == [ESTIMATE_DESCENDING] * len(thetas)
+    assert [o.slip_ratio for o in outputs] == [max(0.07, _mapped(t, 130.0)) for t in thetas]
+    # At omega = 130 rad/s the net gives 0.06 for theta = 12 (the floor acts), 0.24 on dry.
+    assert outputs[0].slip_ratio == 0.07 and outputs[-1].slip_ratio > 0.2
+    assert stage.counts[ESTIMATE_DESCENDING] == len(thetas) and stage.counts[MAPPED] == 0
+
+
+def test_wobble_within_the_tolerance_still_counts_as_falling():
+    stage = _stage()
+    wobble = 1.0 + 0.9 * RISE_TOLERANCE
+    outputs = _references(stage, [(2.0, False), (1.0, False), (wobble, False), (0.9, False)])
+    assert all(o.reason == ESTIMATE_DESCENDING for o in outputs)
+
+
+def test_a_rising_estimate_gets_the_fallback_until_it_is_valid_then_a_new_phase_starts():
+    stage = _stage(fallback_slip_ratio=0.05)
+    rise = 1.0 + 1.5 * RISE_TOLERANCE
+    estimates = [(0.425, False), (0.425 * rise, False), (0.3, False),  # rose: fallback, latched
+                 (0.425, True),                                       # valid: mapped
+                 (8.0, False), (6.0, False)]                          # new phase: falling
+    outputs = _references(stage, estimates)
+    assert [o.reason for o in outputs] == [ESTIMATE_DESCENDING, ESTIMATE_NOT_VALID,
+                                           ESTIMATE_NOT_VALID, MAPPED, ESTIMATE_DESCENDING,
+                                           ESTIMATE_DESCENDING]
+    assert [o.slip_ratio for o in outputs[1:3]] == [0.05, 0.05]
+
+
+def test_a_stamp_reset_starts_a_new_phase():
+    stage = _stage()
+    _references(stage, [(1.0, False), (2.0, False)])  # rose
+    outputs = _references(stage, [(3.0, False), (2.0, False)], start_k=0)  # looped replay
+    assert [o.reason for o in outputs] == [ESTIMATE_DESCENDING, ESTIMATE_DESCENDING]
+
+
+def test_optimal_slip_falls_with_theta_at_every_speed():
+    """Why a falling estimate gives a safe reference: theta_hat >= theta means lambda*(theta_hat,
+    v) <= lambda*(theta, v), on the plant's surface and on the net's loop fixed point."""
+    thetas = np.geomspace(0.3, 12.0, 80)[:, None]
+    speeds = np.linspace(3.5, 45.0, 40)[None, :]
+    slip, _, _ = peak_on_locus(thetas, speeds, VehicleParameters())
+    assert np.all(np.diff(slip, axis=0) < 0.0)
+    # The net's reference at the wheel speed of lambda*(theta_hat, v) falls with theta_hat too.
+    radius = VehicleParameters().wheel_radius_m
+    mapped = SLIP_MAP.slip_ratio(np.broadcast_to(thetas, slip.shape),
+                                 (1.0 - slip) * speeds / radius)
+    assert np.all(np.diff(mapped, axis=0) < 0.0)
 
 
 @pytest.mark.parametrize("theta, omega", [(math.nan, 100.0), (1.0, math.nan), (math.inf, 100.0),

@@ -42,7 +42,8 @@ OBSERVER_PARAMETERS = [
     ("substeps", "integration sub-steps per T_s", (1, 1000)),
     ("theta_min", "lower projection bound of theta_hat", (1e-3, 100.0)),
     ("theta_max", "upper projection bound of theta_hat", (1e-3, 100.0)),
-    ("theta_initial", "theta_hat before any adaptation", (1e-3, 100.0)),
+    ("theta_initial", "theta_hat before any adaptation (default theta_max: a converging "
+     "estimate comes from the slippery side)", (1e-3, 100.0)),
     ("adaptation_gain", "gamma: normalised law, adaptation bandwidth^2 in 1/s^2; plain law, "
      "gamma of theta_hat_dot = gamma*phi*e in 1/(m*rad)", (0.0, 1e9)),
     ("normalise_adaptation", "divide the gain by the excitation (the sensitivity of omega_dot "

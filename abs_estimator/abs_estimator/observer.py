@@ -48,7 +48,9 @@ class ObserverParameters:
         period_s: nominal sample period T_s, s.
         substeps: sub-steps per nominal period (a longer interval gets proportionally more).
         theta_min, theta_max: projection bounds of theta_hat (dimensionless).
-        theta_initial: theta_hat before any adaptation (dimensionless).
+        theta_initial: theta_hat before any adaptation (dimensionless).  theta_max: the
+            estimate then converges from the slippery side on every road, so until it is
+            valid it under-states the grip (a slip reference from it is conservative).
         adaptation_gain: gamma.  Normalised law: the bandwidth^2 of the adaptation loop, 1/s^2.
             Plain law (``normalise_adaptation=False``, the report's): gamma of
             theta_hat_dot = gamma*phi*e, in 1/(m*rad).
@@ -81,7 +83,7 @@ class ObserverParameters:
     substeps: int = 10
     theta_min: float = 0.3
     theta_max: float = 12.0
-    theta_initial: float = 1.0
+    theta_initial: float = 12.0
     adaptation_gain: float = 900.0
     normalise_adaptation: bool = True
     sensitivity_floor_rad_s2: float = 0.05

@@ -11,7 +11,7 @@ estimator:
     substeps: 10
     theta_min: 0.3
     theta_max: 12.0
-    theta_initial: 1.0
+    theta_initial: 12.0
     adaptation_gain: 900.0
     normalise_adaptation: true
     sensitivity_floor_rad_s2: 0.05

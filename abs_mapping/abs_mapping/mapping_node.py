@@ -38,8 +38,13 @@ NODE_PARAMETERS = [
     ("weights_file", "", "mapping-net weights file (.npz written by train_mapping); empty: the "
      "file shipped in the abs_mapping package", None),
     ("fallback_slip_ratio", _SETTINGS.fallback_slip_ratio, "slip reference published while the "
-     "estimate is not valid, an input is NaN/inf or the wheel_state of the stamp is missing "
+     "estimate is not valid (and not falling, see conservative_reference; the floor of the "
+     "reference while it falls), an input is NaN/inf or the wheel_state of the stamp is missing "
      "(dimensionless; 0.06 is below the optimal slip of every road up to 33.33 m/s)", (0.0, 1.0)),
+    ("conservative_reference", _SETTINGS.conservative_reference, "while the estimate is not "
+     "valid, publish max(fallback, M(theta_hat, omega)) as long as theta_hat is falling (an "
+     "estimate converging from theta_max gives a slip at or below the road's optimum); false: "
+     "the fallback whenever not valid", None),
     ("slip_ratio_min", _SETTINGS.slip_ratio_min, "lower clip of the published slip reference "
      "(dimensionless)", (0.0, 1.0)),
     ("slip_ratio_max", _SETTINGS.slip_ratio_max, "upper clip of the published slip reference "

@@ -17,7 +17,17 @@ buffers keyed by the integer-nanosecond stamp:
 What is published for a paired estimate:
 
 - theta_hat or omega NaN/inf -> the fallback slip (counted);
-- ``valid`` false -> the fallback slip (counted): the estimate is not trusted yet;
+- ``valid`` false -> the estimate is not trusted yet.  While theta_hat has only been falling
+  since the estimate last stopped being valid (within ``RISE_TOLERANCE``), the larger of the
+  fallback and M(theta_hat, omega) (counted as ``estimate_descending``); once it has risen, the
+  fallback slip until the estimate is valid (counted as ``estimate_not_valid``).  Why this is
+  safe: lambda*(theta, v) falls strictly with theta at every speed (checked on the pinned tyre
+  for theta in [0.3, 12], v in [3.5, 45] m/s), and the estimator starts at theta_max, so an
+  estimate still converging from above gives a reference at or below the road's own lambda*:
+  the wheel stays on the stable side of the peak while the estimate is not trusted.  A rising
+  estimate is the one case where it could be below the true theta (an estimator that started
+  low, or a road that turned more slippery while the estimate was frozen), so that one gets the
+  fallback.  ``conservative_reference`` false publishes the fallback whenever not valid;
 - otherwise the net's lambda_d = M(theta_hat, omega) with both inputs clamped into the training
   domain (counted), then clipped to [slip_ratio_min, slip_ratio_max] (counted).
 
@@ -35,9 +45,15 @@ from abs_plant.quarter_car import VehicleParameters
 
 # Why a reference took its value (also the keys of SlipReferenceStage.counts).
 MAPPED = "mapped"
+ESTIMATE_DESCENDING = "estimate_descending"
 ESTIMATE_NOT_VALID = "estimate_not_valid"
 NON_FINITE_INPUT = "non_finite_input"
 WHEEL_STATE_MISSING = "wheel_state_missing"
+
+#: Relative rise of a not-yet-valid theta_hat above its lowest value of the phase that still
+#: counts as falling: the adaptation's sample-to-sample wobble while it converges (0.05 rad/s of
+#: omega noise moves theta_hat by well under 1 % per sample), not a trend.
+RISE_TOLERANCE = 0.02
 
 
 @dataclass(frozen=True)
@@ -57,12 +73,16 @@ class ReferenceSettings:
             for a locked wheel, DESIGN §3), and it bounds the static gain of the loop
             lambda -> omega -> lambda_d at fixed v by 0.83 (it tends to 1 where lambda* -> 1).
         buffer_size: stamps each pairing buffer holds (the lockstep needs 1).
+        conservative_reference: while the estimate is not valid, publish the larger of the
+            fallback and M(theta_hat, omega) as long as theta_hat is falling (see the module
+            docstring); False: the fallback whenever the estimate is not valid.
     """
 
     fallback_slip_ratio: float = 0.06
     slip_ratio_min: float = 0.03
     slip_ratio_max: float = 0.9
     buffer_size: int = 32
+    conservative_reference: bool = True
 
     def __post_init__(self):
         if not 0.0 <= self.slip_ratio_min < self.slip_ratio_max <= 1.0:
@@ -108,6 +128,10 @@ class SlipReferenceStage:
         self._waiting_estimates = OrderedDict()  # stamp_ns -> (theta_hat, valid)
         self._last_wheel_stamp = None
         self._last_estimate_stamp = None
+        # Lowest theta_hat of the current not-valid phase (None while valid), and whether
+        # theta_hat has risen above it in this phase.
+        self._phase_lowest_theta = None
+        self._phase_rose = False
 
     # --- notices -------------------------------------------------------------------------------
     def _notice(self, kind: str, text: str):
@@ -183,7 +207,9 @@ class SlipReferenceStage:
             self._notice(NON_FINITE_INPUT, f"non-finite input theta_hat={theta_hat}, "
                                            f"omega={omega} at {stamp_ns} ns: fallback slip published")
             return SlipReferenceOutput(stamp_ns, self.settings.fallback_slip_ratio, NON_FINITE_INPUT)
-        if not valid:
+        if valid:
+            self._phase_lowest_theta, self._phase_rose = None, False
+        elif not self._estimate_descending(theta_hat):
             self.counts[ESTIMATE_NOT_VALID] += 1
             return SlipReferenceOutput(stamp_ns, self.settings.fallback_slip_ratio, ESTIMATE_NOT_VALID)
         mapped = self.slip_map.evaluate(theta_hat, omega)
@@ -200,8 +226,24 @@ class SlipReferenceStage:
         if not low <= slip <= high:
             self._notice("output_clipped", f"slip reference {slip:.4f} clipped to [{low:g}, {high:g}]")
             slip = min(max(slip, low), high)
+        if not valid:
+            self.counts[ESTIMATE_DESCENDING] += 1
+            return SlipReferenceOutput(stamp_ns, max(slip, self.settings.fallback_slip_ratio),
+                                       ESTIMATE_DESCENDING)
         self.counts[MAPPED] += 1
         return SlipReferenceOutput(stamp_ns, slip, MAPPED)
+
+    def _estimate_descending(self, theta_hat: float) -> bool:
+        """Track a not-valid phase; True while theta_hat has not risen in it (see the module
+        docstring: then the mapped reference is at or below the road's lambda*)."""
+        if not self.settings.conservative_reference:
+            return False
+        lowest = self._phase_lowest_theta
+        if lowest is None or theta_hat < lowest:
+            self._phase_lowest_theta = theta_hat
+        elif theta_hat > lowest * (1.0 + RISE_TOLERANCE):
+            self._phase_rose = True
+        return not self._phase_rose
 
 
 def build_reference_stage(values: dict) -> SlipReferenceStage:
@@ -216,7 +258,8 @@ def build_reference_stage(values: dict) -> SlipReferenceStage:
     settings = ReferenceSettings(fallback_slip_ratio=values["fallback_slip_ratio"],
                                  slip_ratio_min=values["slip_ratio_min"],
                                  slip_ratio_max=values["slip_ratio_max"],
-                                 buffer_size=values["pairing_buffer_size"])
+                                 buffer_size=values["pairing_buffer_size"],
+                                 conservative_reference=values["conservative_reference"])
     params = VehicleParameters().with_overrides(
         **{name: values[name] for name in surface_parameters(VehicleParameters()) if name in values})
     slip_map = SlipMap.load(values["weights_file"] or shipped_weights_path(), params)

@@ -8,6 +8,7 @@ mapping:
     expected_subscribers: 1
     weights_file: ""            # "" = abs_mapping/data/mapping_net.npz shipped in the package
     fallback_slip_ratio: 0.06   # while the estimate is not valid / an input is NaN; < lambda* of every road up to 33.33 m/s
+    conservative_reference: true  # not valid but theta_hat falling (from theta_max): max(fallback, M(theta_hat, omega))
     slip_ratio_min: 0.03        # clip range of the published slip reference
     slip_ratio_max: 0.9
     pairing_buffer_size: 32     # stamps held while pairing road_estimate with wheel_state
