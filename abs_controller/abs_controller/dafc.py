@@ -112,7 +112,13 @@ def gaussian_memberships(value: float, centres: np.ndarray, widths: np.ndarray) 
     Outside the outermost centres the grades are evaluated at that centre, so the fuzzy output
     stays at its edge value however large the error (and never underflows to 0/0)."""
     clipped = min(max(value, centres[0]), centres[-1])
-    return np.exp(-0.5 * ((clipped - centres) / widths) ** 2)
+    # exp(-0.5*((clipped - centres)/widths)**2), in place on the one temporary (a call per
+    # sample per input: numpy's per-call overhead, not the arithmetic, is what costs here).
+    grades = clipped - centres
+    grades /= widths
+    np.square(grades, out=grades)
+    grades *= -0.5
+    return np.exp(grades, out=grades)
 
 
 def membership_widths(centres: np.ndarray, width_ratio: float) -> np.ndarray:
@@ -153,7 +159,14 @@ class FuzzyBasis:
                                   self._slip_error_widths)
         nu = gaussian_memberships(float(error_estimate[1]), self.slip_rate_error_centres,
                                   self._slip_rate_error_widths)
-        return np.outer(mu / mu.sum(), nu / nu.sum()).ravel()
+        mu /= mu.sum()
+        nu /= nu.sum()
+        return (mu[:, None] * nu).ravel()   # np.outer(mu, nu).ravel(), without its checks
+
+
+def _norm(vector: np.ndarray) -> float:
+    """Euclidean norm, as np.linalg.norm computes it (sqrt of x.dot(x)), without its checks."""
+    return math.sqrt(vector.dot(vector))
 
 
 def project_onto_ball(theta: np.ndarray, theta_rate: np.ndarray, bound: float) -> np.ndarray:
@@ -162,10 +175,10 @@ def project_onto_ball(theta: np.ndarray, theta_rate: np.ndarray, bound: float) -
     Returns theta_rate unchanged inside the ball ||theta|| < bound, and on its boundary whenever
     theta . theta_rate <= 0 (the rate does not grow the norm); otherwise the radial component,
     (theta . theta_rate)/||theta||^2 * theta, is removed."""
-    norm_sq = float(theta @ theta)
+    norm_sq = float(theta.dot(theta))
     if norm_sq < bound * bound:
         return theta_rate
-    radial = float(theta @ theta_rate)
+    radial = float(theta.dot(theta_rate))
     if radial <= 0.0:
         return theta_rate
     return theta_rate - radial / norm_sq * theta
@@ -227,7 +240,7 @@ class DafcSlipLaw:
 
     @property
     def adaptation_norm(self) -> float:
-        return float(np.linalg.norm(self.consequents))
+        return _norm(self.consequents)
 
     # --- one sample ----------------------------------------------------------------------------
     def update(self, slip_error: float, vehicle_speed_m_s: float, dt_s: float,
@@ -242,7 +255,7 @@ class DafcSlipLaw:
         self.observer_error = slip_error - float(e_hat[0])
         phi = self.basis(e_hat)
         g = self.gains
-        fuzzy = float(self.consequents @ phi)
+        fuzzy = float(self.consequents.dot(phi))
         supervisory = g.supervisory_gain_per_s2 * min(max(self.observer_error / g.boundary_layer,
                                                           -1.0), 1.0)
         per_slip_acceleration = self.vehicle.pressure_rate_per_slip_acceleration(vehicle_speed_m_s)
@@ -260,16 +273,17 @@ class DafcSlipLaw:
         """Propagate the observer and the adaptation from the previous sample over dt_s."""
         transition, input_matrix = self._discretisation(dt_s)
         inputs = np.array([self._last_error, self._last_correction])
-        if self._adapt and self.gains.adaptation_rate_per_s3 > 0.0:
-            g = self.gains
+        g = self.gains
+        if self._adapt and g.adaptation_rate_per_s3 > 0.0:
             innovation = min(max(self.observer_error, -g.boundary_layer), g.boundary_layer)
             rate = g.adaptation_rate_per_s3 * innovation * self._last_phi
             rate = project_onto_ball(self.consequents, rate, self.adaptation_bound)
             self.consequents = self.consequents + dt_s * rate
-            norm = float(np.linalg.norm(self.consequents))
+            norm = _norm(self.consequents)
             if norm > self.adaptation_bound:
                 self.consequents *= self.adaptation_bound / norm
-        self.error_estimate = transition @ self.error_estimate + input_matrix @ inputs
+        # ndarray.dot: the same BLAS product as @ on these small arrays, at half the call cost.
+        self.error_estimate = transition.dot(self.error_estimate) + input_matrix.dot(inputs)
 
     def _discretisation(self, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
         """Exact zero-order-hold discretisation of the observer over dt_s (cached per dt)."""
@@ -280,7 +294,9 @@ class DafcSlipLaw:
             block[:n, :n] = self._observer_matrix
             block[:n, n:] = self._observer_inputs
             exponential = expm(block * dt_s)
-            cached = (exponential[:n, :n], exponential[:n, n:])
+            # Contiguous copies: the per-sample products on strided views cost twice as much.
+            cached = (np.ascontiguousarray(exponential[:n, :n]),
+                      np.ascontiguousarray(exponential[:n, n:]))
             if len(self._discretised) > 64:
                 self._discretised.clear()  # jittery clocks: keep the cache bounded
             self._discretised[dt_s] = cached
