@@ -56,9 +56,9 @@ import yaml  # noqa: E402
 
 from abs_plant.oracle import constant_pressure_rate  # noqa: E402
 from abs_plant.road import load_scenario, shipped_scenario_names  # noqa: E402
-from abs_plant.simulation import simulate  # noqa: E402
-from abs_stack.one_process import (build_plant, compare_runs, graph_parameters,  # noqa: E402
-                                   oracle_run, run_stack_loop, trajectory_run)
+from abs_plant.simulation import build_plant_run, simulate  # noqa: E402
+from abs_stack.one_process import (compare_runs, graph_parameters, oracle_run,  # noqa: E402
+                                   run_stack_loop, trajectory_run)
 from abs_stack.summary import read_run, summarize, summary_json  # noqa: E402
 
 RUN_STACK = REPO / "scripts" / "run_stack.sh"
@@ -189,7 +189,7 @@ def one_process_method(job: tuple[str, str, dict]):
     """(scenario name, method, overrides) -> (scenario, method, summary, RunData or None)."""
     scenario_name, method, user = job
     scenario = load_scenario(scenario_name)
-    plant = build_plant(scenario, graph_parameters(user)["plant"])
+    plant = build_plant_run(scenario, graph_parameters(user)["plant"])
     params = plant.params
     started = time.perf_counter()
     keep = None

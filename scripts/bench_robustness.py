@@ -48,8 +48,8 @@ import numpy as np  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
 from abs_plant.road import SensorModel, load_scenario  # noqa: E402
-from abs_stack.one_process import (build_plant, graph_parameters, oracle_run,  # noqa: E402
-                                   run_stack_loop)
+from abs_plant.simulation import build_plant_run  # noqa: E402
+from abs_stack.one_process import graph_parameters, oracle_run, run_stack_loop  # noqa: E402
 from abs_stack.summary import summarize  # noqa: E402
 from bench_braking import (machine_line, machine_summary, markdown_table,  # noqa: E402
                            parse_overrides, shipped_scenarios_in_order)
@@ -149,7 +149,7 @@ def job_result(job: tuple) -> dict:
         overrides = merged(user, {"plant": plant, "estimator": estimator,
                                   "controller": {"controller_type": law or "dafc"}})
     if kind == "oracle":
-        params = build_plant(scenario, graph_parameters(overrides)["plant"]).params
+        params = build_plant_run(scenario, graph_parameters(overrides)["plant"]).params
         run = oracle_run(scenario, params)
         theta = None
     else:

@@ -20,7 +20,7 @@ from abs_graph.parameters import declare_parameters
 from abs_graph.gating import EXPECTED_SUBSCRIBERS_DESCRIPTION, subscribe_when_matched
 from abs_graph.spin import run_node
 from abs_msgs.msg import RoadEstimate, RunStatus, WheelState
-from abs_estimator.observer import ObserverParameters, ThetaObserver
+from abs_estimator.observer import ObserverParameters, build_observer
 from abs_plant.quarter_car import VEHICLE_PARAMETERS as PLANT_VEHICLE_PARAMETERS, VehicleParameters
 
 NODE_NAME = "estimator"
@@ -89,14 +89,7 @@ class EstimatorNode(Node):
     def __init__(self):
         super().__init__(NODE_NAME)
         values = declare_parameters(self, parameter_table())
-        try:
-            params = ObserverParameters(**{name: values[name] for name, _, _ in
-                                           OBSERVER_PARAMETERS})
-        except ValueError as error:  # cross-field checks (e.g. theta_min < theta_max)
-            raise ValueError(f"estimator parameters: {error}") from error
-        vehicle = VehicleParameters().with_overrides(
-            **{name: values[name] for name, _, _ in VEHICLE_PARAMETERS})
-        self.observer = ThetaObserver(vehicle, params)
+        self.observer = build_observer(values)
         self.done = Future()
         self.last_stamp_ns: int | None = None
         self.duplicates = 0
@@ -110,6 +103,7 @@ class EstimatorNode(Node):
         subscribe_when_matched(self, self.estimate_pub, values["expected_subscribers"],
                                lambda: self.create_subscription(
                                    WheelState, abs_graph.WHEEL_STATE, self.on_wheel_state, qos))
+        params, vehicle = self.observer.params, self.observer.vehicle
         self.get_logger().info(
             f"theta observer: gamma = {params.adaptation_gain:g}, "
             f"{'normalised' if params.normalise_adaptation else 'plain'} law, "

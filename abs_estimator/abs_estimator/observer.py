@@ -33,7 +33,7 @@ No ROS import: the node, the offline tests and replays run this same code.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
@@ -424,6 +424,22 @@ class ThetaObserver:
                            residual_rms_rad_s=residual, excited=self._excited)
         self._last_output = out
         return out
+
+
+def build_observer(values: dict) -> "ThetaObserver":
+    """The estimator node's observer from its parameter values (ObserverParameters field names
+    and VehicleParameters.as_dict() names; others ignored, missing ones default).  The node and
+    the one-process loop of the benchmarks both build it here.
+
+    Raises:
+        ValueError: a parameter or a combination of them is invalid (named in the message).
+    """
+    names = [f.name for f in fields(ObserverParameters)]
+    try:
+        params = ObserverParameters(**{name: values[name] for name in names if name in values})
+    except ValueError as error:  # cross-field checks (e.g. theta_min < theta_max)
+        raise ValueError(f"estimator parameters: {error}") from error
+    return ThetaObserver(VehicleParameters().with_values_from(values), params)
 
 
 @dataclass(frozen=True)

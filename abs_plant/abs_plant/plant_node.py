@@ -30,7 +30,7 @@ from abs_graph.spin import run_node
 from abs_msgs.msg import BrakeCommand, PlantState, RunStatus, WheelState
 from abs_plant.quarter_car import VEHICLE_PARAMETERS, VehicleParameters
 from abs_plant.road import ScenarioError, load_scenario
-from abs_plant.simulation import PlantRun
+from abs_plant.simulation import build_plant_run
 
 _VEHICLE_DEFAULTS = VehicleParameters()
 
@@ -76,16 +76,8 @@ class PlantNode(Node):
         self.mode = values["mode"]
         if self.mode not in ("lockstep", "free_running"):
             raise ValueError(f"parameter 'mode' must be lockstep or free_running, got {self.mode!r}")
-        period_ns = round(values["period_s"] * 1e9)
-        if abs(period_ns - values["period_s"] * 1e9) > 1e-3:
-            raise ValueError(f"parameter 'period_s' must be a whole number of nanoseconds, got "
-                             f"{values['period_s']!r}")
         self.scenario = load_scenario(values["scenario"])
-        params = VehicleParameters().with_overrides(
-            **{name: values[name] for name, _, _ in VEHICLE_PARAMETERS})
-        self.run = PlantRun(self.scenario, params, period_ns=period_ns,
-                            substeps=values["substeps"], stop_speed_m_s=values["stop_speed_m_s"],
-                            time_limit_s=values["time_limit_s"])
+        self.run = build_plant_run(self.scenario, values)
         self.values = values
 
         qos = abs_graph.graph_qos()
@@ -111,7 +103,7 @@ class PlantNode(Node):
         self.watchdog = None
         self.stepping_started = None
         self.get_logger().info(
-            f"scenario '{self.scenario.name}', {self.mode}, T_s = {period_ns} ns, "
+            f"scenario '{self.scenario.name}', {self.mode}, T_s = {self.run.period_ns} ns, "
             f"{values['substeps']} sub-steps; waiting for subscribers and publishers")
 
     # -- start ------------------------------------------------------------------------------
@@ -205,10 +197,11 @@ class PlantNode(Node):
             self.get_logger().warning(text)
 
     def on_command(self, msg: BrakeCommand):
-        command = self.checked_command(msg.pressure_rate)
         if self.mode == "free_running":
-            self.latest_command_bar_s = command
+            self.latest_command_bar_s = self.checked_command(msg.pressure_rate)
             return
+        # The stamp first: a command for another step is ignored whatever its value (and is not
+        # counted as rejected or clipped as well).
         if self.sample is None or abs_graph.stamp_to_ns(msg.header.stamp) != self.sample.time_ns:
             self.wrong_stamp_commands += 1
             self.warn_once("stamp", f"ignored a brake_command stamped "
@@ -216,7 +209,7 @@ class PlantNode(Node):
                            f"{None if self.sample is None else self.sample.time_ns} ns "
                            "(further ones are only counted)")
             return
-        self.apply(command)
+        self.apply(self.checked_command(msg.pressure_rate))
 
     def apply(self, command: float):
         sample = self.sample

@@ -65,6 +65,12 @@ class VehicleParameters:
         own = {k: v for k, v in overrides.items() if not k.startswith("tire.")}
         return replace(self, tire=replace(self.tire, **tire_changes), **own)
 
+    def with_values_from(self, values: dict) -> "VehicleParameters":
+        """Copy with the fields that ``values`` names (as_dict() names; other keys, e.g. a
+        node's own parameters, are ignored) -- how every node reads its vehicle parameters."""
+        return self.with_overrides(**{name: values[name] for name in self.as_dict()
+                                      if name in values})
+
 
 #: (name, description, range) of every vehicle parameter, for the nodes that declare them as
 #: ROS parameters; names match VehicleParameters.as_dict(), so ``tire.*`` become nested YAML keys.

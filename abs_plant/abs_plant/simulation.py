@@ -146,6 +146,23 @@ class PlantRun:
         return command
 
 
+def build_plant_run(scenario: Scenario, values: dict) -> PlantRun:
+    """The plant node's PlantRun from its parameter values (``period_s``, ``substeps``,
+    ``stop_speed_m_s``, ``time_limit_s`` and any VehicleParameters.as_dict() names; the node and
+    the one-process loop of the benchmarks both build it here).
+
+    Raises:
+        ValueError: ``period_s`` is not a whole number of nanoseconds (stamps are exact ns).
+    """
+    period_ns = round(values["period_s"] * 1e9)
+    if abs(period_ns - values["period_s"] * 1e9) > 1e-3:
+        raise ValueError(f"parameter 'period_s' must be a whole number of nanoseconds, got "
+                         f"{values['period_s']!r}")
+    return PlantRun(scenario, VehicleParameters().with_values_from(values), period_ns=period_ns,
+                    substeps=values["substeps"], stop_speed_m_s=values["stop_speed_m_s"],
+                    time_limit_s=values["time_limit_s"])
+
+
 def simulate(scenario: Scenario, controller: Controller,
              params: VehicleParameters | None = None, period_s: float = DEFAULT_PERIOD_S,
              substeps: int = DEFAULT_SUBSTEPS, stop_speed_m_s: float = DEFAULT_STOP_SPEED_M_S,

@@ -23,11 +23,9 @@ so :func:`abs_stack.summary.summarize` gives the graph's metrics with the graph'
 The baselines (locked wheel, the full-state oracle) run through
 :func:`abs_plant.simulation.simulate` and are converted the same way (:func:`trajectory_run`).
 
-No rclpy import.  The controller's and the mapping's cores come from their packages' builders
-(``abs_controller.laws.build_command_stage``, ``abs_mapping.slip_reference.build_reference_stage``),
-which their nodes use too; the plant and estimator nodes build theirs in ``__init__``, so those
-few lines are mirrored in :func:`build_plant` and :func:`build_observer` (the graph test runs with
-non-default parameters on every node, so a difference shows there).
+No rclpy import.  Every core comes from its package's builder, which its node uses too
+(``abs_plant.simulation.build_plant_run``, ``abs_estimator.observer.build_observer``,
+``abs_mapping.slip_reference.build_reference_stage``, ``abs_controller.laws.build_command_stage``).
 """
 
 from __future__ import annotations
@@ -39,12 +37,12 @@ from pathlib import Path
 import numpy as np
 
 from abs_controller.laws import build_command_stage
-from abs_estimator.observer import ObserverParameters, ThetaObserver
+from abs_estimator.observer import build_observer
 from abs_mapping.slip_reference import build_reference_stage
 from abs_plant.oracle import FullStateSlipTracker
-from abs_plant.quarter_car import VEHICLE_PARAMETERS, VehicleParameters
+from abs_plant.quarter_car import VehicleParameters
 from abs_plant.road import Scenario
-from abs_plant.simulation import PlantRun, Trajectory, simulate
+from abs_plant.simulation import Trajectory, build_plant_run, simulate
 from abs_stack.run_stack import run_parameters
 from abs_stack.summary import (BrakeCommandSeries, PlantStateSeries, RoadEstimateSeries,
                                RunData, RunEnd, Series, SlipReferenceSeries, WheelStateSeries,
@@ -102,26 +100,6 @@ def _nest(values: dict) -> dict:
     return nested
 
 
-def _vehicle(values: dict, names) -> VehicleParameters:
-    return VehicleParameters().with_overrides(**{name: values[name] for name in names
-                                                 if name in values})
-
-
-def build_plant(scenario: Scenario, values: dict) -> PlantRun:
-    """The plant node's PlantRun (abs_plant/plant_node.py, PlantNode.__init__)."""
-    params = _vehicle(values, [name for name, _, _ in VEHICLE_PARAMETERS])
-    return PlantRun(scenario, params, period_ns=round(values["period_s"] * 1e9),
-                    substeps=values["substeps"], stop_speed_m_s=values["stop_speed_m_s"],
-                    time_limit_s=values["time_limit_s"])
-
-
-def build_observer(values: dict) -> ThetaObserver:
-    """The estimator node's ThetaObserver (abs_estimator/estimator_node.py)."""
-    fields = [f.name for f in dataclasses.fields(ObserverParameters)]
-    params = ObserverParameters(**{name: values[name] for name in fields if name in values})
-    return ThetaObserver(_vehicle(values, VehicleParameters().as_dict()), params)
-
-
 # --- the loop -----------------------------------------------------------------------------------
 @dataclass
 class _Columns:
@@ -148,7 +126,7 @@ def run_stack_loop(scenario: Scenario, user: dict | None = None,
         the run as :class:`RunData` (``bag_dir`` is ``Path("<one-process>")``).
     """
     values = graph_parameters(user)
-    plant = build_plant(scenario, values["plant"])
+    plant = build_plant_run(scenario, values["plant"])
     controller = build_command_stage(values["controller"])
     observer = mapping = None
     if fixed_slip_ratio is None:
