@@ -100,8 +100,13 @@ class ProbeController:
 
 def test_bad_and_wrong_stamp_commands_are_never_integrated(ros_graph):
     probe = ProbeController(ros_graph)
-    # A command for another stamp is not applied to t_0: no new sample appears.
-    probe.answer(5 * PERIOD_NS, 2000.0)
+    # A command for another stamp is ignored whatever its value: not counted as rejected too.
+    probe.answer(5 * PERIOD_NS, math.nan)
+    ros_graph.spin_until(lambda: "ignored a brake_command stamped 5000000" in probe.plant.stderr()
+                         + probe.plant.stdout(), timeout=10.0, what="the wrong-stamp warning")
+    assert "rejected non-finite" not in probe.plant.stderr() + probe.plant.stdout()
+    # ... and not applied to t_0: no new sample appears.
+    probe.answer(6 * PERIOD_NS, 2000.0)
     with pytest.raises(AssertionError):
         probe.wait_for_samples(2, timeout=0.5)
     # NaN is rejected: the plant steps with the pressure held (still 0 bar).
