@@ -15,7 +15,7 @@ from hypothesis import given, settings, strategies as st
 
 from abs_controller.baselines import BangBangSlipLaw, PidSlipLaw
 from abs_controller.dafc import DafcSlipLaw
-from abs_controller.slip_control import (STATUS_LOW_SPEED, STATUS_OK, STATUS_REJECTED,
+from abs_controller.slip_control import (STATUS_LOW_SPEED, STATUS_REJECTED,
                                          STATUS_STANDSTILL, ActuatorLimits, GuardSettings, SlipController,
                                          slip_ratio)
 

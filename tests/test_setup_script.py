@@ -54,7 +54,7 @@ def test_check_tools_names_a_missing_compiler_or_cmake(tmp_path, missing):
     result = _check_tools(_bin_dir(tmp_path, without=missing))
     assert result.returncode == 1
     for tool in missing:
-        assert f'missing tools: ' in result.stderr and tool in result.stderr
+        assert 'missing tools: ' in result.stderr and tool in result.stderr
     assert 'apt-get install ' + ' '.join(sorted(missing)) in result.stderr, result.stderr
 
 
