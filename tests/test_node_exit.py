@@ -107,3 +107,40 @@ def test_the_wait_for_a_subscriber_that_never_answers_is_bounded(ros_graph):
     finally:
         graph.thaw()
     assert ACK_TIMEOUT_S * 0.8 < waited_s < ACK_TIMEOUT_S + 3.0, waited_s
+
+
+STUCK_TEARDOWN = """
+import sys
+from rclpy.node import Node
+from rclpy.task import Future
+from abs_graph import spin
+
+spin.TEARDOWN_TIMEOUT_S = 1.0
+
+
+class StuckNode(Node):
+    def __init__(self):
+        super().__init__("stuck")
+        self.done = Future()
+        self.done.set_result(0)
+
+    def destroy_node(self):
+        while True:  # the hang seen in rclpy's destroy_when_not_in_use: busy, GIL held
+            pass
+
+
+sys.exit(spin.run_node(StuckNode))
+"""
+
+
+def test_a_teardown_that_never_returns_ends_the_process(ros_graph):
+    """destroy_node once spun forever after a finished run; the watchdog ends the process."""
+    import subprocess
+    import sys
+    started = time.monotonic()
+    result = subprocess.run([sys.executable, "-c", STUCK_TEARDOWN], env=ros_graph.env(),
+                            capture_output=True, text=True, timeout=60)
+    elapsed_s = time.monotonic() - started
+    assert result.returncode == 1, result.stderr
+    assert "Timeout" in result.stderr and "destroy_node" in result.stderr, result.stderr
+    assert elapsed_s < 15.0, elapsed_s  # 1 s of watchdog plus the interpreter's start-up

@@ -16,10 +16,16 @@ When the node ends by itself (not by a signal), ``run_node`` waits (bounded) unt
 subscriber has acknowledged every message the node published: a node that exits on ``run_status`` right after
 its last publish would otherwise take that message with it from a subscriber that lags -- the
 recorder lost the last ``slip_reference`` and ``brake_command`` of a run that way.
+
+Tearing down is bounded too: rclpy's ``destroy_node`` once never returned (a plant spun in
+``destroy_when_not_in_use`` at 93 % CPU for 25 minutes after its run had ended, holding the GIL),
+so a C-level watchdog (``faulthandler``) ends the process with exit code 1 and a traceback if the
+teardown takes longer than ``TEARDOWN_TIMEOUT_S``.
 """
 
 from __future__ import annotations
 
+import faulthandler
 import signal
 import sys
 import threading
@@ -37,6 +43,8 @@ SPIN_SLICE_S = 0.1
 #: Longest a node waits at exit for its subscribers to acknowledge what it published, s (all
 #: publishers together; a subscriber that died is only unmatched after its lease expires).
 ACK_TIMEOUT_S = 2.0
+#: Longest destroy_node + rclpy shutdown may take before the process is ended (exit code 1), s.
+TEARDOWN_TIMEOUT_S = 10.0
 
 EXIT_OK, EXIT_BAD_INPUT = 0, 2
 
@@ -50,6 +58,7 @@ def spin_until_done(node, done: Future, stop: threading.Event | None = None) -> 
         while not (done.done() or (stop is not None and stop.is_set())) and node.context.ok():
             executor.spin_until_future_complete(done, timeout_sec=SPIN_SLICE_S)
     finally:
+        executor.remove_node(node)
         executor.shutdown()
 
 
@@ -93,8 +102,13 @@ def run_node(create_node: Callable[[], object], args=None, name: str = "node",
         print(f"{name}: {error}", file=sys.stderr)
         return EXIT_BAD_INPUT
     finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+        # A watchdog thread in C: it needs no GIL, which a hung destroy_node may hold.
+        faulthandler.dump_traceback_later(TEARDOWN_TIMEOUT_S, exit=True)
+        try:
+            if node is not None:
+                node.destroy_node()
+            rclpy.try_shutdown()
+        finally:
+            faulthandler.cancel_dump_traceback_later()
         for sig, handler in previous.items():
             signal.signal(sig, handler)
