@@ -46,9 +46,14 @@ def run_with_scripted_controller(graph):
     graph.spin_until(lambda: len(states) >= statuses[0].steps, timeout=30.0,
                      what=lambda: f"{statuses[0].steps} plant_state samples (have {len(states)})")
     code = plant.wait(30.0)
-    return [(stamp_ns(s), s.vehicle_speed, s.omega, s.slip_ratio, s.bristle_deflection,
-             s.brake_pressure, s.theta, s.friction_coefficient, s.distance) for s in states], \
-        statuses[0], code
+    rows = [(stamp_ns(s), s.vehicle_speed, s.omega, s.slip_ratio, s.bristle_deflection,
+             s.brake_pressure, s.theta, s.friction_coefficient, s.distance) for s in states]
+    # A sample the controller missed (its reader not matched yet, a loaded machine) is re-sent
+    # after command_timeout_s: the same message again, which is all a repeated stamp may be.
+    unique = [row for k, row in enumerate(rows) if k == 0 or row[0] != rows[k - 1][0]]
+    repeats = [row for k, row in enumerate(rows) if k > 0 and row[0] == rows[k - 1][0]]
+    assert all(row in unique for row in repeats)
+    return unique, statuses[0], code
 
 
 def test_lockstep_is_identical_twice_once_with_the_machine_loaded(ros_graph):
