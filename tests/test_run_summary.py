@@ -329,12 +329,31 @@ def test_two_namespaces_need_the_namespace_argument(tmp_path):
     assert len(run.clock) == STEPS
 
 
-def test_repeated_stamps_are_an_error(tmp_path):
+def test_a_re_sent_sample_is_read_once(tmp_path):
+    """The plant re-sends the sample it waits on after command_timeout_s (the same message): a
+    CI run whose mapping was killed had one, and its summary failed on the repeated stamp."""
+    arrays = synthetic_run()
+    messages = run_messages(arrays, topics=("wheel_state", "plant_state"))
+    for topic in ("/wheel_state", "/plant_state"):
+        ros_type, items = messages[topic]
+        messages[topic] = (ros_type, items[:11] + [items[10], items[10]] + items[11:])
+    run = read_run(write_bag(tmp_path / "bag", messages))
+    np.testing.assert_array_equal(run.wheel_state.stamp_ns, arrays["stamp_ns"])
+    np.testing.assert_array_equal(run.plant_state.distance_m, arrays["plant_state.distance"])
+    assert run.topic_counts["/wheel_state"] == STEPS + 2
+
+
+def test_a_repeated_stamp_with_other_values_is_an_error(tmp_path):
     messages = run_messages(synthetic_run(), topics=("wheel_state",))
     ros_type, items = messages["/wheel_state"]
-    messages["/wheel_state"] = (ros_type, items[:11] + [items[10]] + items[11:])
+    stamp_ns, message = items[10]
+    changed = type(message)(header=message.header, omega=message.omega + 1.0,
+                            brake_pressure=message.brake_pressure,
+                            vehicle_speed=message.vehicle_speed)
+    messages["/wheel_state"] = (ros_type, items[:11] + [(stamp_ns, changed)] + items[11:])
     bag = write_bag(tmp_path / "bag", messages)
-    with pytest.raises(BagError, match=r"/wheel_state.*message 11 \(stamp 10000000 ns\) repeats"):
+    with pytest.raises(BagError, match=r"/wheel_state.*message 11 \(stamp 10000000 ns\) repeats "
+                                       r"10000000 ns with another omega_rad_s"):
         read_run(bag)
 
 

@@ -203,6 +203,32 @@ def _stamp_ns(message) -> int:
     return int(stamp.sec) * NS_PER_S + int(stamp.nanosec)
 
 
+def _without_resends(arrays: dict[str, np.ndarray], topic: str,
+                     bag_dir: Path) -> dict[str, np.ndarray]:
+    """The columns without re-sent samples: the plant re-publishes the sample it waits on when
+    no command comes within ``command_timeout_s`` (the same message again), so a stamp equal
+    to the previous one with every value equal is a re-send and is dropped.  Equal stamps with
+    other values are not, and raise BagError."""
+    stamps = arrays["stamp_ns"]
+    repeats = np.flatnonzero(np.diff(stamps) == 0) + 1
+    if not repeats.size:
+        return arrays
+    for column, values in arrays.items():
+        now, before = values[repeats], values[repeats - 1]
+        same = now == before
+        if values.dtype.kind == "f":
+            same |= np.isnan(now) & np.isnan(before)
+        if not np.all(same):
+            index = int(repeats[np.flatnonzero(~same)[0]])
+            raise BagError(
+                f"{bag_dir}: stamps of {topic} must be unique and increasing, but message "
+                f"{index} (stamp {int(stamps[index])} ns) repeats {int(stamps[index - 1])} ns "
+                f"with another {column} -- two runs or a looped replay in one bag?")
+    keep = np.ones(stamps.size, dtype=bool)
+    keep[repeats] = False
+    return {column: values[keep] for column, values in arrays.items()}
+
+
 def _check_increasing(stamps: np.ndarray, topic: str, bag_dir: Path):
     steps = np.diff(stamps)
     bad = np.flatnonzero(steps <= 0)
@@ -226,8 +252,10 @@ def read_run(bag_dir: str | Path, namespace: str | None = None) -> RunData:
         :class:`RunData`.
     Raises:
         BagError: missing path, not a directory, no metadata.yaml, unreadable or truncated bag,
-            a graph topic of the wrong type, ambiguous topics, or per-step stamps that repeat or
-            go backwards.  The message names the path.
+            a graph topic of the wrong type, ambiguous topics, or per-step stamps that go
+            backwards or repeat with other values.  The message names the path.  (A repeat
+            with equal values is the plant re-sending a sample and is dropped; ``topic_counts``
+            still counts it.)
     """
     bag_dir = Path(bag_dir)
     if not bag_dir.exists():
@@ -246,6 +274,7 @@ def read_run(bag_dir: str | Path, namespace: str | None = None) -> RunData:
         arrays = {"stamp_ns": np.array([_stamp_ns(m) for m in decoded], dtype=np.int64)}
         for column, message_field, dtype in _MESSAGE_FIELDS[name]:
             arrays[column] = np.array([getattr(m, message_field) for m in decoded], dtype=dtype)
+        arrays = _without_resends(arrays, topics[name], bag_dir)
         _check_increasing(arrays["stamp_ns"], topics[name], bag_dir)
         series[name] = series_class(**arrays)
     run_end = None
