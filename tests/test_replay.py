@@ -465,9 +465,13 @@ def test_resim_with_a_silent_node_exits_1_naming_the_silent_topic(ros_graph, lon
 
 
 def test_ctrl_c_stops_the_resim_and_every_node_it_started(ros_graph, long_feed, tmp_path):
+    from abs_msgs.msg import BrakeCommand
     out = tmp_path / "resim"
+    _, commands = ros_graph.collect(BrakeCommand, "brake_command")
     replay = start_replay(ros_graph, long_feed, "--resim", "--out", out)
     pids = wait_for_lockstep(ros_graph, replay)
+    # Interrupted mid-run, not before the first answer (a CI run once stopped it at sample 1).
+    ros_graph.spin_until(lambda: len(commands) >= 10, 30.0, "ten brake commands of the resim")
     assert ros_graph.stop(replay) == 128 + signal.SIGINT
     assert set(pids) == {"estimator", "mapping", "controller"}
     assert all(gone(pid) for pid in pids.values())

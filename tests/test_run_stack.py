@@ -191,6 +191,7 @@ def test_killing_a_node_fails_the_run_naming_it_and_keeps_the_bag(node, tmp_path
     assert stack.returncode != 0
     assert f"'{node}'" in stderr
     assert ended < 5.0 + 10.0, ended  # 5 s to stop the run, the rest is the summary
+    assert (out / "summary.json").is_file(), stderr
     summary = json.loads((out / "summary.json").read_text())
     assert summary["exit_code"] != 0 and node in summary["failure"]
     messages = decoded_messages(out / "bag")
