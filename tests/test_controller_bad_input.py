@@ -15,9 +15,8 @@ from hypothesis import given, settings, strategies as st
 
 from abs_controller.baselines import BangBangSlipLaw, PidSlipLaw
 from abs_controller.dafc import DafcSlipLaw
-from abs_controller.slip_control import (STATUS_LOW_SPEED, STATUS_REJECTED,
-                                         STATUS_STANDSTILL, ActuatorLimits, GuardSettings, SlipController,
-                                         slip_ratio)
+from abs_controller.slip_control import (STATUS_LOW_SPEED, STATUS_REJECTED, STATUS_STANDSTILL,
+                                         ActuatorLimits, GuardSettings, SlipController, slip_ratio)
 
 LAWS = {"dafc": DafcSlipLaw, "bang_bang": BangBangSlipLaw, "pid": PidSlipLaw}
 U_MAX = ActuatorLimits().pressure_rate_max_bar_s

@@ -12,10 +12,11 @@ asynchronously, which makes a spin or ``try_shutdown`` caught in between fail ("
 valid", "rcl_shutdown already called").  So rclpy gets no signal handler, a Python handler sets
 a flag, and the executor spins in bounded slices that check it.
 
-When the node ends by itself (not by a signal), ``run_node`` waits (bounded) until every reliable
-subscriber has acknowledged every message the node published: a node that exits on ``run_status`` right after
-its last publish would otherwise take that message with it from a subscriber that lags -- the
-recorder lost the last ``slip_reference`` and ``brake_command`` of a run that way.
+When the node ends by itself (not by a signal), ``run_node`` waits (bounded) until every
+reliable subscriber has acknowledged every message the node published: a node that exits on
+``run_status`` right after its last publish would otherwise take that message with it from a
+subscriber that lags -- the recorder lost the last ``slip_reference`` and ``brake_command`` of a
+run that way.
 
 Tearing down is bounded too: rclpy's ``destroy_node`` once never returned (a plant spun in
 ``destroy_when_not_in_use`` at 93 % CPU for 25 minutes after its run had ended, holding the GIL),
