@@ -34,7 +34,7 @@ from rclpy.task import Future
 import abs_graph
 from abs_graph.gating import EXPECTED_SUBSCRIBERS_DESCRIPTION, subscribe_when_matched
 from abs_graph.parameters import declare_parameters
-from abs_graph.spin import run_node
+from abs_graph.spin import EXIT_OK, run_node
 from abs_msgs.msg import BrakeCommand, RunStatus, SlipReference, WheelState
 from abs_controller.baselines import DEFAULT_HYSTERESIS_SLIP, PidGains
 from abs_controller.command_stage import BrakeCommandStage, PairingSettings
@@ -44,7 +44,6 @@ from abs_controller.slip_control import ActuatorLimits, GuardSettings, VehicleCo
 
 NODE_NAME = "controller"
 DIAGNOSTICS_TOPIC = "/diagnostics"
-EXIT_OK = 0
 #: Resolution of the lockstep wait (wall time), s.
 WAIT_TIMER_PERIOD_S = 0.005
 

@@ -297,18 +297,14 @@ class SlipController:
         if not 0.0 <= vehicle_speed_m_s <= self.settings.max_vehicle_speed_m_s:
             return self._hold_rejected()  # NaN fails the comparison too
         if vehicle_speed_m_s == 0.0:
-            diag.low_speed_samples += 1
-            self._resume = True
-            return self._finish(0.0, STATUS_STANDSTILL, saturated=False)
+            return self._below_control_speed(0.0, STATUS_STANDSTILL)
         # Checked before the low-speed branch: a wheel far faster than a slow car is a glitch
         # of the speed signal, and full brake on it would lock a wheel at speed.
         if not math.isfinite(slip_ratio) or not -1.0 <= slip_ratio <= 1.0:
             return self._hold_rejected()
         if vehicle_speed_m_s < self.settings.min_control_speed_m_s:
-            diag.low_speed_samples += 1
-            self._resume = True
-            return self._finish(self.law.limits.pressure_rate_max_bar_s, STATUS_LOW_SPEED,
-                                saturated=False)
+            return self._below_control_speed(self.law.limits.pressure_rate_max_bar_s,
+                                             STATUS_LOW_SPEED)
 
         reference = slip_reference
         if reference is None or not 0.0 <= reference <= 1.0:  # NaN fails the comparison too
@@ -325,6 +321,12 @@ class SlipController:
         command = self.law.update(reference - slip_ratio, vehicle_speed_m_s, dt_s,
                                   brake_pressure_bar)
         return self._finish(command, STATUS_OK, saturated=self.law.saturated)
+
+    def _below_control_speed(self, command: float, status: str) -> float:
+        """The law pauses (and restarts from the next sample above the threshold)."""
+        self.diagnostics.low_speed_samples += 1
+        self._resume = True
+        return self._finish(command, status, saturated=False)
 
     def _hold_rejected(self) -> float:
         self.diagnostics.rejected_samples += 1

@@ -18,13 +18,12 @@ from rclpy.task import Future
 import abs_graph
 from abs_graph.parameters import declare_parameters
 from abs_graph.gating import EXPECTED_SUBSCRIBERS_DESCRIPTION, subscribe_when_matched
-from abs_graph.spin import run_node
+from abs_graph.spin import EXIT_OK, run_node
 from abs_msgs.msg import RoadEstimate, RunStatus, WheelState
 from abs_estimator.observer import ObserverParameters, build_observer
 from abs_plant.quarter_car import VEHICLE_PARAMETERS as PLANT_VEHICLE_PARAMETERS, VehicleParameters
 
 NODE_NAME = "estimator"
-EXIT_OK, EXIT_BAD_PARAMETER = 0, 2
 
 #: The vehicle parameters the observer's model uses, declared exactly as the plant node declares
 #: them (names of VehicleParameters.as_dict(), descriptions, ranges), so one shared parameter file

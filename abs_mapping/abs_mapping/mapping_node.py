@@ -23,13 +23,12 @@ from rclpy.task import Future
 import abs_graph
 from abs_graph.gating import EXPECTED_SUBSCRIBERS_DESCRIPTION, subscribe_when_matched
 from abs_graph.parameters import declare_parameters
-from abs_graph.spin import run_node
+from abs_graph.spin import EXIT_OK, run_node
 from abs_mapping.mapping_net import WeightsFileError, shipped_weights_path, surface_parameters
 from abs_mapping.slip_reference import ReferenceSettings, build_reference_stage
 from abs_msgs.msg import RoadEstimate, RunStatus, SlipReference, WheelState
 from abs_plant.quarter_car import VehicleParameters
 
-EXIT_OK, EXIT_BAD_INPUT = 0, 2
 
 _SETTINGS = ReferenceSettings()
 

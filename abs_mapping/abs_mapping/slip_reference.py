@@ -40,7 +40,7 @@ import math
 from collections import Counter, OrderedDict
 from dataclasses import dataclass
 
-from abs_mapping.mapping_net import SlipMap, shipped_weights_path, surface_parameters
+from abs_mapping.mapping_net import SlipMap, shipped_weights_path
 from abs_plant.quarter_car import VehicleParameters
 
 # Why a reference took its value (also the keys of SlipReferenceStage.counts).
@@ -260,7 +260,7 @@ def build_reference_stage(values: dict) -> SlipReferenceStage:
                                  slip_ratio_max=values["slip_ratio_max"],
                                  buffer_size=values["pairing_buffer_size"],
                                  conservative_reference=values["conservative_reference"])
-    params = VehicleParameters().with_overrides(
-        **{name: values[name] for name in surface_parameters(VehicleParameters()) if name in values})
+    # The weights file is checked against the surface parameters among these (its hash).
+    params = VehicleParameters().with_values_from(values)
     slip_map = SlipMap.load(values["weights_file"] or shipped_weights_path(), params)
     return SlipReferenceStage(slip_map, settings)

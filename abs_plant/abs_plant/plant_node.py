@@ -26,7 +26,7 @@ from rosgraph_msgs.msg import Clock
 
 import abs_graph
 from abs_graph.parameters import declare_parameters
-from abs_graph.spin import run_node
+from abs_graph.spin import EXIT_OK, run_node
 from abs_msgs.msg import BrakeCommand, PlantState, RunStatus, WheelState
 from abs_plant.quarter_car import VEHICLE_PARAMETERS, VehicleParameters
 from abs_plant.road import ScenarioError, load_scenario
@@ -60,7 +60,7 @@ RUN_PARAMETERS = [
     ("expected_command_publishers", 1, "matched brake_command publishers to wait for", (0, 100)),
 ]
 
-EXIT_OK, EXIT_RUN_ERROR, EXIT_BAD_INPUT = 0, 1, 2
+EXIT_RUN_ERROR = 1
 
 
 class PlantNode(Node):

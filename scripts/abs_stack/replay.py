@@ -62,6 +62,7 @@ from abs_stack.bag_types import graph_typestore
 from abs_stack.recorder import Recorder, header_stamp_ns, message_class
 from abs_stack.run_stack import (REPO, NodeProcess, UsageError, clean_shared_memory,
                                  load_user_parameters, prepare_out_dir)
+from abs_stack.summary import BagError
 from rosgraph_msgs.msg import Clock
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
@@ -117,10 +118,6 @@ NODE_EXIT_TIMEOUT_S = 10.0
 #: clean-up on exit, error and signals still stops every node.
 _SETPRIV = shutil.which("setpriv")
 PDEATHSIG_PREFIX = [_SETPRIV, "--pdeathsig", "TERM", "--"] if _SETPRIV else []
-
-
-class BagError(Exception):
-    """A path that is not a readable bag; the message names the path."""
 
 
 class StopOnSignal:

@@ -230,15 +230,14 @@ def _without_resends(arrays: dict[str, np.ndarray], topic: str,
 
 
 def _check_increasing(stamps: np.ndarray, topic: str, bag_dir: Path):
-    steps = np.diff(stamps)
-    bad = np.flatnonzero(steps <= 0)
+    """Stamps without re-sends (:func:`_without_resends`) must increase."""
+    bad = np.flatnonzero(np.diff(stamps) < 0)
     if bad.size:
         index = int(bad[0]) + 1
-        kind = "repeats" if steps[bad[0]] == 0 else "goes back from"
         raise BagError(
             f"{bag_dir}: stamps of {topic} must be unique and increasing, but message {index} "
-            f"(stamp {int(stamps[index])} ns) {kind} {int(stamps[index - 1])} ns -- two runs or "
-            "a looped replay in one bag?")
+            f"(stamp {int(stamps[index])} ns) goes back from {int(stamps[index - 1])} ns -- two "
+            "runs or a looped replay in one bag?")
 
 
 def read_run(bag_dir: str | Path, namespace: str | None = None) -> RunData:
