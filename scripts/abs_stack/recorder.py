@@ -6,8 +6,10 @@ replay follows sim time.  The bag is a rosbag2 directory (metadata.yaml version 
 zstd-compressed chunks and the ros2msg schemas embedded), written with rosbags.
 
 After ``run_status`` the recorder drains: it keeps writing until every per-step topic holds as
-many messages as the run had steps (or nothing arrives for ``drain_idle_s``), then closes the
-bag and exits 0.  SIGINT/SIGTERM close the bag too; the open chunk is written out every
+many messages as the run had steps and every writer of the graph's topics has left (the nodes
+exit after ``run_status``, and what they publish on the way out -- the controller's last
+``/diagnostics`` -- is acknowledged before they go), or until nothing arrives for
+``drain_idle_s``; then it closes the bag and exits 0.  SIGINT/SIGTERM close the bag too; the open chunk is written out every
 ``flush_period_s``, so a recorder killed outright loses at most that much (see salvage.py).
 
     python -m abs_stack.recorder BAG_DIR [--ros-args ...]
@@ -44,7 +46,8 @@ GRAPH_TOPICS = {
 }
 RECORDER_PARAMETERS = [
     ("drain_idle_s", 2.0, "after run_status: close the bag once nothing arrived for this long "
-     "even if a per-step topic is short (a node died), s", (0.1, 600.0)),
+     "even if a per-step topic is short (a node died) or a writer is still there, s",
+     (0.1, 600.0)),
     ("flush_period_s", 0.5, "wall time between writing out the open chunk (bounds what a killed "
      "recorder loses), s", (0.05, 60.0)),
 ]
@@ -123,8 +126,10 @@ class Recorder(Node):
         if self.done.done():
             return
         complete = all(self.counts[t] >= self.expected_steps for t in PER_STEP_TOPICS)
+        writers_left = all(subscription.get_publisher_count() == 0
+                           for subscription, _ in self.subscriptions_by_topic.values())
         idle = time.monotonic() - self.last_message > self.drain_idle_s
-        if complete or idle:
+        if (complete and writers_left) or idle:
             if not complete:
                 short = {t: self.counts[t] for t in PER_STEP_TOPICS
                          if self.counts[t] < self.expected_steps}

@@ -2,7 +2,7 @@
 recorder:
   ros__parameters:
     # after run_status: close the bag once nothing arrived for this long even if a per-step
-    # topic is short (a node died), s
+    # topic is short (a node died) or a writer is still there, s
     drain_idle_s: 2.0
     # wall time between writing out the open chunk (bounds what a killed recorder loses), s
     flush_period_s: 0.5
