@@ -127,6 +127,23 @@ def test_duplicate_stamp_is_dropped_and_a_backwards_stamp_resets(ros_graph):
     assert ros_graph.stop(link.process) == 0
 
 
+def test_bytes_that_do_not_decode_are_dropped_and_logged_once(ros_graph):
+    # The nodes take raw bytes (abs_graph.wire); a publisher writing a wrong layout is the only
+    # source of such bytes.  They get no answer, the node stays up and answers the next sample.
+    link = EstimatorLink(ros_graph)
+    samples = dry_samples()
+    link.send(0, *samples[0])
+    for garbage in (b"\x00\x01\x00\x00\x01", b"\x00\x07\x00\x00" + bytes(40)):
+        link.publisher.publish(garbage)
+    link.send(PERIOD_NS, *samples[1])
+    assert [stamp_ns(m) for m in link.received] == [0, PERIOD_NS]
+    assert link.process.alive
+    assert ros_graph.stop(link.process) == 0
+    logs = link.process.stderr() + link.process.stdout()
+    assert logs.count("does not decode") == 1, logs
+    assert "WheelState" in logs
+
+
 def test_exits_0_on_run_status(ros_graph):
     from abs_msgs.msg import RunStatus
     link = EstimatorLink(ros_graph)

@@ -35,6 +35,7 @@ import abs_graph
 from abs_graph.gating import EXPECTED_SUBSCRIBERS_DESCRIPTION, subscribe_when_matched
 from abs_graph.parameters import declare_parameters
 from abs_graph.spin import EXIT_OK, run_node
+from abs_graph.wire import codec_for, subscribe_samples
 from abs_msgs.msg import BrakeCommand, RunStatus, SlipReference, WheelState
 from abs_controller.baselines import DEFAULT_HYSTERESIS_SLIP, PidGains
 from abs_controller.command_stage import BrakeCommandStage, PairingSettings
@@ -49,6 +50,7 @@ WAIT_TIMER_PERIOD_S = 0.005
 
 _VEHICLE, _LIMITS, _GUARD = VehicleConstants(), ActuatorLimits(), GuardSettings()
 _PAIRING, _DAFC, _PID = PairingSettings(), DafcGains(), PidGains()
+_BRAKE_COMMAND = codec_for(BrakeCommand)
 
 #: (name, default, description, range or None) of every parameter of both variants.
 PARAMETERS = [
@@ -148,14 +150,16 @@ class ControllerShell:
         self._window_start: tuple[int, dict] | None = None  # stamp ns, values
 
     # --- inputs --------------------------------------------------------------------------------
-    def on_wheel_state(self, msg: WheelState) -> None:
-        self._publish(self.stage.on_wheel_state(abs_graph.stamp_to_ns(msg.header.stamp),
-                                                msg.omega, msg.brake_pressure,
+    def on_wheel_state(self, msg) -> None:
+        """A decoded wheel_state (``stamp_ns``, ``omega`` rad/s, ``brake_pressure`` bar,
+        ``vehicle_speed`` m/s)."""
+        self._publish(self.stage.on_wheel_state(msg.stamp_ns, msg.omega, msg.brake_pressure,
                                                 msg.vehicle_speed, time.monotonic()))
 
-    def on_slip_reference(self, msg: SlipReference) -> None:
-        self._publish(self.stage.on_slip_reference(abs_graph.stamp_to_ns(msg.header.stamp),
-                                                   msg.slip_ratio, time.monotonic()))
+    def on_slip_reference(self, msg) -> None:
+        """A decoded slip_reference (``stamp_ns``, ``slip_ratio``)."""
+        self._publish(self.stage.on_slip_reference(msg.stamp_ns, msg.slip_ratio,
+                                                   time.monotonic()))
 
     def on_wait_timer(self) -> None:
         self._publish(self.stage.on_wait_timer(time.monotonic()))
@@ -165,10 +169,8 @@ class ControllerShell:
         for notice in self.stage.take_notices():
             self.node.get_logger().warning(notice)
         for output in outputs:
-            msg = BrakeCommand()
-            msg.header.stamp = abs_graph.ns_to_stamp(output.stamp_ns)
-            msg.pressure_rate = output.pressure_rate_bar_s
-            self.command_pub.publish(msg)
+            self.command_pub.publish(_BRAKE_COMMAND.encode(output.stamp_ns,
+                                                           output.pressure_rate_bar_s))
             self._maybe_publish_diagnostics(output.stamp_ns)
 
     def _maybe_publish_diagnostics(self, stamp_ns: int) -> None:
@@ -237,10 +239,10 @@ class ControllerNode(Node):
         self.create_timer(WAIT_TIMER_PERIOD_S, self.shell.on_wait_timer, clock=_wall_clock())
 
         def subscribe_inputs():
-            self.create_subscription(WheelState, abs_graph.WHEEL_STATE,
-                                     self.shell.on_wheel_state, qos)
-            self.create_subscription(SlipReference, abs_graph.SLIP_REFERENCE,
-                                     self.shell.on_slip_reference, qos)
+            subscribe_samples(self, WheelState, abs_graph.WHEEL_STATE, self.shell.on_wheel_state,
+                              qos)
+            subscribe_samples(self, SlipReference, abs_graph.SLIP_REFERENCE,
+                              self.shell.on_slip_reference, qos)
 
         # No first command lost to discovery: the inputs come once brake_command is matched.
         subscribe_when_matched(self, self.shell.command_pub, values["expected_subscribers"],
@@ -297,11 +299,11 @@ class LifecycleControllerNode(LifecycleNode):
             if self.shell is not shell:
                 return  # cleaned up (or configured again) before the output was matched
             self._entities += [
-                ("subscription", self.create_subscription(
-                    WheelState, abs_graph.WHEEL_STATE, self._when_active(shell.on_wheel_state),
-                    qos)),
-                ("subscription", self.create_subscription(
-                    SlipReference, abs_graph.SLIP_REFERENCE,
+                ("subscription", subscribe_samples(
+                    self, WheelState, abs_graph.WHEEL_STATE,
+                    self._when_active(shell.on_wheel_state), qos)),
+                ("subscription", subscribe_samples(
+                    self, SlipReference, abs_graph.SLIP_REFERENCE,
                     self._when_active(shell.on_slip_reference), qos)),
             ]
 

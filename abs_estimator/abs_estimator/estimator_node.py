@@ -19,9 +19,12 @@ import abs_graph
 from abs_graph.parameters import declare_parameters
 from abs_graph.gating import EXPECTED_SUBSCRIBERS_DESCRIPTION, subscribe_when_matched
 from abs_graph.spin import EXIT_OK, run_node
+from abs_graph.wire import codec_for, subscribe_samples
 from abs_msgs.msg import RoadEstimate, RunStatus, WheelState
 from abs_estimator.observer import ObserverParameters, build_observer
 from abs_plant.quarter_car import VEHICLE_PARAMETERS as PLANT_VEHICLE_PARAMETERS, VehicleParameters
+
+_ROAD_ESTIMATE = codec_for(RoadEstimate)
 
 NODE_NAME = "estimator"
 
@@ -100,8 +103,9 @@ class EstimatorNode(Node):
         self.estimate_pub = self.create_publisher(RoadEstimate, abs_graph.ROAD_ESTIMATE, qos)
         self.create_subscription(RunStatus, abs_graph.RUN_STATUS, self.on_run_status, qos)
         subscribe_when_matched(self, self.estimate_pub, values["expected_subscribers"],
-                               lambda: self.create_subscription(
-                                   WheelState, abs_graph.WHEEL_STATE, self.on_wheel_state, qos))
+                               lambda: subscribe_samples(
+                                   self, WheelState, abs_graph.WHEEL_STATE, self.on_wheel_state,
+                                   qos))
         params, vehicle = self.observer.params, self.observer.vehicle
         self.get_logger().info(
             f"theta observer: gamma = {params.adaptation_gain:g}, "
@@ -114,8 +118,9 @@ class EstimatorNode(Node):
             self._warned.add(key)
             self.get_logger().warning(text + " (further ones are only counted)")
 
-    def on_wheel_state(self, msg: WheelState) -> None:
-        stamp_ns = abs_graph.stamp_to_ns(msg.header.stamp)
+    def on_wheel_state(self, msg) -> None:
+        """A decoded wheel_state (``stamp_ns``, ``omega`` rad/s, ``brake_pressure`` bar, ...)."""
+        stamp_ns = msg.stamp_ns
         if self.last_stamp_ns is not None and stamp_ns == self.last_stamp_ns:
             self.duplicates += 1
             self.warn_once("duplicate", f"dropped a duplicate wheel_state stamped {stamp_ns} ns")
@@ -133,12 +138,8 @@ class EstimatorNode(Node):
             self.warn_once("rejected", f"rejected wheel_state at {stamp_ns} ns (omega "
                            f"{msg.omega}, brake_pressure {msg.brake_pressure}): held estimate "
                            "published with valid = false")
-        out = RoadEstimate()
-        out.header.stamp = msg.header.stamp
-        out.theta_hat = estimate.theta_hat
-        out.vehicle_speed_hat = estimate.vehicle_speed_hat_m_s
-        out.valid = estimate.valid
-        self.estimate_pub.publish(out)
+        self.estimate_pub.publish(_ROAD_ESTIMATE.encode(
+            stamp_ns, estimate.theta_hat, estimate.vehicle_speed_hat_m_s, bool(estimate.valid)))
         self.published += 1
 
     def on_run_status(self, msg: RunStatus) -> None:

@@ -24,9 +24,12 @@ import abs_graph
 from abs_graph.gating import EXPECTED_SUBSCRIBERS_DESCRIPTION, subscribe_when_matched
 from abs_graph.parameters import declare_parameters
 from abs_graph.spin import EXIT_OK, run_node
+from abs_graph.wire import codec_for, subscribe_samples
 from abs_mapping.mapping_net import WeightsFileError, shipped_weights_path, surface_parameters
 from abs_mapping.slip_reference import ReferenceSettings, build_reference_stage
 from abs_msgs.msg import RoadEstimate, RunStatus, SlipReference, WheelState
+
+_SLIP_REFERENCE = codec_for(SlipReference)
 from abs_plant.quarter_car import VehicleParameters
 
 
@@ -81,9 +84,9 @@ class MappingNode(Node):
         self.create_subscription(RunStatus, abs_graph.RUN_STATUS, self.on_run_status, qos)
 
         def subscribe_inputs():
-            self.create_subscription(WheelState, abs_graph.WHEEL_STATE, self.on_wheel_state, qos)
-            self.create_subscription(RoadEstimate, abs_graph.ROAD_ESTIMATE,
-                                     self.on_road_estimate, qos)
+            subscribe_samples(self, WheelState, abs_graph.WHEEL_STATE, self.on_wheel_state, qos)
+            subscribe_samples(self, RoadEstimate, abs_graph.ROAD_ESTIMATE, self.on_road_estimate,
+                              qos)
 
         subscribe_when_matched(self, self.reference_pub, values["expected_subscribers"],
                                subscribe_inputs)
@@ -96,19 +99,18 @@ class MappingNode(Node):
             f"{settings.fallback_slip_ratio:g}, clip [{settings.slip_ratio_min:g}, "
             f"{settings.slip_ratio_max:g}]")
 
-    def on_wheel_state(self, msg: WheelState):
-        self._publish(self.stage.on_wheel_state(abs_graph.stamp_to_ns(msg.header.stamp), msg.omega))
+    def on_wheel_state(self, msg):
+        """A decoded wheel_state (``stamp_ns``, ``omega`` rad/s, ...)."""
+        self._publish(self.stage.on_wheel_state(msg.stamp_ns, msg.omega))
 
-    def on_road_estimate(self, msg: RoadEstimate):
-        self._publish(self.stage.on_road_estimate(abs_graph.stamp_to_ns(msg.header.stamp),
-                                                  msg.theta_hat, bool(msg.valid)))
+    def on_road_estimate(self, msg):
+        """A decoded road_estimate (``stamp_ns``, ``theta_hat``, ``valid``, ...)."""
+        self._publish(self.stage.on_road_estimate(msg.stamp_ns, msg.theta_hat, msg.valid))
 
     def _publish(self, outputs):
         for output in outputs:
-            msg = SlipReference()
-            msg.header.stamp = abs_graph.ns_to_stamp(output.stamp_ns)
-            msg.slip_ratio = float(output.slip_ratio)
-            self.reference_pub.publish(msg)
+            self.reference_pub.publish(_SLIP_REFERENCE.encode(output.stamp_ns,
+                                                              float(output.slip_ratio)))
         for notice in self.stage.take_notices():
             self.get_logger().warning(notice)
 

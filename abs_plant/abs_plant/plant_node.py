@@ -27,6 +27,7 @@ from rosgraph_msgs.msg import Clock
 import abs_graph
 from abs_graph.parameters import declare_parameters
 from abs_graph.spin import EXIT_OK, run_node
+from abs_graph.wire import codec_for, subscribe_samples
 from abs_msgs.msg import BrakeCommand, PlantState, RunStatus, WheelState
 from abs_plant.quarter_car import VEHICLE_PARAMETERS, VehicleParameters
 from abs_plant.road import ScenarioError, load_scenario
@@ -61,6 +62,8 @@ RUN_PARAMETERS = [
 ]
 
 EXIT_RUN_ERROR = 1
+_CLOCK, _WHEEL_STATE, _PLANT_STATE = (codec_for(Clock), codec_for(WheelState),
+                                      codec_for(PlantState))
 
 
 class PlantNode(Node):
@@ -85,11 +88,11 @@ class PlantNode(Node):
         self.wheel_pub = self.create_publisher(WheelState, abs_graph.WHEEL_STATE, qos)
         self.truth_pub = self.create_publisher(PlantState, abs_graph.PLANT_STATE, qos)
         self.status_pub = self.create_publisher(RunStatus, abs_graph.RUN_STATUS, qos)
-        self.command_sub = self.create_subscription(
-            BrakeCommand, abs_graph.BRAKE_COMMAND, self.on_command, qos)
+        self.command_sub = subscribe_samples(self, BrakeCommand, abs_graph.BRAKE_COMMAND,
+                                             self.on_command, qos)
 
         self.sample = None            # the sample published last, awaiting its command
-        self.messages = ()            # its messages, kept for re-sending
+        self.messages = ()            # its messages (CDR bytes), kept for re-sending
         self.latest_command_bar_s = 0.0
         self.rejected_commands = 0
         self.clipped_commands = 0
@@ -145,25 +148,16 @@ class PlantNode(Node):
     # -- stepping ---------------------------------------------------------------------------
     def publish_sample(self):
         sample = self.run.sample()
-        stamp = abs_graph.ns_to_stamp(sample.time_ns)
-        wheel = WheelState()
-        wheel.header.stamp = stamp
-        wheel.omega = sample.measurement.omega_rad_s
-        wheel.brake_pressure = sample.measurement.brake_pressure_bar
-        wheel.vehicle_speed = sample.measurement.vehicle_speed_m_s
-        truth = PlantState()
-        truth.header.stamp = stamp
-        state = sample.state
-        truth.vehicle_speed = state.vehicle_speed_m_s
-        truth.omega = state.omega_rad_s
-        truth.slip_ratio = sample.slip_ratio
-        truth.bristle_deflection = state.bristle_deflection_m
-        truth.brake_pressure = state.brake_pressure_bar
-        truth.theta = sample.theta
-        truth.friction_coefficient = sample.friction_coefficient
-        truth.distance = state.distance_m
+        stamp_ns = sample.time_ns
+        measurement, state = sample.measurement, sample.state
+        wheel = _WHEEL_STATE.encode(stamp_ns, measurement.omega_rad_s,
+                                    measurement.brake_pressure_bar, measurement.vehicle_speed_m_s)
+        truth = _PLANT_STATE.encode(stamp_ns, state.vehicle_speed_m_s, state.omega_rad_s,
+                                    sample.slip_ratio, state.bristle_deflection_m,
+                                    state.brake_pressure_bar, sample.theta,
+                                    sample.friction_coefficient, state.distance_m)
         self.sample = sample
-        self.messages = (Clock(clock=stamp), wheel, truth)
+        self.messages = (_CLOCK.encode(stamp_ns), wheel, truth)
         self.send_messages()
         self.last_progress = time.monotonic()
         self.resends = 0
@@ -196,20 +190,20 @@ class PlantNode(Node):
             self._warned.add(key)
             self.get_logger().warning(text)
 
-    def on_command(self, msg: BrakeCommand):
+    def on_command(self, command):
+        """A decoded brake_command (``stamp_ns``, ``pressure_rate`` bar/s)."""
         if self.mode == "free_running":
-            self.latest_command_bar_s = self.checked_command(msg.pressure_rate)
+            self.latest_command_bar_s = self.checked_command(command.pressure_rate)
             return
         # The stamp first: a command for another step is ignored whatever its value (and is not
         # counted as rejected or clipped as well).
-        if self.sample is None or abs_graph.stamp_to_ns(msg.header.stamp) != self.sample.time_ns:
+        if self.sample is None or command.stamp_ns != self.sample.time_ns:
             self.wrong_stamp_commands += 1
-            self.warn_once("stamp", f"ignored a brake_command stamped "
-                           f"{abs_graph.stamp_to_ns(msg.header.stamp)} ns while waiting for "
-                           f"{None if self.sample is None else self.sample.time_ns} ns "
-                           "(further ones are only counted)")
+            self.warn_once("stamp", f"ignored a brake_command stamped {command.stamp_ns} ns "
+                           f"while waiting for {None if self.sample is None else self.sample.time_ns}"
+                           " ns (further ones are only counted)")
             return
-        self.apply(self.checked_command(msg.pressure_rate))
+        self.apply(self.checked_command(command.pressure_rate))
 
     def apply(self, command: float):
         sample = self.sample

@@ -1,0 +1,156 @@
+"""The graph's per-step messages as CDR bytes, without rclpy's message objects on the way.
+
+Why: a typed rclpy subscription deserialises into a C struct and then builds the Python message
+(its class imported, ``__init__`` run, a Header and a Time built, every field set by name); a
+typed publish reads every field back by name.  On the development VM that round trip cost about
+80 us of CPU per hop: a four-process ring passing a WheelState ran at 1030-1100 laps/s typed and
+at 1600-1800 raw (same QoS and executor, 2026-12-14), and one lockstep step makes six such takes
+and six publishes.  So the nodes subscribe with ``raw=True`` and publish bytes, and this module
+turns the bytes into a named tuple and back with one precompiled ``struct`` each way.
+
+What it covers: message types made of a ``std_msgs/Header`` (or a bare ``builtin_interfaces/Time``,
+as ``rosgraph_msgs/Clock``) followed by float64 and bool fields -- every per-step type of the
+graph.  The layout is derived from the generated class's field list, so a field added to a .msg
+file is picked up, and any other field type is refused when the codec is built.  The bytes are
+XCDR1, the encoding rmw_fastrtps uses for ROS 2 types: a 4-byte encapsulation header (little- or
+big-endian; both are decoded), then the fields, each aligned to its size relative to the end of
+the encapsulation header.  ``encode`` writes little-endian with an empty ``frame_id`` (what every
+node of the graph publishes); ``decode`` accepts any ``frame_id`` and returns only the stamp.
+``tests/test_wire.py`` holds both directions to rclpy's own serialiser.
+"""
+
+from __future__ import annotations
+
+import operator
+import struct
+from collections import namedtuple
+from functools import lru_cache
+
+__all__ = ['MessageCodec', 'WireFormatError', 'codec_for', 'subscribe_samples']
+
+_NS_PER_S = 1_000_000_000
+_CDR_LE = b'\x00\x01\x00\x00'
+_ENCAPSULATION = {b'\x00\x00': '>', b'\x00\x01': '<'}  # CDR_BE, CDR_LE (XCDR1)
+_SCALARS = {'double': ('d', 8), 'boolean': ('?', 1)}
+_STAMPED = {'std_msgs/Header': True, 'builtin_interfaces/Time': False}  # type -> has frame_id
+_SEC_MIN, _SEC_MAX = -(2**31), 2**31 - 1
+
+
+class WireFormatError(ValueError):
+    """Bytes that are not the CDR of the codec's message type."""
+
+
+class MessageCodec:
+    """CDR encode/decode of one message type: a stamp, then float64/bool fields.
+
+    Args:
+        msg_class: the generated rclpy message class (e.g. ``abs_msgs.msg.WheelState``); only
+            its field list is used.
+
+    Attributes:
+        type_name: the class name, for messages.
+        field_names: the fields after the header, in .msg order.
+        Sample: the named tuple ``decode`` returns: ``stamp_ns`` (exact integer ns) and then
+            ``field_names``.
+    """
+
+    def __init__(self, msg_class):
+        fields = list(msg_class.get_fields_and_field_types().items())
+        self.type_name = msg_class.__name__
+        if not fields or fields[0][1] not in _STAMPED:
+            raise TypeError(f'{self.type_name}: the first field must be a std_msgs/Header or '
+                            'a builtin_interfaces/Time')
+        self._has_frame_id = _STAMPED[fields[0][1]]
+        unsupported = [f'{name} ({kind})' for name, kind in fields[1:] if kind not in _SCALARS]
+        if unsupported:
+            raise TypeError(f'{self.type_name}: fields {", ".join(unsupported)} are not float64 '
+                            'or bool')
+        self.field_names = tuple(name for name, _ in fields[1:])
+        self._kinds = tuple(_SCALARS[kind] for _, kind in fields[1:])
+        self.Sample = namedtuple(f'{self.type_name}Sample', ('stamp_ns',) + self.field_names)
+        self._make = self.Sample._make
+        self._stamp = {order: struct.Struct(order + 'iI') for order in '<>'}
+        self._frame_id_length = {order: struct.Struct(order + 'I') for order in '<>'}
+        # The fields' padding depends only on where they start modulo 8.
+        self._fields = {(order, start % 8): self._fields_struct(order, start % 8)
+                        for order in '<>' for start in range(8)}
+        # Body (after the encapsulation header): sec, nanosec, then frame_id as length 1 + b'\0'.
+        fields_start = 8 + 5 if self._has_frame_id else 8
+        self._encode_struct = struct.Struct(
+            '<iI' + ('I1s' if self._has_frame_id else '') + self._fields_format(fields_start))
+
+    def _fields_format(self, start: int) -> str:
+        """struct format (no byte order) of the fields starting at body offset ``start``."""
+        parts = []
+        offset = start
+        for code, size in self._kinds:
+            padding = -offset % size
+            parts.append('x' * padding + code)
+            offset += padding + size
+        return ''.join(parts)
+
+    def _fields_struct(self, order: str, start: int) -> struct.Struct:
+        return struct.Struct(order + self._fields_format(start))
+
+    def decode(self, data: bytes):
+        """``Sample(stamp_ns, *fields)`` of CDR ``data``; WireFormatError if it is not this
+        type's CDR (too short, unknown encapsulation, frame_id not terminated)."""
+        order = _ENCAPSULATION.get(bytes(data[:2]))
+        if order is None:
+            raise WireFormatError(f'{self.type_name}: unknown CDR encapsulation '
+                                  f'{bytes(data[:4]).hex() or "(empty)"}')
+        try:
+            sec, nanosec = self._stamp[order].unpack_from(data, 4)
+            offset = 12
+            if self._has_frame_id:
+                (length,) = self._frame_id_length[order].unpack_from(data, offset)
+                end = offset + 4 + length
+                if length == 0 or end > len(data) or data[end - 1] != 0:
+                    raise WireFormatError(f'{self.type_name}: malformed header.frame_id')
+                offset = end
+            values = self._fields[order, (offset - 4) % 8].unpack_from(data, offset)
+        except struct.error as error:
+            raise WireFormatError(f'{self.type_name}: {len(data)} bytes are too few: '
+                                  f'{error}') from None
+        return self._make((sec * _NS_PER_S + nanosec,) + values)
+
+    def encode(self, stamp_ns: int, *values) -> bytes:
+        """Little-endian CDR of a message stamped ``stamp_ns`` (integer ns, in the range of
+        builtin_interfaces/Time) with ``values`` in ``field_names`` order; empty frame_id."""
+        if len(values) != len(self.field_names):
+            raise TypeError(f'{self.type_name}: {len(values)} values for the fields '
+                            f'{", ".join(self.field_names)}')
+        sec, nanosec = divmod(operator.index(stamp_ns), _NS_PER_S)  # TypeError for a float
+        if not _SEC_MIN <= sec <= _SEC_MAX:
+            raise ValueError(f'{stamp_ns} ns is outside the range of builtin_interfaces/Time')
+        try:
+            if self._has_frame_id:
+                return _CDR_LE + self._encode_struct.pack(sec, nanosec, 1, b'', *values)
+            return _CDR_LE + self._encode_struct.pack(sec, nanosec, *values)
+        except struct.error as error:
+            raise TypeError(f'{self.type_name}: {error}') from None
+
+
+@lru_cache(maxsize=None)
+def codec_for(msg_class) -> MessageCodec:
+    """The (shared) codec of a message class."""
+    return MessageCodec(msg_class)
+
+
+def subscribe_samples(node, msg_class, topic: str, callback, qos):
+    """A raw subscription of ``topic`` whose ``callback`` gets ``codec_for(msg_class).decode``
+    of each message.  Bytes that do not decode (only a publisher writing raw bytes of the wrong
+    layout can send them: DDS matches types by their hash) are dropped with an error logged once.
+    Returns the rclpy Subscription."""
+    decode = codec_for(msg_class).decode
+    logger = node.get_logger()
+
+    def on_data(data: bytes) -> None:
+        try:
+            sample = decode(data)
+        except WireFormatError as error:
+            logger.error(f'{topic}: dropped a message that does not decode: {error}', once=True)
+            return
+        callback(sample)
+
+    return node.create_subscription(msg_class, topic, on_data, qos, raw=True)
