@@ -155,13 +155,15 @@ class DomainScope:
             del os.environ["ROS_DOMAIN_ID"]
 
 
-def run_graph(scenario_name: str, out: Path, user: dict, plots: bool = False) -> dict:
-    """One run_stack.sh run into ``out`` (replaced); returns its summary.json plus the wall
-    time of the whole command (start-up and recording included) as ``command_wall_s``."""
+def run_graph(scenario_name: str, out: Path, user: dict, plots: bool = False,
+              options: tuple[str, ...] = ()) -> dict:
+    """One run_stack.sh run into ``out`` (replaced), with more run_stack ``options``; returns
+    its summary.json plus the wall time of the whole command (start-up and recording included)
+    as ``command_wall_s``."""
     if out.exists():
         shutil.rmtree(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    command = [str(RUN_STACK), scenario_name, "--out", str(out)]
+    command = [str(RUN_STACK), scenario_name, "--out", str(out), *options]
     if not plots:
         command.append("--no-plots")
     if user:

@@ -6,9 +6,12 @@ the same invocation, and where a step's time goes (issue 8).
     python scripts/bench_graph_speed.py [--scenario wet] [--repeats 3] [--laps 3000]
                                         [--out bench_results/graph_speed] [--no-profile]
 
-1. Speed: ``repeats`` times in turn, the ring (``python -m abs_stack.ring --hops 4``, the
-   transport's limit: the same four hops as one lockstep step's critical path, no work) and one
-   ``run_stack.sh SCENARIO`` (steps/s = the plant's stepping wall time); medians and the ratio.
+1. Speed: ``repeats`` times, under each idle-CPU policy in turn (``--cpu-wakeup-latency-us 0``,
+   run_stack's default: idle CPUs kept awake; ``off``: the machine's default), the ring
+   (``python -m abs_stack.ring --hops 4``, the transport's limit: the same four hops as one
+   lockstep step's critical path, no work) with typed messages and with raw bytes (``--raw``, the
+   graph's own I/O style), and one ``run_stack.sh SCENARIO`` (steps/s = the plant's stepping wall
+   time); medians, the ratios and the targets of issues 7 and 8.
 2. CPU per step: the graph's processes (run_stack's own process set, parameter file and
    supervision, :mod:`abs_stack.run_stack`) each started under a small wrapper that records its
    CPU time (``os.wait4``), once on a short run (``time_limit_s`` 0.2 s) and once on the full
@@ -22,8 +25,9 @@ the same invocation, and where a step's time goes (issue 8).
    the executor (take, deserialisation, dispatch), scaled to the measured CPU per step.  The
    profiler slows Python code more than C code, so the Python parts come out somewhat high.
 
-The wrapper is this script in ``--wrap`` mode, the profiled child in ``--profiled`` mode (no
-ROS parameter of the nodes changes).  All
+The wrapped runs hold run_stack's default wake-up latency request.  The wrapper is this script
+in ``--wrap`` mode, the profiled child in ``--profiled`` mode (no ROS parameter of the nodes
+changes).  All
 runs use one leased ROS_DOMAIN_ID (unless ROS_DOMAIN_ID is set).  Writes OUT/results.json,
 OUT/table.md, OUT/profile/<node>.prof and prints the tables.
 """
@@ -51,6 +55,18 @@ sys.path[:0] = [str(REPO / name) for name in ("abs_plant", "scripts")]
 DEFAULT_OUT = REPO / "bench_results" / "graph_speed"
 #: Target of issue 8: graph steps/s >= this times the ring's laps/s.
 RING_RATIO_TARGET = 0.6
+#: Target of issue 7: graph steps/s on this machine.
+STEPS_PER_S_TARGET = 1000
+#: The two idle-CPU policies measured (run_stack's --cpu-wakeup-latency-us values); the first is
+#: run_stack's default, and the wrapped (CPU, profile) runs use it.
+LATENCY_REQUESTS = ("0", "off")
+DEFAULT_LATENCY = LATENCY_REQUESTS[0]
+LATENCY_LABELS = {"0": "kept awake (request 0 us, run_stack's default)",
+                  "off": "machine default (no request)"}
+
+
+def _verdict(value: float, target: float) -> str:
+    return "met" if value >= target else "MISSED"
 SHORT_RUN_S = 0.2
 TOP_FUNCTIONS = 6
 #: Per process: the callbacks its executor calls each step, and the ROS-free core they call,
@@ -123,9 +139,11 @@ def run_profiled(profile_file: Path, command: list[str]) -> int:
 
 
 # --- the measurements ------------------------------------------------------------------------------
-def ring_laps_per_s(laps: int) -> float:
-    result = subprocess.run([sys.executable, "-m", "abs_stack.ring", "--hops", "4", "--laps",
-                             str(laps)], capture_output=True, text=True, cwd=REPO / "scripts",
+def ring_laps_per_s(laps: int, latency: str, raw: bool = False) -> float:
+    """laps/s of one ring run with the wake-up latency request ``latency`` ('0', 'off')."""
+    command = [sys.executable, "-m", "abs_stack.ring", "--hops", "4", "--laps", str(laps),
+               "--cpu-wakeup-latency-us", latency] + (["--raw"] if raw else [])
+    result = subprocess.run(command, capture_output=True, text=True, cwd=REPO / "scripts",
                             check=True)
     return float(re.search(r"([0-9.]+) laps/s", result.stdout).group(1))
 
@@ -138,6 +156,7 @@ def wrapped_graph_run(scenario_name: str, out: Path, user: dict, profile: bool) 
 
     from abs_plant.road import load_scenario
     from abs_stack import run_stack
+    from abs_stack.cpu_latency import cpu_wakeup_latency
     from abs_stack.summary import read_run
 
     scenario = load_scenario(scenario_name)
@@ -160,7 +179,8 @@ def wrapped_graph_run(scenario_name: str, out: Path, user: dict, profile: bool) 
     os.environ["PYTHONPATH"] = os.pathsep.join(
         [str(REPO / "scripts")] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p])
     try:
-        result = run_stack.supervise(processes)
+        with cpu_wakeup_latency(int(DEFAULT_LATENCY)):  # run_stack's default
+            result = run_stack.supervise(processes)
     finally:
         run_stack.clean_shared_memory()
     if result.failure:
@@ -225,12 +245,20 @@ def main(argv=None) -> int:
     cpu_runs, top = {}, {}
     with DomainScope() as domain:
         for repeat in range(args.repeats):
-            laps = ring_laps_per_s(args.laps)
-            summary = run_graph(args.scenario, out / "graph" / f"run{repeat}", {})
-            pairs.append({"ring_laps_per_s": laps, "graph_steps_per_s": summary["steps_per_s"],
-                          "ratio": summary["steps_per_s"] / laps})
-            print(f"ring {laps:.0f} laps/s, graph {summary['steps_per_s']:.0f} steps/s "
-                  f"(domain {domain})", flush=True)
+            for latency in LATENCY_REQUESTS:
+                typed = ring_laps_per_s(args.laps, latency)
+                raw = ring_laps_per_s(args.laps, latency, raw=True)
+                summary = run_graph(args.scenario, out / "graph" / f"run{repeat}-{latency}", {},
+                                    options=("--cpu-wakeup-latency-us", latency))
+                held = summary["cpu_wakeup_latency"]["held"]
+                pairs.append({"cpu_wakeup_latency_us": latency, "held": held,
+                              "ring_laps_per_s": typed, "raw_ring_laps_per_s": raw,
+                              "graph_steps_per_s": summary["steps_per_s"],
+                              "ratio": summary["steps_per_s"] / typed,
+                              "raw_ratio": summary["steps_per_s"] / raw})
+                print(f"latency request {latency} ({'held' if held else 'not held'}): ring "
+                      f"{typed:.0f} laps/s (raw {raw:.0f}), graph {summary['steps_per_s']:.0f} "
+                      f"steps/s (domain {domain})", flush=True)
         if not args.no_profile:
             short = {"plant": {"time_limit_s": SHORT_RUN_S}}
             for label, user, profile in (("short", short, False), ("full", {}, False),
@@ -244,15 +272,35 @@ def main(argv=None) -> int:
             for prof in sorted((out / "wrapped" / "profiled" / "profile").glob("*.prof")):
                 top[prof.stem] = top_functions(prof, steps)
 
-    ring = statistics.median(p["ring_laps_per_s"] for p in pairs)
-    graph = statistics.median(p["graph_steps_per_s"] for p in pairs)
+    medians = {}
+    for latency in LATENCY_REQUESTS:
+        rows = [p for p in pairs if p["cpu_wakeup_latency_us"] == latency]
+        medians[latency] = {key: statistics.median(p[key] for p in rows)
+                            for key in ("ring_laps_per_s", "raw_ring_laps_per_s",
+                                        "graph_steps_per_s", "ratio", "raw_ratio")}
+    rows = []
+    for latency in LATENCY_REQUESTS:
+        for i, p in enumerate(q for q in pairs if q["cpu_wakeup_latency_us"] == latency):
+            rows.append([LATENCY_LABELS[latency], i + 1, f"{p['ring_laps_per_s']:.0f}",
+                         f"{p['raw_ring_laps_per_s']:.0f}", f"{p['graph_steps_per_s']:.0f}",
+                         f"{p['ratio']:.2f}", f"{p['raw_ratio']:.2f}"])
+        m = medians[latency]
+        rows.append([LATENCY_LABELS[latency], "**median**", f"{m['ring_laps_per_s']:.0f}",
+                     f"{m['raw_ring_laps_per_s']:.0f}", f"**{m['graph_steps_per_s']:.0f}**",
+                     f"**{m['ratio']:.2f}** ({_verdict(m['ratio'], RING_RATIO_TARGET)})",
+                     f"{m['raw_ratio']:.2f}"])
     tables = [markdown_table(
-        ["pair", "ring (laps/s)", "graph (steps/s)", "graph ÷ ring"],
-        [[i + 1, f"{p['ring_laps_per_s']:.0f}", f"{p['graph_steps_per_s']:.0f}",
-          f"{p['ratio']:.2f}"] for i, p in enumerate(pairs)]
-        + [["median", f"{ring:.0f}", f"{graph:.0f}",
-            f"{graph / ring:.2f} ({'met' if graph / ring >= RING_RATIO_TARGET else 'MISSED'}: "
-            f"target ≥ {RING_RATIO_TARGET})"]])]
+        ["idle CPUs", "run", "ring, typed (laps/s)", "ring, raw (laps/s)", "graph (steps/s)",
+         f"graph ÷ typed ring (≥ {RING_RATIO_TARGET})", "graph ÷ raw ring"], rows)]
+    tables.append(markdown_table(["target", *(LATENCY_LABELS[l] for l in LATENCY_REQUESTS)], [
+        [f"graph ≥ {STEPS_PER_S_TARGET} steps/s (issue 7)",
+         *(f"{medians[l]['graph_steps_per_s']:.0f} "
+           f"{_verdict(medians[l]['graph_steps_per_s'], STEPS_PER_S_TARGET)}"
+           for l in LATENCY_REQUESTS)],
+        [f"graph ≥ {RING_RATIO_TARGET} × typed ring (issue 8)",
+         *(f"{medians[l]['ratio']:.2f} {_verdict(medians[l]['ratio'], RING_RATIO_TARGET)}"
+           for l in LATENCY_REQUESTS)]]))
+    ring = medians[DEFAULT_LATENCY]["ring_laps_per_s"]
     per_step = {}
     if cpu_runs:
         short, full = cpu_runs["short"], cpu_runs["full"]
@@ -299,8 +347,8 @@ def main(argv=None) -> int:
                                        ("core", "shell", "publish", "executor"))]
                               for node, parts in split.items()])))
     results = {"machine": machine, "scenario": args.scenario, "pairs": pairs,
-               "ring_laps_per_s_median": ring, "graph_steps_per_s_median": graph,
-               "ratio": graph / ring, "ratio_target": RING_RATIO_TARGET,
+               "medians": medians, "ratio_target": RING_RATIO_TARGET,
+               "steps_per_s_target": STEPS_PER_S_TARGET,
                "cpu_runs": cpu_runs, "cpu_per_step_s": per_step, "top_functions": top,
                "cpu_split_s_per_step": split}
     (out / "results.json").write_text(json.dumps(results, indent=2) + "\n")

@@ -78,6 +78,10 @@ def test_dry_run_writes_bag_summary_plots_and_logs(dry_run):
     assert summary["locked_time_s"] == 0.0
     assert abs(summary["theta_hat_final"] - 0.425) / 0.425 < 0.05
     assert summary["steps_per_s"] > 0
+    # The default PM QoS request, held or not (it needs root), is on record with the speed.
+    latency = summary["cpu_wakeup_latency"]
+    assert latency["requested_us"] == 0 and isinstance(latency["held"], bool)
+    assert latency["held"] or latency["reason"]  # not held: it says why
     assert {p.name for p in (out / "logs").iterdir()} == {f"{n}.log" for n in NODES}
     pngs = sorted((out / "plots").glob("*.png"))
     assert len(pngs) >= 6 and all(p.stat().st_size > 10_000 for p in pngs)
@@ -261,6 +265,13 @@ def test_unwritable_out_is_refused_before_any_node_starts(tmp_path):
     assert result.returncode == 2
     assert "--out" in result.stderr and "not writable" in result.stderr
     assert "logs" not in result.stderr
+
+
+def test_bad_cpu_wakeup_latency_exits_2_before_any_node_starts(tmp_path):
+    result = run_stack(tmp_path / "run", "dry", "--cpu-wakeup-latency-us", "-5")
+    assert result.returncode == 2
+    assert "--cpu-wakeup-latency-us" in result.stderr and "outside" in result.stderr
+    assert not (tmp_path / "run").exists()
 
 
 def test_malformed_parameter_file_exits_2_naming_it(tmp_path):

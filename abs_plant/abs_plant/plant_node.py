@@ -199,9 +199,9 @@ class PlantNode(Node):
         # counted as rejected or clipped as well).
         if self.sample is None or command.stamp_ns != self.sample.time_ns:
             self.wrong_stamp_commands += 1
+            waiting_for = None if self.sample is None else self.sample.time_ns
             self.warn_once("stamp", f"ignored a brake_command stamped {command.stamp_ns} ns "
-                           f"while waiting for {None if self.sample is None else self.sample.time_ns}"
-                           " ns (further ones are only counted)")
+                           f"while waiting for {waiting_for} ns (further ones are only counted)")
             return
         self.apply(self.checked_command(command.pressure_rate))
 

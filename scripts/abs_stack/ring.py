@@ -4,7 +4,14 @@ One lockstep step's critical path is four hops (plant -> estimator -> mapping ->
 plant); this ring has the same four hops with no work in them, same QoS and executor, so
 steps/s of the graph divided by laps/s of the ring says how much of a step is the transport.
 
-    python -m abs_stack.ring --hops 4 --laps 3000      (prints laps/s)
+    python -m abs_stack.ring --hops 4 --laps 3000 [--raw] [--cpu-wakeup-latency-us {US|off}]
+                                                             (prints laps/s)
+
+By default each hop takes and publishes a typed BrakeCommand (rclpy builds the Python message and
+reads it back); ``--raw`` passes the serialised bytes on untouched, the way the graph's nodes do
+their I/O (:mod:`abs_graph.wire`), which leaves the transport alone.  The wake-up latency
+request is run_stack.sh's (:mod:`abs_stack.cpu_latency`, same default), so a ring and a graph
+run compare under the same idle-state policy.
 """
 
 from __future__ import annotations
@@ -15,15 +22,18 @@ import sys
 import time
 
 import rclpy
+from rclpy.serialization import serialize_message
 from rclpy.task import Future
 
 import abs_graph
 from abs_graph.gating import subscribe_when_matched
 from abs_graph.spin import run_node
 from abs_msgs.msg import BrakeCommand
+from abs_stack.cpu_latency import DEFAULT_MAX_LATENCY_US, cpu_wakeup_latency, describe, \
+    request_argument
 
 
-def relay(index: int, hops: int) -> int:
+def relay(index: int, hops: int, raw: bool) -> int:
     """Hop ``index``: answer every message of ring_<index> on ring_<index+1>."""
     def create():
         node = rclpy.create_node(f"ring_{index}")
@@ -32,13 +42,13 @@ def relay(index: int, hops: int) -> int:
         # Like the graph's nodes: listen only once the next hop is matched, so the lead's
         # first match means the whole ring is (no first message lost).
         subscribe_when_matched(node, publisher, 1, lambda: node.create_subscription(
-            BrakeCommand, f"ring_{index}", publisher.publish, qos))
+            BrakeCommand, f"ring_{index}", publisher.publish, qos, raw=raw))
         node.done = Future()  # never: a relay runs until it is stopped
         return node
     return run_node(create, name=f"ring_{index}")
 
 
-def lead(hops: int, laps: int) -> float:
+def lead(hops: int, laps: int, raw: bool) -> float:
     """Hop 0: wait until the ring is matched, send one message around ``laps`` times;
     returns laps/s."""
     state = {"laps": 0, "start": 0.0, "elapsed": None}
@@ -57,13 +67,14 @@ def lead(hops: int, laps: int) -> float:
             else:
                 publisher.publish(msg)
 
-        node.create_subscription(BrakeCommand, "ring_0", on_lap, qos)
+        node.create_subscription(BrakeCommand, "ring_0", on_lap, qos, raw=raw)
+        first = serialize_message(BrakeCommand()) if raw else BrakeCommand()
 
         def start():
             if publisher.get_subscription_count() >= 1:
                 node.destroy_timer(timer)
                 state["start"] = time.perf_counter()
-                publisher.publish(BrakeCommand())
+                publisher.publish(first)
 
         timer = node.create_timer(0.005, start)
         return node
@@ -78,20 +89,29 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--hops", type=int, default=4)
     parser.add_argument("--laps", type=int, default=3000)
+    parser.add_argument("--cpu-wakeup-latency-us", type=request_argument,
+                        default=DEFAULT_MAX_LATENCY_US, metavar="{US|off}",
+                        help="PM QoS wake-up latency request while the ring runs (as run_stack.sh)")
+    parser.add_argument("--raw", action="store_true",
+                        help="pass serialised bytes (no rclpy message objects), as the graph does")
     parser.add_argument("--relay", type=int, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.relay is not None:
-        return relay(args.relay, args.hops)
-    relays = [subprocess.Popen([sys.executable, "-m", "abs_stack.ring", "--hops", str(args.hops),
-                                "--relay", str(i)]) for i in range(1, args.hops)]
-    try:
-        laps_per_s = lead(args.hops, args.laps)
-    finally:
-        for process in relays:
-            process.terminate()
-        for process in relays:
-            process.wait(10)
-    print(f"ring of {args.hops} processes: {laps_per_s:.0f} laps/s")
+        return relay(args.relay, args.hops, args.raw)
+    with cpu_wakeup_latency(args.cpu_wakeup_latency_us) as latency:
+        relays = [subprocess.Popen([sys.executable, "-m", "abs_stack.ring", "--hops",
+                                    str(args.hops), "--relay", str(i)]
+                                   + (["--raw"] if args.raw else []))
+                  for i in range(1, args.hops)]
+        try:
+            laps_per_s = lead(args.hops, args.laps, args.raw)
+        finally:
+            for process in relays:
+                process.terminate()
+            for process in relays:
+                process.wait(10)
+    print(f"ring of {args.hops} processes ({'raw bytes' if args.raw else 'typed messages'}): "
+          f"{laps_per_s:.0f} laps/s ({describe(latency)})")
     return 0
 
 

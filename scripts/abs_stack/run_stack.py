@@ -1,12 +1,17 @@
 """Run the whole graph once: plant, estimator, mapping, controller and recorder, one process each.
 
     scripts/run_stack.sh SCENARIO [--out DIR] [--no-plots] [--ros-args-file YAML]
+                                  [--cpu-wakeup-latency-us {US|off}]
 
 SCENARIO is a shipped name or a scenario file.  Every node gets the same parameter file,
 DIR/params.yaml: the shipped defaults of each node, the run's wiring (start-up match counts, the
 scenario) and then the user's --ros-args-file on top.  The plant starts the clock only once all
 its readers are matched, and every other node subscribes its inputs only once its output is
 matched (abs_graph.gating), so nothing waits on a fixed sleep and no first message is lost.
+While the nodes run, run_stack asks the kernel to keep idle CPUs within 0 us of waking (a PM QoS
+request, :mod:`abs_stack.cpu_latency`; about 1.4x the steps/s on the development VM, needs root,
+``--cpu-wakeup-latency-us off`` to leave the machine's default); summary.json records whether it
+was held.
 
 DIR (default runs/<timestamp>-<scenario>/) gets bag/ (rosbag2, MCAP), summary.json, plots/,
 logs/<node>.log, params.yaml and scenario.yaml.  Exit codes: 0 run completed; 1 a node failed
@@ -30,6 +35,8 @@ from pathlib import Path
 import yaml
 
 from abs_plant.road import ScenarioError, load_scenario, shipped_scenario_names
+from abs_stack.cpu_latency import DEFAULT_MAX_LATENCY_US, LatencyRequest, cpu_wakeup_latency, \
+    request_argument
 from abs_stack.salvage import salvage_bag
 
 REPO = Path(__file__).resolve().parents[2]
@@ -105,6 +112,7 @@ class RunResult:
     exit_code: int
     failure: str | None = None
     stepping_wall_s: float | None = None
+    cpu_wakeup_latency: LatencyRequest | None = None
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
@@ -116,6 +124,11 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     parser.add_argument("--no-plots", action="store_true", help="skip the figures")
     parser.add_argument("--ros-args-file", type=Path,
                         help="ROS parameter file applied on top of the defaults (node names or /**)")
+    parser.add_argument("--cpu-wakeup-latency-us", type=request_argument,
+                        default=DEFAULT_MAX_LATENCY_US, metavar="{US|off}",
+                        help="while the nodes run, keep idle CPUs within US microseconds of "
+                        "waking (Linux PM QoS, needs root; default %(default)s: idle CPUs poll); "
+                        "'off' leaves the machine's idle states alone")
     return parser.parse_args(argv)
 
 
@@ -269,6 +282,8 @@ def report(out: Path, scenario, result: RunResult, plots: bool) -> int:
     run = read_run(out / "bag")
     summary = summarize(run, scenario, result.stepping_wall_s)
     summary["exit_code"] = result.exit_code
+    if result.cpu_wakeup_latency is not None:
+        summary["cpu_wakeup_latency"] = result.cpu_wakeup_latency.as_dict()
     if result.failure:
         summary["failure"] = result.failure
     write_summary(out, summary)
@@ -308,13 +323,16 @@ def main(argv: list[str] | None = None) -> int:
     previous = {sig: signal.signal(sig, interrupt) for sig in (signal.SIGINT, signal.SIGTERM)}
     interrupted = None
     try:
-        result = supervise(processes)
-    except Interrupted as stop:
-        interrupted = stop
-        for sig in previous:
-            signal.signal(sig, signal.SIG_IGN)  # a second Ctrl-C must not cut the clean-up
-        stop_all(processes)
-        result = RunResult(128 + stop.signum, f"interrupted by {stop}")
+        with cpu_wakeup_latency(args.cpu_wakeup_latency_us) as latency:
+            try:
+                result = supervise(processes)
+            except Interrupted as stop:
+                interrupted = stop
+                for sig in previous:
+                    signal.signal(sig, signal.SIG_IGN)  # a second Ctrl-C must not cut the clean-up
+                stop_all(processes)
+                result = RunResult(128 + stop.signum, f"interrupted by {stop}")
+        result.cpu_wakeup_latency = latency
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)

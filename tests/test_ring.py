@@ -1,0 +1,34 @@
+"""abs_stack.ring, the benchmark's transport baseline: it runs typed and raw, and ends cleanly."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+
+import pytest
+
+from ros_harness import REPO
+
+
+@pytest.mark.parametrize("options, style", [((), "typed messages"), (("--raw",), "raw bytes")])
+def test_ring_reports_laps_per_s_and_leaves_no_relay(ros_graph, options, style):
+    result = subprocess.run(
+        [sys.executable, "-m", "abs_stack.ring", "--hops", "4", "--laps", "200",
+         "--cpu-wakeup-latency-us", "off", *options],
+        cwd=REPO / "scripts", env=ros_graph.env(), capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
+    match = re.search(rf"ring of 4 processes \({style}\): ([0-9]+) laps/s "
+                      r"\(no CPU wake-up latency request\)", result.stdout)
+    assert match and int(match.group(1)) > 0, result.stdout
+    # The relays are its children: none may outlive it.
+    leftover = subprocess.run(["pgrep", "-f", "abs_stack.ring --hops 4 --relay .*"],
+                              capture_output=True, text=True)
+    assert leftover.stdout.strip() == "", leftover.stdout
+
+
+def test_ring_refuses_a_bad_latency_request(ros_graph):
+    result = subprocess.run([sys.executable, "-m", "abs_stack.ring", "--cpu-wakeup-latency-us",
+                             "soon"], cwd=REPO / "scripts", env=ros_graph.env(),
+                            capture_output=True, text=True, timeout=60)
+    assert result.returncode == 2 and "whole number" in result.stderr
