@@ -21,7 +21,7 @@ the same invocation, and where a step's time goes (issue 8).
    (``time.process_time``: waiting for a message costs nothing, the DDS threads' CPU lands mostly
    in the executor's spin call).  Per process: the top functions by own CPU time, and the split
    of the step-related CPU (the spin call plus the node's callbacks) into the ROS-free core, the
-   rest of the callbacks (message conversion, the shell), publish (serialisation + DDS write) and
+   rest of the callbacks (CDR codec, checks: the shell), publish (DDS write of the bytes) and
    the executor (take, deserialisation, dispatch), scaled to the measured CPU per step.  The
    profiler slows Python code more than C code, so the Python parts come out somewhat high.
 
@@ -87,8 +87,10 @@ CORES = {
                    for name in ("on_wheel_state", "on_slip_reference", "on_wait_timer")],
     "recorder": [],
 }
-PUBLISH = "<built-in method rclpy._rclpy_pybind11.publish>"
-SPIN = "<built-in method rclpy._rclpy_pybind11.spin_until_future_complete>"
+#: rclpy's publish of a message object, and of serialised bytes (what the graph's nodes use).
+PUBLISH = ("<built-in method rclpy._rclpy_pybind11.publish>",
+           "<built-in method rclpy._rclpy_pybind11.publish_raw>")
+SPIN = ("<built-in method rclpy._rclpy_pybind11.spin_until_future_complete>",)
 
 
 # --- wrapper mode: one node process, its CPU time recorded -------------------------------------------
@@ -215,8 +217,8 @@ def cpu_split(profile_file: Path, process: str, cpu_per_step_s: float) -> dict:
         return sum(row[3] for (file, _, name), row in stats.items()
                    if any(file.endswith(f) and name == n for f, n in functions))
 
-    def own(builtin):
-        return sum(row[2] for (_, _, name), row in stats.items() if name == builtin)
+    def own(builtins):
+        return sum(row[2] for (_, _, name), row in stats.items() if name in builtins)
 
     callbacks, core, publish, spin = (cumulative(CALLBACKS[process]), cumulative(CORES[process]),
                                       own(PUBLISH), own(SPIN))
@@ -340,8 +342,8 @@ def main(argv=None) -> int:
         tables.insert(2, (
             "Where each process's CPU per step goes (profile shares of the spin call plus the "
             "callbacks, scaled to the measured CPU per step), us:\n\n"
-            + markdown_table(["process", "ROS-free core", "shell (conversion, checks)",
-                              "publish (serialise + DDS write)",
+            + markdown_table(["process", "ROS-free core", "shell (CDR codec, checks)",
+                              "publish (DDS write of the bytes)",
                               "executor (take, deserialise, dispatch)"],
                              [[node, *(f"{parts[p] * 1e6:.0f}" for p in
                                        ("core", "shell", "publish", "executor"))]
