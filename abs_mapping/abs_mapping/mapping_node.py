@@ -28,9 +28,9 @@ from abs_graph.wire import codec_for, subscribe_samples
 from abs_mapping.mapping_net import WeightsFileError, shipped_weights_path, surface_parameters
 from abs_mapping.slip_reference import ReferenceSettings, build_reference_stage
 from abs_msgs.msg import RoadEstimate, RunStatus, SlipReference, WheelState
+from abs_plant.quarter_car import VehicleParameters
 
 _SLIP_REFERENCE = codec_for(SlipReference)
-from abs_plant.quarter_car import VehicleParameters
 
 
 _SETTINGS = ReferenceSettings()

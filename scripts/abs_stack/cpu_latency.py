@@ -6,9 +6,9 @@ mapping -> controller -> plant), and inside each process the DDS receive thread 
 executor thread.  When the CPU the woken thread goes to is idle, an idle state's exit latency is
 paid on the critical path.  On the development VM (cpuidle driver ``haltpoll`` with
 ``guest_halt_poll_ns`` = 0) an idle vCPU halts at once, and waking it costs an inter-processor
-interrupt and a VM exit: the bare four-process ring ran at 1100-1360 laps/s with halting CPUs
-and at 1700-2800 with the request held, the graph at 600-650 against 830-960 steps/s
-(2026-12-14, ``bench_graph_speed.py`` measures both).
+interrupt and a VM exit.  Measured on 2026-12-14 (``bench_graph_speed.py`` measures both, medians
+of 3): the bare four-process ring ran at 1622 laps/s with halting CPUs and at 2918 with the
+request held, the graph at 998 against 1261 steps/s.
 
 How: while the file is open with a 32-bit value written to it, the kernel keeps every CPU out
 of idle states whose exit latency exceeds that many microseconds (0: idle CPUs poll).  Closing

@@ -9,7 +9,7 @@ scenario) and then the user's --ros-args-file on top.  The plant starts the cloc
 its readers are matched, and every other node subscribes its inputs only once its output is
 matched (abs_graph.gating), so nothing waits on a fixed sleep and no first message is lost.
 While the nodes run, run_stack asks the kernel to keep idle CPUs within 0 us of waking (a PM QoS
-request, :mod:`abs_stack.cpu_latency`; about 1.4x the steps/s on the development VM, needs root,
+request, :mod:`abs_stack.cpu_latency`; 1.26x the steps/s on the development VM, needs root,
 ``--cpu-wakeup-latency-us off`` to leave the machine's default); summary.json records whether it
 was held.
 
@@ -328,8 +328,9 @@ def main(argv: list[str] | None = None) -> int:
                 result = supervise(processes)
             except Interrupted as stop:
                 interrupted = stop
+                # A second Ctrl-C must not cut the clean-up.
                 for sig in previous:
-                    signal.signal(sig, signal.SIG_IGN)  # a second Ctrl-C must not cut the clean-up
+                    signal.signal(sig, signal.SIG_IGN)
                 stop_all(processes)
                 result = RunResult(128 + stop.signum, f"interrupted by {stop}")
         result.cpu_wakeup_latency = latency
