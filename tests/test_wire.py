@@ -10,7 +10,7 @@ from hypothesis import given, settings, strategies as st
 from rclpy.serialization import deserialize_message, serialize_message
 
 import abs_graph
-from abs_graph.wire import MessageCodec, WireFormatError, codec_for
+from abs_graph.wire import MessageCodec, WireFormatError, codec_for, stamp_ns
 from abs_msgs.msg import BrakeCommand, PlantState, RoadEstimate, RunStatus, SlipReference, \
     WheelState
 from rosgraph_msgs.msg import Clock
@@ -92,6 +92,16 @@ def test_decode_reads_big_endian_cdr():
            + b"\x00" * 3 + struct.pack(">dd?", 0.425, 27.5, True))
     assert codec_for(RoadEstimate).decode(big) == codec_for(RoadEstimate).decode(little)
     assert codec_for(RoadEstimate).decode(big) == (1_500_000_123, 0.425, 27.5, True)
+
+
+@settings(max_examples=100, deadline=None)
+@given(stamp=STAMPS_NS, frame_id=st.text(max_size=10).filter(lambda text: "\0" not in text))
+def test_stamp_ns_reads_any_header_first_message(stamp, frame_id):
+    # The recorder's log time: also the types the codec refuses (strings, integers after it).
+    status = RunStatus(detail="x" * 7, steps=3)
+    status.header.stamp, status.header.frame_id = abs_graph.ns_to_stamp(stamp), frame_id
+    assert stamp_ns(serialize_message(status)) == stamp
+    assert stamp_ns(serialize_message(typed(Clock, stamp, ()))) == stamp
 
 
 def test_decoded_samples_name_their_fields():

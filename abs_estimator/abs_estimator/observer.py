@@ -38,6 +38,7 @@ from dataclasses import dataclass, fields, replace
 import numpy as np
 
 from abs_plant.quarter_car import VehicleParameters
+from abs_plant.tire import bristle_decay_rate, bristle_step, stribeck
 
 
 @dataclass(frozen=True)
@@ -196,8 +197,7 @@ class ThetaObserver:
         # Products _propagate needs in every sub-step, grouped as its formulas group them (so
         # the results are bit-identical to evaluating them in place).
         self._sub = (radius, v.wheel_inertia_kg_m2, self._z_to_chi, self._r_m,
-                     -v.brake_gain_nm_per_bar, tire.mu_static - tire.mu_coulomb,
-                     tire.kappa_per_m * radius, -radius * fz * tire.sigma0_per_m,
+                     -v.brake_gain_nm_per_bar, -radius * fz * tire.sigma0_per_m,
                      radius * fz * tire.sigma2_s_per_m,
                      v.wheel_inertia_kg_m2 * p.wheel_speed_injection_per_s,
                      radius * fz * tire.sigma0_per_m, p.sensitivity_floor_rad_s2 ** 2)
@@ -299,17 +299,16 @@ class ThetaObserver:
 
     def _propagate(self, omega_end: float, pressure_end: float, dt: float, substeps: int,
                    adapt: bool) -> None:
-        # Runs 10 times per sample in the lockstep graph: every constant comes precomputed from
-        # __init__ (self._sub), and the tyre arithmetic of abs_plant.tire is written out here.
-        (radius, inertia, z_to_chi, r_m, neg_kb, stribeck_drop, kappa_radius,
-         neg_radius_fz_sigma0, radius_fz_sigma2, inertia_injection, sensitivity_gain,
-         floor_sq) = self._sub
+        # Runs 10 times per sample in the lockstep graph: the constants come precomputed from
+        # __init__ (self._sub); the tyre model is abs_plant.tire's, as in the plant.
+        (radius, inertia, z_to_chi, r_m, neg_kb, neg_radius_fz_sigma0, radius_fz_sigma2,
+         inertia_injection, sensitivity_gain, floor_sq) = self._sub
         p, tire = self.params, self.vehicle.tire
-        mu_c, v_s, sigma0 = tire.mu_coulomb, tire.stribeck_speed_m_s, tire.sigma0_per_m
+        sigma0 = tire.sigma0_per_m
         theta_min, theta_max, gain = p.theta_min, p.theta_max, p.adaptation_gain
         normalise, k1, k3 = p.normalise_adaptation, p.momentum_injection, p.bristle_injection
         neg_v_r_min, speed_min = -p.relative_speed_min_m_s, p.vehicle_speed_min_m_s
-        omega_min, alpha_on, exp = p.wheel_speed_min_rad_s, p.alpha_scale != 0.0, math.exp
+        omega_min, alpha_on = p.wheel_speed_min_rad_s, p.alpha_scale != 0.0
         h = dt / substeps
         decay_tau = math.exp(-h / p.residual_time_constant_s)
         residual_weight = 1.0 - decay_tau
@@ -327,12 +326,8 @@ class ThetaObserver:
             speed = (eta - inertia * omega) / r_m                 # v_hat
             v_r = radius * omega - speed
             error = omega - (chi - z_to_chi * z) / inertia      # taken at the start of the sub-step
-            abs_v_r = abs(v_r)
-            # g = tire.stribeck(v_r) and a = tire.bristle_decay_rate(v_r, omega, theta), the same
-            # arithmetic in the same order (bit-identical), g computed once instead of twice.
-            g = mu_c + stribeck_drop * exp(-abs_v_r / v_s)
-            phi = sigma0 * abs_v_r * z / g
-            rate = theta * sigma0 * abs_v_r / g + kappa_radius * abs(omega)
+            phi = sigma0 * abs(v_r) * z / stribeck(v_r, tire)
+            rate = bristle_decay_rate(v_r, omega, theta, radius, tire)
 
             # Braking slip only: a braked wheel running ahead of the vehicle (v_r_hat > 0) means
             # the model has lost v (e.g. a wrong K_b); learning there only makes theta_hat worse.
@@ -360,15 +355,7 @@ class ThetaObserver:
             else:
                 total_rate = rate - injection * z_to_chi / inertia
                 forcing = v_r + injection * (omega - chi / inertia)
-            # tire.bristle_step(z, forcing, total_rate, h), the same arithmetic.
-            if total_rate * h < 1e-9:
-                z_new = z + forcing * h
-                z_integral = 0.5 * (z + z_new) * h
-            else:
-                z_ss = forcing / total_rate
-                decay = exp(-total_rate * h)
-                z_new = z_ss + (z - z_ss) * decay
-                z_integral = z_ss * h + (z - z_ss) * (1.0 - decay) / total_rate
+            z_new, z_integral = bristle_step(z, forcing, total_rate, h)
 
             torque_input = neg_kb * pressure_mean
             eta_new = eta + (torque_input + k1 * error) * h

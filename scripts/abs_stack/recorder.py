@@ -9,8 +9,9 @@ After ``run_status`` the recorder drains: it keeps writing until every per-step 
 many messages as the run had steps and every writer of the graph's topics has left (the nodes
 exit after ``run_status``, and what they publish on the way out -- the controller's last
 ``/diagnostics`` -- is acknowledged before they go), or until nothing arrives for
-``drain_idle_s``; then it closes the bag and exits 0.  SIGINT/SIGTERM close the bag too; the open chunk is written out every
-``flush_period_s``, so a recorder killed outright loses at most that much (see salvage.py).
+``drain_idle_s``; then it closes the bag and exits 0.  SIGINT/SIGTERM close the bag too; the
+open chunk is written out every ``flush_period_s``, so a recorder killed outright loses at most
+that much (see salvage.py).
 
     python -m abs_stack.recorder BAG_DIR [--ros-args ...]
 """
@@ -19,7 +20,6 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import struct
 import sys
 import time
 
@@ -30,6 +30,7 @@ from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, W
 
 import abs_graph
 from abs_graph.parameters import declare_parameters
+from abs_graph import wire
 from abs_graph.spin import run_node
 from abs_stack.bag_types import graph_typestore
 
@@ -59,14 +60,6 @@ def message_class(ros_type: str):
     """The rclpy message class of 'pkg/msg/Name'."""
     package, _, name = ros_type.split("/")
     return getattr(importlib.import_module(f"{package}.msg"), name)
-
-
-def header_stamp_ns(serialized: bytes) -> int:
-    """Stamp (ns) of a CDR message whose first field is a builtin_interfaces/Time (every
-    message of the graph: std_msgs/Header first, or Clock's clock)."""
-    little_endian = serialized[1] & 0x01
-    sec, nanosec = struct.unpack_from("<iI" if little_endian else ">iI", serialized, 4)
-    return sec * 1_000_000_000 + nanosec
 
 
 class Recorder(Node):
@@ -108,7 +101,7 @@ class Recorder(Node):
 
     def on_message(self, topic: str, data: bytes):
         _, connection = self.subscriptions_by_topic[topic]
-        self.writer.write(connection, header_stamp_ns(data), data)
+        self.writer.write(connection, wire.stamp_ns(data), data)
         self.counts[topic] += 1
         self.last_message = time.monotonic()
         if topic == abs_graph.RUN_STATUS and self.expected_steps is None:

@@ -56,10 +56,11 @@ from rclpy.task import Future
 from rosbags.highlevel import AnyReader, AnyReaderError
 
 import abs_graph
+from abs_graph import wire
 from abs_graph.spin import spin_until_done, wait_for_acknowledgements
 from abs_msgs.msg import RunStatus, WheelState
 from abs_stack.bag_types import graph_typestore
-from abs_stack.recorder import Recorder, header_stamp_ns, message_class
+from abs_stack.recorder import Recorder, message_class
 from abs_stack.run_stack import (REPO, NodeProcess, UsageError, clean_shared_memory,
                                  load_user_parameters, prepare_out_dir)
 from abs_stack.summary import BagError
@@ -340,10 +341,10 @@ def load_feed(reader: AnyReader) -> tuple[list[Sample], int, object | None]:
     """
     clocks = {}
     for _, _, data in topic_messages(reader, abs_graph.CLOCK):
-        clocks.setdefault(header_stamp_ns(data), data)
+        clocks.setdefault(wire.stamp_ns(data), data)
     samples, duplicates = [], 0
     for _, _, data in topic_messages(reader, "/" + abs_graph.WHEEL_STATE):
-        stamp_ns = header_stamp_ns(data)
+        stamp_ns = wire.stamp_ns(data)
         if samples and samples[-1].stamp_ns == stamp_ns:
             duplicates += 1
             continue
@@ -457,7 +458,7 @@ class Lockstep:
         if self.done.done():
             return
         if self.phase == self.STEPPING and topic in ANSWER_TOPICS:
-            if topic not in self.pending or header_stamp_ns(data) != \
+            if topic not in self.pending or wire.stamp_ns(data) != \
                     self.samples[self.index].stamp_ns:
                 self.unexpected_answers += 1
                 return
@@ -525,7 +526,7 @@ def messages_by_stamp(reader: AnyReader, topic: str) -> dict[int, object]:
     """Decoded messages of ``topic`` keyed by header stamp (ns); the first of a repeated stamp."""
     result = {}
     for connection, _, data in topic_messages(reader, topic):
-        result.setdefault(header_stamp_ns(data), (connection, data))
+        result.setdefault(wire.stamp_ns(data), (connection, data))
     return {stamp: reader.deserialize(data, connection.msgtype)
             for stamp, (connection, data) in result.items()}
 

@@ -26,7 +26,7 @@ import struct
 from collections import namedtuple
 from functools import lru_cache
 
-__all__ = ['MessageCodec', 'WireFormatError', 'codec_for', 'subscribe_samples']
+__all__ = ['MessageCodec', 'WireFormatError', 'codec_for', 'stamp_ns', 'subscribe_samples']
 
 _NS_PER_S = 1_000_000_000
 _CDR_LE = b'\x00\x01\x00\x00'
@@ -34,6 +34,17 @@ _ENCAPSULATION = {b'\x00\x00': '>', b'\x00\x01': '<'}  # CDR_BE, CDR_LE (XCDR1)
 _SCALARS = {'double': ('d', 8), 'boolean': ('?', 1)}
 _STAMPED = {'std_msgs/Header': True, 'builtin_interfaces/Time': False}  # type -> has frame_id
 _SEC_MIN, _SEC_MAX = -(2**31), 2**31 - 1
+_STAMP = {order: struct.Struct(order + 'iI') for order in '<>'}   # sec, nanosec
+_UINT32 = {order: struct.Struct(order + 'I') for order in '<>'}
+
+
+def stamp_ns(data: bytes) -> int:
+    """Stamp (exact integer ns) of the CDR of any message whose first field is a
+    builtin_interfaces/Time or a std_msgs/Header -- every topic of the graph, /diagnostics and
+    run_status included (what the recorder logs each message at).  The byte order is the
+    encapsulation's low bit; the rest of the message is not looked at."""
+    sec, nanosec = _STAMP['<' if data[1] & 0x01 else '>'].unpack_from(data, 4)
+    return sec * _NS_PER_S + nanosec
 
 
 class WireFormatError(ValueError):
@@ -69,10 +80,8 @@ class MessageCodec:
         self._kinds = tuple(_SCALARS[kind] for _, kind in fields[1:])
         self.Sample = namedtuple(f'{self.type_name}Sample', ('stamp_ns',) + self.field_names)
         self._make = self.Sample._make
-        self._stamp = {order: struct.Struct(order + 'iI') for order in '<>'}
-        self._frame_id_length = {order: struct.Struct(order + 'I') for order in '<>'}
         # The fields' padding depends only on where they start modulo 8.
-        self._fields = {(order, start % 8): self._fields_struct(order, start % 8)
+        self._fields = {(order, start): struct.Struct(order + self._fields_format(start))
                         for order in '<>' for start in range(8)}
         # Body (after the encapsulation header): sec, nanosec, then frame_id as length 1 + b'\0'.
         fields_start = 8 + 5 if self._has_frame_id else 8
@@ -89,9 +98,6 @@ class MessageCodec:
             offset += padding + size
         return ''.join(parts)
 
-    def _fields_struct(self, order: str, start: int) -> struct.Struct:
-        return struct.Struct(order + self._fields_format(start))
-
     def decode(self, data: bytes):
         """``Sample(stamp_ns, *fields)`` of CDR ``data``; WireFormatError if it is not this
         type's CDR (too short, unknown encapsulation, frame_id not terminated)."""
@@ -100,10 +106,10 @@ class MessageCodec:
             raise WireFormatError(f'{self.type_name}: unknown CDR encapsulation '
                                   f'{bytes(data[:4]).hex() or "(empty)"}')
         try:
-            sec, nanosec = self._stamp[order].unpack_from(data, 4)
+            sec, nanosec = _STAMP[order].unpack_from(data, 4)
             offset = 12
             if self._has_frame_id:
-                (length,) = self._frame_id_length[order].unpack_from(data, offset)
+                (length,) = _UINT32[order].unpack_from(data, offset)
                 end = offset + 4 + length
                 if length == 0 or end > len(data) or data[end - 1] != 0:
                     raise WireFormatError(f'{self.type_name}: malformed header.frame_id')
