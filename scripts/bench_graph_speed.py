@@ -274,15 +274,13 @@ def main(argv=None) -> int:
             for prof in sorted((out / "wrapped" / "profiled" / "profile").glob("*.prof")):
                 top[prof.stem] = top_functions(prof, steps)
 
-    medians = {}
+    medians, rows = {}, []
     for latency in LATENCY_REQUESTS:
-        rows = [p for p in pairs if p["cpu_wakeup_latency_us"] == latency]
-        medians[latency] = {key: statistics.median(p[key] for p in rows)
+        runs = [p for p in pairs if p["cpu_wakeup_latency_us"] == latency]
+        medians[latency] = {key: statistics.median(p[key] for p in runs)
                             for key in ("ring_laps_per_s", "raw_ring_laps_per_s",
                                         "graph_steps_per_s", "ratio", "raw_ratio")}
-    rows = []
-    for latency in LATENCY_REQUESTS:
-        for i, p in enumerate(q for q in pairs if q["cpu_wakeup_latency_us"] == latency):
+        for i, p in enumerate(runs):
             rows.append([LATENCY_LABELS[latency], i + 1, f"{p['ring_laps_per_s']:.0f}",
                          f"{p['raw_ring_laps_per_s']:.0f}", f"{p['graph_steps_per_s']:.0f}",
                          f"{p['ratio']:.2f}", f"{p['raw_ratio']:.2f}"])
