@@ -57,7 +57,7 @@ from rosbags.highlevel import AnyReader, AnyReaderError
 
 import abs_graph
 from abs_graph import wire
-from abs_graph.spin import spin_until_done, wait_for_acknowledgements
+from abs_graph.spin import SignalStop, spin_until_done, wait_for_acknowledgements
 from abs_msgs.msg import RunStatus, WheelState
 from abs_stack.bag_types import graph_typestore
 from abs_stack.recorder import Recorder, message_class
@@ -119,29 +119,6 @@ NODE_EXIT_TIMEOUT_S = 10.0
 #: clean-up on exit, error and signals still stops every node.
 _SETPRIV = shutil.which("setpriv")
 PDEATHSIG_PREFIX = [_SETPRIV, "--pdeathsig", "TERM", "--"] if _SETPRIV else []
-
-
-class StopOnSignal:
-    """While active (a context manager), SIGINT and SIGTERM set ``event`` and remember the signal
-    instead of raising: the replay loop and the spin check the event, so the clean-up (flush
-    the publishers, stop the nodes, close the bag) always runs, a second Ctrl-C included."""
-
-    def __init__(self):
-        self.event = threading.Event()
-        self.signum: int | None = None
-
-    def _handler(self, signum, _frame):
-        self.signum = signum
-        self.event.set()
-
-    def __enter__(self) -> "StopOnSignal":
-        self._previous = {sig: signal.signal(sig, self._handler)
-                          for sig in (signal.SIGINT, signal.SIGTERM)}
-        return self
-
-    def __exit__(self, *exc_info) -> None:
-        for sig, handler in self._previous.items():
-            signal.signal(sig, handler)
 
 
 # --- the bag -------------------------------------------------------------------------------------
@@ -602,7 +579,7 @@ def resim_run_status(samples: list[Sample], original: object | None, bag: Path) 
     return status
 
 
-def resim(reader: AnyReader, bag: Path, args, ros_argv: list[str], stop: StopOnSignal) -> int:
+def resim(reader: AnyReader, bag: Path, args, ros_argv: list[str], stop: SignalStop) -> int:
     """Re-simulate the estimator, mapping and controller on the bag's wheel_state (module doc)."""
     samples, duplicates, original_status = load_feed(reader)
     if not samples:
@@ -793,7 +770,7 @@ def main(argv: list[str] | None = None) -> int:
         for name, default in OPTION_DEFAULTS.items():
             if getattr(args, name) is None:
                 setattr(args, name, default)
-        with StopOnSignal() as stop, open_bag(args.bag) as reader:
+        with SignalStop() as stop, open_bag(args.bag) as reader:
             if args.resim:
                 return resim(reader, args.bag, args, argv, stop)
             return play(reader, args, argv, stop.event)

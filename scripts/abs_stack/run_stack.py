@@ -317,8 +317,14 @@ def main(argv: list[str] | None = None) -> int:
         print(f"run_stack: {error}", file=sys.stderr)
         return EXIT_BAD_INPUT
 
+    received = []
+
     def interrupt(signum, _frame):
-        raise Interrupted(signum)
+        # Only the first signal interrupts: a second Ctrl-C, or a burst of signals, must not cut
+        # the clean-up that the first one started.
+        if not received:
+            received.append(signum)
+            raise Interrupted(signum)
 
     previous = {sig: signal.signal(sig, interrupt) for sig in (signal.SIGINT, signal.SIGTERM)}
     interrupted = None
@@ -328,9 +334,6 @@ def main(argv: list[str] | None = None) -> int:
                 result = supervise(processes)
             except Interrupted as stop:
                 interrupted = stop
-                # A second Ctrl-C must not cut the clean-up.
-                for sig in previous:
-                    signal.signal(sig, signal.SIG_IGN)
                 stop_all(processes)
                 result = RunResult(128 + stop.signum, f"interrupted by {stop}")
         result.cpu_wakeup_latency = latency

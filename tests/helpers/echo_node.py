@@ -8,15 +8,15 @@ is never lost to discovery.
 Ends cleanly (exit 0) on SIGINT/SIGTERM, the harness's stop().  It does not use rclpy's own
 signal handler: that one shuts the context down from the handler, and a wait set being built at
 that moment raises RCLError ("context is not valid") out of rclpy.spin(), seen here about once
-in twenty stops.  Instead the handler sets a flag that the spin loop checks.
+in twenty stops.  Instead abs_graph.spin.SignalStop's handler sets a flag that the spin loop
+checks.
 """
 
-import signal
 import sys
-import threading
 import time
 
 import abs_graph
+from abs_graph.spin import SignalStop
 from abs_msgs import msg as abs_msg
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
@@ -54,20 +54,18 @@ class Echo(Node):
 
 
 def main():
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
-    rclpy.init(args=sys.argv, signal_handler_options=SignalHandlerOptions.NO)
-    node = Echo()
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    try:
-        while not stop.is_set():
-            executor.spin_once(timeout_sec=0.05)
-    finally:
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown()
+    with SignalStop() as stop:
+        rclpy.init(args=sys.argv, signal_handler_options=SignalHandlerOptions.NO)
+        node = Echo()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        try:
+            while not stop.event.is_set():
+                executor.spin_once(timeout_sec=0.05)
+        finally:
+            executor.shutdown()
+            node.destroy_node()
+            rclpy.try_shutdown()
 
 
 if __name__ == '__main__':

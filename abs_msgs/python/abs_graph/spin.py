@@ -10,7 +10,7 @@ processes; but its ``spin_until_future_complete`` without a timeout never return
 signals (rclpy 7.1.6 wheels, measured).  And rclpy's own signal handler shuts the context down
 asynchronously, which makes a spin or ``try_shutdown`` caught in between fail ("context is not
 valid", "rcl_shutdown already called").  So rclpy gets no signal handler, a Python handler sets
-a flag, and the executor spins in bounded slices that check it.
+a flag (``SignalStop``), and the executor spins in bounded slices that check it.
 
 When the node ends by itself (not by a signal), ``run_node`` waits (bounded) until every
 reliable subscriber has acknowledged every message the node published: a node that exits on
@@ -50,6 +50,40 @@ TEARDOWN_TIMEOUT_S = 10.0
 EXIT_OK, EXIT_BAD_INPUT = 0, 2
 
 
+class SignalStop:
+    """While active (a context manager), SIGINT and SIGTERM set ``event`` and record the signal
+    in ``signum`` instead of raising, so the caller's clean-up always runs.
+
+    Only the first signal does anything: a later one, a second Ctrl-C included, is ignored.  This
+    is also what keeps the handler from deadlocking.  ``Event.set`` holds a non-reentrant lock,
+    and signals come in bursts: a process started under a parent-death signal (setpriv
+    --pdeathsig) gets one each time a thread of its dying parent exits, because the kernel
+    reparents it to the parent's next live thread and signals it again.  A handler that ran while
+    an earlier one held the lock blocked forever; a resim node was left behind that way (CI,
+    2026-12-14).  The first handler marks ``signum`` before it touches the lock, so a nested one
+    returns at once.
+    """
+
+    def __init__(self) -> None:
+        self.event = threading.Event()
+        self.signum: int | None = None
+
+    def _handler(self, signum: int, _frame) -> None:
+        if self.signum is not None:
+            return
+        self.signum = signum
+        self.event.set()
+
+    def __enter__(self) -> "SignalStop":
+        self._previous = {sig: signal.signal(sig, self._handler)
+                          for sig in (signal.SIGINT, signal.SIGTERM)}
+        return self
+
+    def __exit__(self, *exc_info) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+
+
 def spin_until_done(node, done: Future, stop: threading.Event | None = None) -> None:
     """Spin ``node`` with an EventsExecutor until ``done`` completes, ``stop`` is set or the
     node's context is shut down."""
@@ -86,30 +120,26 @@ def run_node(create_node: Callable[[], object], args=None, name: str = "node",
         bad_input: exceptions of create_node that mean bad parameters or files: printed in one
             line, exit code 2 (no traceback).
     """
-    stop = threading.Event()
-    previous = {sig: signal.signal(sig, lambda *_: stop.set())
-                for sig in (signal.SIGINT, signal.SIGTERM)}
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    node = None
-    try:
-        node = create_node()
-        spin_until_done(node, node.done, stop)
-        if not node.done.done():
-            return EXIT_OK  # stopped by a signal: the run is torn down, nobody waits for it
-        # An orderly end: a reader that lags may still lack the last messages.
-        wait_for_acknowledgements(node)
-        return int(node.done.result())
-    except bad_input as error:
-        print(f"{name}: {error}", file=sys.stderr)
-        return EXIT_BAD_INPUT
-    finally:
-        # A watchdog thread in C: it needs no GIL, which a hung destroy_node may hold.
-        faulthandler.dump_traceback_later(TEARDOWN_TIMEOUT_S, exit=True)
+    with SignalStop() as stop:
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+        node = None
         try:
-            if node is not None:
-                node.destroy_node()
-            rclpy.try_shutdown()
+            node = create_node()
+            spin_until_done(node, node.done, stop.event)
+            if not node.done.done():
+                return EXIT_OK  # stopped by a signal: the run is torn down, nobody waits for it
+            # An orderly end: a reader that lags may still lack the last messages.
+            wait_for_acknowledgements(node)
+            return int(node.done.result())
+        except bad_input as error:
+            print(f"{name}: {error}", file=sys.stderr)
+            return EXIT_BAD_INPUT
         finally:
-            faulthandler.cancel_dump_traceback_later()
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+            # A watchdog thread in C: it needs no GIL, which a hung destroy_node may hold.
+            faulthandler.dump_traceback_later(TEARDOWN_TIMEOUT_S, exit=True)
+            try:
+                if node is not None:
+                    node.destroy_node()
+                rclpy.try_shutdown()
+            finally:
+                faulthandler.cancel_dump_traceback_later()
