@@ -1,5 +1,6 @@
 """The shipped mapping net: accuracy on the surface, clamping, and that it is up to date."""
 
+import inspect
 import math
 import os
 import subprocess
@@ -15,6 +16,7 @@ from abs_mapping.surface import STEADY_STATE_MU, peak_locus_samples, peak_on_loc
 from abs_mapping.train import (REPRODUCTION_TOLERANCE_SLIP, TrainingConfig, reproduction_error,
                                training_config_hash, vehicle_parameters_with)
 from abs_plant.quarter_car import VehicleParameters
+from abs_plant.tire import optimal_slip
 
 REPO = Path(__file__).resolve().parents[1]
 PARAMS = VehicleParameters()
@@ -90,10 +92,15 @@ def test_inputs_outside_the_domain_give_the_value_at_its_edge(slip_map):
     locked = slip_map.evaluate(1.0, 0.0)
     assert locked.omega_clamped
     assert locked.slip_ratio == pytest.approx(peak_on_locus(1.0, domain.speed_min_m_s, PARAMS)[0], abs=0.005)
-    # The tabulated edges are the locus at the bottom and top speeds.
+    # The tabulated edges are the locus at the bottom and top speeds.  They were computed where
+    # the file was trained, maybe on another CPU: the golden-section search branches on mu's last
+    # bits, so lambda* agrees to the search's tolerance there, and omega* = (1 - lambda*) v / R
+    # to v / R times that (an AMD EPYC differs from the Xeon that trained it by 7e-7 rad/s).
+    slip_tolerance = inspect.signature(optimal_slip).parameters["tolerance"].default
     thetas = np.geomspace(domain.theta_min, domain.theta_max, low.size)
-    np.testing.assert_allclose(low, peak_on_locus(thetas, domain.speed_min_m_s, PARAMS)[2])
-    np.testing.assert_allclose(high, peak_on_locus(thetas, domain.speed_max_m_s, PARAMS)[2])
+    for edge, speed_m_s in ((low, domain.speed_min_m_s), (high, domain.speed_max_m_s)):
+        np.testing.assert_allclose(edge, peak_on_locus(thetas, speed_m_s, PARAMS)[2], rtol=0,
+                                   atol=speed_m_s / PARAMS.wheel_radius_m * slip_tolerance)
 
 
 @pytest.mark.parametrize("theta, omega", [(math.nan, 50.0), (1.0, math.nan),
@@ -106,8 +113,8 @@ def test_non_finite_inputs_are_refused_not_propagated(slip_map, theta, omega):
 def test_reproduction_error_sees_a_changed_weight(slip_map):
     copy = SlipMap.load(shipped_weights_path(), PARAMS)
     assert reproduction_error(slip_map, copy) == 0.0
-    copy.net.biases[2][0] += 1e-5  # the batch path reads the weights in place
-    assert reproduction_error(slip_map, copy) == pytest.approx(1e-5 * copy.slip_half_range, rel=1e-6)
+    copy.net.biases[2][0] += 1e-4  # the batch path reads the weights in place
+    assert reproduction_error(slip_map, copy) == pytest.approx(1e-4 * copy.slip_half_range, rel=1e-6)
     assert reproduction_error(slip_map, copy) > REPRODUCTION_TOLERANCE_SLIP
 
 

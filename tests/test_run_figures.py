@@ -15,7 +15,7 @@ import pytest
 
 from abs_stack.run_figures import draw_run_figures
 from abs_stack.summary import read_run
-from test_run_summary import SAMPLE_BAG, synthetic_run, write_synthetic_bag
+from test_run_summary import synthetic_run, write_bag_without_estimator, write_synthetic_bag
 
 REPO = Path(__file__).resolve().parents[1]
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -88,8 +88,9 @@ def test_curves_titles_and_units(tmp_path, kept_figures):
     np.testing.assert_array_equal(scatter.get_offsets()[:, 0], arrays["plant_state.slip_ratio"])
 
 
-def test_sample_bag_without_estimator(tmp_path, kept_figures):
-    paths = draw_run_figures(read_run(SAMPLE_BAG), tmp_path / "plots", scenario_name="wet")
+def test_a_bag_without_estimator(tmp_path, kept_figures):
+    run = read_run(write_bag_without_estimator(tmp_path / "bag"))
+    paths = draw_run_figures(run, tmp_path / "plots", scenario_name="wet")
     _assert_pngs(paths, tmp_path / "plots")
     theta, speeds, slip, control, pressure, friction = kept_figures
     assert _texts(theta) == "no data\n(empty: /road_estimate)"
@@ -124,7 +125,8 @@ def _cli(*args):
 
 
 def test_cli_writes_the_figures(tmp_path):
-    result = _cli(SAMPLE_BAG, "--out", tmp_path / "plots", "--scenario", "wet")
+    bag = write_bag_without_estimator(tmp_path / "bag")
+    result = _cli(bag, "--out", tmp_path / "plots", "--scenario", "wet")
     assert result.returncode == 0, result.stderr
     assert result.stdout.split() == [str(tmp_path / "plots" / name) for name in NAMES]
     assert all((tmp_path / "plots" / name).stat().st_size > 10_000 for name in NAMES)

@@ -20,13 +20,12 @@ import pytest
 from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
 
 from abs_plant.metrics import ideal_stop
-from abs_plant.road import RoadSegment, Scenario, load_scenario
+from abs_plant.road import RoadSegment, Scenario
 from abs_stack.bag_types import graph_typestore
 from abs_stack.summary import (BagError, PER_STEP_SERIES, RUN_STATUS, read_run, summarize,
                                summary_line, write_summary)
 
 REPO = Path(__file__).resolve().parents[1]
-SAMPLE_BAG = Path("/tmp/sample_bag_no_estimator")
 PERIOD_NS = 1_000_000
 WHEEL_RADIUS_M = 0.25
 
@@ -140,6 +139,16 @@ def run_messages(arrays: dict[str, np.ndarray], namespace: str = "",
 def write_synthetic_bag(path: Path, arrays: dict[str, np.ndarray] | None = None, **options) -> Path:
     """The synthetic run (or ``arrays``) as a bag at ``path``."""
     return write_bag(path, run_messages(synthetic_run() if arrays is None else arrays, **options))
+
+
+def write_bag_without_estimator(path: Path) -> Path:
+    """The synthetic run as recorded with no estimator running: the recorder has road_estimate
+    and slip_reference (it subscribes to every graph topic) but no message on them, because the
+    mapping had no theta_hat to map."""
+    messages = run_messages(synthetic_run())
+    for topic in ("/road_estimate", "/slip_reference"):
+        messages[topic] = (messages[topic][0], [])
+    return write_bag(path, messages)
 
 
 @pytest.fixture(scope="module")
@@ -298,15 +307,15 @@ def test_a_bag_without_plant_state_has_no_stop_metrics(tmp_path):
     assert "n/a" in summary_line(summary)
 
 
-def test_sample_bag_without_estimator(tmp_path):
-    run = read_run(SAMPLE_BAG)
+def test_a_bag_without_estimator(tmp_path):
+    run = read_run(write_bag_without_estimator(tmp_path / "bag"))
     assert len(run.road_estimate) == 0 and len(run.slip_reference) == 0
-    assert len(run.plant_state) == run.run_end.steps == 5176
-    summary = summarize(run, load_scenario("wet"))
+    assert len(run.plant_state) == run.run_end.steps == STEPS
+    summary = summarize(run, SCENARIO)
     assert summary["slip_rms_error"] is None and summary["theta_hat_final"] is None
     assert summary["topics_not_matching_steps"] == ["/road_estimate", "/slip_reference"]
-    assert summary["stop_time_s"] == pytest.approx(5.175, abs=1e-12)
-    assert summary["ideal_stop_distance_m"] < summary["stop_distance_m"]
+    assert summary["stop_time_s"] == pytest.approx(2.438, abs=1e-12)
+    assert summary["locked_time_s"] == pytest.approx(0.2, abs=1e-12)  # from the plant alone
 
 
 def test_topics_under_a_namespace(tmp_path):

@@ -46,9 +46,13 @@ from abs_plant.quarter_car import VehicleParameters
 #: Bump when the training algorithm changes in a way the configuration does not capture.
 TRAINING_CODE_VERSION = 1
 
-#: Retraining must reproduce the shipped slip references to this (they agree bit for bit on
-#: one machine; the margin covers another BLAS summation order).
-REPRODUCTION_TOLERANCE_SLIP = 1e-6
+#: Retraining must reproduce the shipped slip references to this.  They agree bit for bit on one
+#: machine, not across CPUs: the surface's golden-section search branches on mu's last bits and
+#: Adam amplifies that over 16000 steps.  Measured (2026-12-17) against the file trained on a
+#: Xeon: an AMD EPYC 4.3e-6, OpenBLAS's SandyBridge kernels 5.9e-6.  The configuration hash
+#: catches every change of TrainingConfig; this catches the code drifting under it, which moves
+#: the references far more (1000 Adam steps fewer: 2.1e-4, another seed: 1.3e-3).
+REPRODUCTION_TOLERANCE_SLIP = 2e-5
 
 
 @dataclass(frozen=True)
