@@ -63,6 +63,10 @@ LATENCY_REQUESTS = ("0", "off")
 DEFAULT_LATENCY = LATENCY_REQUESTS[0]
 LATENCY_LABELS = {"0": "kept awake (request 0 us, run_stack's default)",
                   "off": "machine default (no request)"}
+#: The labels on a machine without a cpuidle driver, where the request changes nothing.
+LATENCY_LABELS_WITHOUT_CPUIDLE = {
+    "0": "request 0 us (run_stack's default; no cpuidle driver, so no effect)",
+    "off": "no request"}
 
 
 def _verdict(value: float, target: float) -> str:
@@ -274,6 +278,9 @@ def main(argv=None) -> int:
             for prof in sorted((out / "wrapped" / "profiled" / "profile").glob("*.prof")):
                 top[prof.stem] = top_functions(prof, steps)
 
+    from abs_stack.cpu_latency import cpuidle_driver
+
+    labels = LATENCY_LABELS_WITHOUT_CPUIDLE if cpuidle_driver() == "none" else LATENCY_LABELS
     medians, rows = {}, []
     for latency in LATENCY_REQUESTS:
         runs = [p for p in pairs if p["cpu_wakeup_latency_us"] == latency]
@@ -281,18 +288,18 @@ def main(argv=None) -> int:
                             for key in ("ring_laps_per_s", "raw_ring_laps_per_s",
                                         "graph_steps_per_s", "ratio", "raw_ratio")}
         for i, p in enumerate(runs):
-            rows.append([LATENCY_LABELS[latency], i + 1, f"{p['ring_laps_per_s']:.0f}",
+            rows.append([labels[latency], i + 1, f"{p['ring_laps_per_s']:.0f}",
                          f"{p['raw_ring_laps_per_s']:.0f}", f"{p['graph_steps_per_s']:.0f}",
                          f"{p['ratio']:.2f}", f"{p['raw_ratio']:.2f}"])
         m = medians[latency]
-        rows.append([LATENCY_LABELS[latency], "**median**", f"{m['ring_laps_per_s']:.0f}",
+        rows.append([labels[latency], "**median**", f"{m['ring_laps_per_s']:.0f}",
                      f"{m['raw_ring_laps_per_s']:.0f}", f"**{m['graph_steps_per_s']:.0f}**",
                      f"**{m['ratio']:.2f}** ({_verdict(m['ratio'], RING_RATIO_TARGET)})",
                      f"{m['raw_ratio']:.2f}"])
     tables = [markdown_table(
         ["idle CPUs", "run", "ring, typed (laps/s)", "ring, raw (laps/s)", "graph (steps/s)",
          f"graph ÷ typed ring (≥ {RING_RATIO_TARGET})", "graph ÷ raw ring"], rows)]
-    tables.append(markdown_table(["target", *(LATENCY_LABELS[l] for l in LATENCY_REQUESTS)], [
+    tables.append(markdown_table(["target", *(labels[l] for l in LATENCY_REQUESTS)], [
         [f"graph ≥ {STEPS_PER_S_TARGET} steps/s (issue 7)",
          *(f"{medians[l]['graph_steps_per_s']:.0f} "
            f"{_verdict(medians[l]['graph_steps_per_s'], STEPS_PER_S_TARGET)}"
@@ -346,7 +353,8 @@ def main(argv=None) -> int:
                              [[node, *(f"{parts[p] * 1e6:.0f}" for p in
                                        ("core", "shell", "publish", "executor"))]
                               for node, parts in split.items()])))
-    results = {"machine": machine, "scenario": args.scenario, "pairs": pairs,
+    results = {"machine": machine, "cpuidle_driver": cpuidle_driver(),
+               "scenario": args.scenario, "pairs": pairs,
                "medians": medians, "ratio_target": RING_RATIO_TARGET,
                "steps_per_s_target": STEPS_PER_S_TARGET,
                "cpu_runs": cpu_runs, "cpu_per_step_s": per_step, "top_functions": top,

@@ -8,7 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from abs_stack.cpu_latency import MAX_REQUEST_US, cpu_wakeup_latency, describe, parse_request
+from abs_stack.cpu_latency import (MAX_REQUEST_US, cpuidle_driver, cpu_wakeup_latency, describe,
+                                   parse_request)
 
 
 def open_descriptors(path: Path) -> int:
@@ -20,7 +21,9 @@ def open_descriptors(path: Path) -> int:
 def test_request_is_written_as_s32_and_withdrawn_on_exit(tmp_path):
     device = tmp_path / "cpu_dma_latency"  # a plain file stands in for the device
     device.write_bytes(b"")
-    with cpu_wakeup_latency(5, device) as request:
+    driver = tmp_path / "current_driver"  # a machine whose idle states the request governs
+    driver.write_text("haltpoll\n")
+    with cpu_wakeup_latency(5, device, driver) as request:
         assert request.held and request.requested_us == 5 and request.reason == ""
         assert struct.unpack("=i", device.read_bytes()) == (5,)
         assert open_descriptors(device) == 1  # the request lasts as long as this descriptor
@@ -47,8 +50,11 @@ def test_a_device_that_cannot_be_opened_lets_the_run_go_on_and_says_why(tmp_path
 def test_off_asks_for_nothing(tmp_path):
     device = tmp_path / "cpu_dma_latency"
     device.write_bytes(b"")
-    with cpu_wakeup_latency(None, device) as request:
-        assert request.as_dict() == {"requested_us": None, "held": False, "reason": ""}
+    driver = tmp_path / "current_driver"
+    driver.write_text("haltpoll\n")
+    with cpu_wakeup_latency(None, device, driver) as request:
+        assert request.as_dict() == {"requested_us": None, "held": False, "reason": "",
+                                     "idle_driver": "haltpoll"}
         assert device.read_bytes() == b"" and open_descriptors(device) == 0
     assert describe(request) == "no CPU wake-up latency request"
 
@@ -64,3 +70,23 @@ def test_parse_request(text, expected):
 def test_parse_request_refuses_bad_values(text, match):
     with pytest.raises(ValueError, match=match):
         parse_request(text)
+
+
+def test_a_request_on_a_machine_without_a_cpuidle_driver_says_it_changes_nothing(tmp_path):
+    device = tmp_path / "cpu_dma_latency"
+    device.write_bytes(b"")
+    driver = tmp_path / "current_driver"
+    driver.write_text("none\n")  # what the kernel shows without one: idle is a plain halt
+    with cpu_wakeup_latency(0, device, driver) as request:
+        assert request.held and request.idle_driver == "none"
+    assert describe(request) == ("CPU wake-up latency held at 0 us, to no effect (no cpuidle "
+                                 "driver: idle CPUs halt whatever is requested)")
+
+
+def test_the_cpuidle_driver_is_named_or_unknown(tmp_path):
+    driver = tmp_path / "current_driver"
+    driver.write_text("intel_idle\n")
+    assert cpuidle_driver(driver) == "intel_idle"
+    assert cpuidle_driver(tmp_path / "missing") is None
+    driver.write_text("")
+    assert cpuidle_driver(driver) is None

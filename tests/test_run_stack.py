@@ -14,6 +14,7 @@ from pathlib import Path
 
 import pytest
 
+from abs_stack.cpu_latency import cpuidle_driver
 from ros_harness import REPO
 
 RUN_STACK = REPO / "scripts" / "run_stack.sh"
@@ -82,6 +83,8 @@ def test_dry_run_writes_bag_summary_plots_and_logs(dry_run):
     latency = summary["cpu_wakeup_latency"]
     assert latency["requested_us"] == 0 and isinstance(latency["held"], bool)
     assert latency["held"] or latency["reason"]  # not held: it says why
+    # The machine's cpuidle driver ("none" where the request cannot change anything).
+    assert latency["idle_driver"] == cpuidle_driver()
     assert {p.name for p in (out / "logs").iterdir()} == {f"{n}.log" for n in NODES}
     pngs = sorted((out / "plots").glob("*.png"))
     assert len(pngs) >= 6 and all(p.stat().st_size > 10_000 for p in pngs)
