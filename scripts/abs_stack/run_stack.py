@@ -9,9 +9,9 @@ scenario) and then the user's --ros-args-file on top.  The plant starts the cloc
 its readers are matched, and every other node subscribes its inputs only once its output is
 matched (abs_graph.gating), so nothing waits on a fixed sleep and no first message is lost.
 While the nodes run, run_stack asks the kernel to keep idle CPUs within 0 us of waking (a PM QoS
-request, :mod:`abs_stack.cpu_latency`; 1.26x the steps/s on the development VM, needs root,
-``--cpu-wakeup-latency-us off`` to leave the machine's default); summary.json records whether it
-was held.
+request, :mod:`abs_stack.cpu_latency`; 1.26x the steps/s on the Xeon VM of 2026-12-14, no effect
+on a machine without a cpuidle driver, needs root, ``--cpu-wakeup-latency-us off`` to leave the
+machine's default); summary.json records whether it was held and the cpuidle driver.
 
 DIR (default runs/<timestamp>-<scenario>/) gets bag/ (rosbag2, MCAP), summary.json, plots/,
 logs/<node>.log, params.yaml and scenario.yaml.  Exit codes: 0 run completed; 1 a node failed
@@ -127,8 +127,9 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     parser.add_argument("--cpu-wakeup-latency-us", type=request_argument,
                         default=DEFAULT_MAX_LATENCY_US, metavar="{US|off}",
                         help="while the nodes run, keep idle CPUs within US microseconds of "
-                        "waking (Linux PM QoS, needs root; default %(default)s: idle CPUs poll); "
-                        "'off' leaves the machine's idle states alone")
+                        "waking (Linux PM QoS, needs root and a cpuidle driver; default "
+                        "%(default)s: idle CPUs poll); 'off' leaves the machine's idle states "
+                        "alone")
     return parser.parse_args(argv)
 
 
