@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from abs_plant.metrics import ideal_stop, stop_metrics
+from abs_plant.metrics import _stop_profile, ideal_stop, stop_metrics
 from abs_plant.oracle import FullStateSlipTracker, constant_pressure_rate
 from abs_plant.quarter_car import QuarterCar, VehicleParameters, free_rolling_state
 from abs_plant.road import load_scenario, shipped_scenario_names
@@ -129,6 +129,20 @@ def test_oracle_stops_no_shorter_than_the_ideal_and_never_locks(road):
     ideal = ideal_stop(scenario)
     assert metrics.stop_distance_m >= ideal.stop_distance_m
     assert metrics.locked_time_s == 0.0
+
+
+def test_ideal_stop_profiles_are_shared_read_only_and_follow_the_parameters():
+    # The per-(theta, v0) profiles are cached: a second call reuses them and agrees exactly,
+    # a caller cannot change them, and other vehicle parameters get their own.
+    first = ideal_stop(load_scenario("dry_to_ice"))
+    assert ideal_stop(load_scenario("dry_to_ice")) == first
+    profile = _stop_profile(0.425, load_scenario("dry_to_ice").initial_speed_m_s, 0.5, 4001,
+                            PARAMS)
+    with pytest.raises(ValueError, match="read-only"):
+        profile[1][0] = 0.0
+    heavier = PARAMS.with_overrides(mass_kg=2.0 * PARAMS.mass_kg)
+    assert ideal_stop(load_scenario("dry_to_ice"), heavier).stop_distance_m \
+        > first.stop_distance_m
 
 
 def test_ideal_stop_on_a_road_with_a_jump_lies_between_the_two_uniform_roads():

@@ -326,8 +326,9 @@ class ThetaObserver:
             speed = (eta - inertia * omega) / r_m                 # v_hat
             v_r = radius * omega - speed
             error = omega - (chi - z_to_chi * z) / inertia      # taken at the start of the sub-step
-            phi = sigma0 * abs(v_r) * z / stribeck(v_r, tire)
-            rate = bristle_decay_rate(v_r, omega, theta, radius, tire)
+            level = stribeck(v_r, tire)
+            phi = sigma0 * abs(v_r) * z / level
+            rate = bristle_decay_rate(v_r, omega, theta, radius, tire, level)
 
             # Braking slip only: a braked wheel running ahead of the vehicle (v_r_hat > 0) means
             # the model has lost v (e.g. a wrong K_b); learning there only makes theta_hat worse.

@@ -9,6 +9,7 @@ integral is taken segment by segment.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from scipy.integrate import cumulative_trapezoid
@@ -55,23 +56,35 @@ class IdealStop:
     stop_distance_m: float
 
 
+@lru_cache(maxsize=256)
+def _stop_profile(theta: float, initial_speed_m_s: float, stop_speed_m_s: float,
+                  speed_points: int, params: VehicleParameters):
+    """X(v), T(v) on one road theta: distance and time to brake at mu*(theta, v) from v down to
+    the stop speed, on ``speeds`` = linspace(stop, initial, speed_points).  Read-only arrays.
+
+    Cached: the golden-section search over 4001 speeds takes about 75 ms, and a sweep asks for
+    the same (theta, v0) pairs again and again (924 profiles, 105 different, in bench_sweep)."""
+    speeds = np.linspace(stop_speed_m_s, initial_speed_m_s, speed_points)
+    _, mu_peak = optimal_slip(theta, speeds, params.tire)
+    deceleration = mu_peak * (params.normal_force_n / params.mass_kg)
+    profile = (speeds, cumulative_trapezoid(speeds / deceleration, speeds, initial=0.0),
+               cumulative_trapezoid(1.0 / deceleration, speeds, initial=0.0))
+    for array in profile:
+        array.flags.writeable = False
+    return profile
+
+
 def ideal_stop(scenario: Scenario, params: VehicleParameters | None = None,
                stop_speed_m_s: float = 0.5, speed_points: int = 4001) -> IdealStop:
     """Ideal stop of ``scenario`` at mu*(theta, v) everywhere (see the module docstring)."""
     params = params or VehicleParameters()
-    g_eff = params.normal_force_n / params.mass_kg
-    speeds = np.linspace(stop_speed_m_s, scenario.initial_speed_m_s, speed_points)
-    # Per road theta: X(v), T(v) = distance and time to brake from v down to the stop speed.
-    profiles = {}
-    for theta in sorted({segment.theta for segment in scenario.road}):
-        _, mu_peak = optimal_slip(theta, speeds, params.tire)
-        deceleration = mu_peak * g_eff
-        profiles[theta] = (cumulative_trapezoid(speeds / deceleration, speeds, initial=0.0),
-                           cumulative_trapezoid(1.0 / deceleration, speeds, initial=0.0))
+    profiles = {theta: _stop_profile(theta, scenario.initial_speed_m_s, stop_speed_m_s,
+                                     speed_points, params)
+                for theta in {segment.theta for segment in scenario.road}}
     speed, position, elapsed = scenario.initial_speed_m_s, 0.0, 0.0
     bounds = [segment.from_x_m for segment in scenario.road[1:]] + [np.inf]
     for segment, end_x in zip(scenario.road, bounds):
-        distance_to_stop, time_to_stop = profiles[segment.theta]
+        speeds, distance_to_stop, time_to_stop = profiles[segment.theta]
         x_here = float(np.interp(speed, speeds, distance_to_stop))
         t_here = float(np.interp(speed, speeds, time_to_stop))
         if position + x_here <= end_x:

@@ -56,15 +56,18 @@ def stribeck(relative_velocity_m_s, tire: LuGreParameters):
 
 
 def bristle_decay_rate(relative_velocity_m_s: float, omega_rad_s: float, theta: float,
-                       wheel_radius_m: float, tire: LuGreParameters) -> float:
+                       wheel_radius_m: float, tire: LuGreParameters,
+                       stribeck_level: float | None = None) -> float:
     """Rate a (1/s) of the bristle equation z_dot = v_r - a*z (DESIGN §2).
 
     a = theta*sigma0*|v_r|/g(v_r) + kappa*R*|omega|.  For fixed v_r and omega the bristle
     equation is linear in z with this rate, which is what makes the exact exponential update of
-    :func:`bristle_step` possible.
+    :func:`bristle_step` possible.  ``stribeck_level``: g(v_r) if the caller has computed it
+    already (the observer needs it for its regressor too), else it is computed here.
     """
-    return (theta * tire.sigma0_per_m * abs(relative_velocity_m_s)
-            / stribeck(relative_velocity_m_s, tire)
+    if stribeck_level is None:
+        stribeck_level = stribeck(relative_velocity_m_s, tire)
+    return (theta * tire.sigma0_per_m * abs(relative_velocity_m_s) / stribeck_level
             + tire.kappa_per_m * wheel_radius_m * abs(omega_rad_s))
 
 
