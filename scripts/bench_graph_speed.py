@@ -258,6 +258,7 @@ def main(argv=None) -> int:
                                     options=("--cpu-wakeup-latency-us", latency))
                 held = summary["cpu_wakeup_latency"]["held"]
                 pairs.append({"cpu_wakeup_latency_us": latency, "held": held,
+                              "idle_driver": summary["cpu_wakeup_latency"]["idle_driver"],
                               "ring_laps_per_s": typed, "raw_ring_laps_per_s": raw,
                               "graph_steps_per_s": summary["steps_per_s"],
                               "ratio": summary["steps_per_s"] / typed,
@@ -278,9 +279,9 @@ def main(argv=None) -> int:
             for prof in sorted((out / "wrapped" / "profiled" / "profile").glob("*.prof")):
                 top[prof.stem] = top_functions(prof, steps)
 
-    from abs_stack.cpu_latency import cpuidle_driver
-
-    labels = LATENCY_LABELS_WITHOUT_CPUIDLE if cpuidle_driver() == "none" else LATENCY_LABELS
+    # The cpuidle driver the graph runs recorded in their summary.json.
+    idle_driver = pairs[0]["idle_driver"]
+    labels = LATENCY_LABELS_WITHOUT_CPUIDLE if idle_driver == "none" else LATENCY_LABELS
     medians, rows = {}, []
     for latency in LATENCY_REQUESTS:
         runs = [p for p in pairs if p["cpu_wakeup_latency_us"] == latency]
@@ -353,7 +354,7 @@ def main(argv=None) -> int:
                              [[node, *(f"{parts[p] * 1e6:.0f}" for p in
                                        ("core", "shell", "publish", "executor"))]
                               for node, parts in split.items()])))
-    results = {"machine": machine, "cpuidle_driver": cpuidle_driver(),
+    results = {"machine": machine, "cpuidle_driver": idle_driver,
                "scenario": args.scenario, "pairs": pairs,
                "medians": medians, "ratio_target": RING_RATIO_TARGET,
                "steps_per_s_target": STEPS_PER_S_TARGET,

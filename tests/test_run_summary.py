@@ -316,6 +316,7 @@ def test_a_bag_without_estimator(tmp_path):
     assert summary["topics_not_matching_steps"] == ["/road_estimate", "/slip_reference"]
     assert summary["stop_time_s"] == pytest.approx(2.438, abs=1e-12)
     assert summary["locked_time_s"] == pytest.approx(0.2, abs=1e-12)  # from the plant alone
+    assert summary["ideal_stop_distance_m"] == ideal_stop(SCENARIO).stop_distance_m
 
 
 def test_topics_under_a_namespace(tmp_path):

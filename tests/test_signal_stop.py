@@ -1,11 +1,11 @@
-"""abs_graph.spin.SignalStop: the first SIGINT/SIGTERM stops, a burst cannot deadlock it."""
+"""abs_graph.signal_stop.SignalStop: the first SIGINT/SIGTERM stops, a burst cannot deadlock it."""
 
 import os
 import signal
 
 import pytest
 
-from abs_graph.spin import SignalStop
+from abs_graph.signal_stop import SignalStop
 
 
 class BurstingEvent:

@@ -57,7 +57,8 @@ from rosbags.highlevel import AnyReader, AnyReaderError
 
 import abs_graph
 from abs_graph import wire
-from abs_graph.spin import SignalStop, spin_until_done, wait_for_acknowledgements
+from abs_graph.signal_stop import SignalStop
+from abs_graph.spin import spin_until_done, wait_for_acknowledgements
 from abs_msgs.msg import RunStatus, WheelState
 from abs_stack.bag_types import graph_typestore
 from abs_stack.recorder import Recorder, message_class

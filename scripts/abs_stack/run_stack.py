@@ -28,12 +28,14 @@ import shutil
 import signal
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import yaml
 
+from abs_graph.signal_stop import SignalStop
 from abs_plant.road import ScenarioError, load_scenario, shipped_scenario_names
 from abs_stack.cpu_latency import DEFAULT_MAX_LATENCY_US, LatencyRequest, cpu_wakeup_latency, \
     request_argument
@@ -63,6 +65,8 @@ RUN_WIRING = {
 
 #: Wall time the other nodes get to exit after the plant ended the run (they exit on run_status).
 EXIT_GRACE_S = 20.0
+#: Period of supervise's checks on the processes and for a signal, wall s.
+SUPERVISE_POLL_S = 0.02
 STOP_SIGNALS = ((signal.SIGINT, 3.0), (signal.SIGTERM, 1.0), (signal.SIGKILL, 1.0))
 
 EXIT_OK, EXIT_NODE_FAILED, EXIT_BAD_INPUT = 0, 1, 2
@@ -209,17 +213,12 @@ def node_processes(out: Path, params_file: Path) -> list[NodeProcess]:
     return processes
 
 
-class Interrupted(Exception):
-    def __init__(self, signum: int):
-        super().__init__(signal.Signals(signum).name)
-        self.signum = signum
-
-
-def supervise(processes: list[NodeProcess]) -> RunResult:
+def supervise(processes: list[NodeProcess], stop: threading.Event | None = None) -> RunResult | None:
     """Start every process, wait for the plant to end the run, then for the others to exit.
 
     A node that exits before the plant has ended the run is a failure: the others are stopped
-    at once (the recorder last, so it closes the bag after everything it can still get)."""
+    at once (the recorder last, so it closes the bag after everything it can still get).
+    Returns None, leaving the nodes running, as soon as ``stop`` is set (a signal)."""
     by_name = {p.name: p for p in processes}
     env = dict(os.environ)
     for process in processes:
@@ -228,7 +227,10 @@ def supervise(processes: list[NodeProcess]) -> RunResult:
     failure = None
     plant_done_at = None
     while True:
-        time.sleep(0.02)
+        if stop is None:
+            time.sleep(SUPERVISE_POLL_S)
+        elif stop.wait(SUPERVISE_POLL_S):
+            return None
         for process in processes:
             code = process.popen.poll()
             # Nodes exit 0 on run_status (which may reach them before the plant has exited);
@@ -318,29 +320,17 @@ def main(argv: list[str] | None = None) -> int:
         print(f"run_stack: {error}", file=sys.stderr)
         return EXIT_BAD_INPUT
 
-    received = []
-
-    def interrupt(signum, _frame):
-        # Only the first signal interrupts: a second Ctrl-C, or a burst of signals, must not cut
-        # the clean-up that the first one started.
-        if not received:
-            received.append(signum)
-            raise Interrupted(signum)
-
-    previous = {sig: signal.signal(sig, interrupt) for sig in (signal.SIGINT, signal.SIGTERM)}
-    interrupted = None
+    # The first SIGINT/SIGTERM stops the run; a second Ctrl-C cannot cut the clean-up.
     try:
-        with cpu_wakeup_latency(args.cpu_wakeup_latency_us) as latency:
-            try:
-                result = supervise(processes)
-            except Interrupted as stop:
-                interrupted = stop
+        with SignalStop() as signals, cpu_wakeup_latency(args.cpu_wakeup_latency_us) as latency:
+            result = supervise(processes, signals.event)
+            interrupted = result is None
+            if interrupted:
                 stop_all(processes)
-                result = RunResult(128 + stop.signum, f"interrupted by {stop}")
+                result = RunResult(128 + signals.signum,
+                                   f"interrupted by {signal.Signals(signals.signum).name}")
         result.cpu_wakeup_latency = latency
     finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
         clean_shared_memory()
     result.stepping_wall_s = stepping_wall_time(out / "logs" / "plant.log")
     if result.failure:
@@ -353,7 +343,7 @@ def main(argv: list[str] | None = None) -> int:
         kept = salvage_bag(bag)
         print(f"run_stack: the recorder did not close the bag; rebuilt {bag} from the "
               f"{kept} messages it had written to disk", file=sys.stderr)
-    code = report(out, scenario, result, plots=not args.no_plots and interrupted is None)
+    code = report(out, scenario, result, plots=not args.no_plots and not interrupted)
     return code
 
 

@@ -8,7 +8,7 @@ is never lost to discovery.
 Ends cleanly (exit 0) on SIGINT/SIGTERM, the harness's stop().  It does not use rclpy's own
 signal handler: that one shuts the context down from the handler, and a wait set being built at
 that moment raises RCLError ("context is not valid") out of rclpy.spin(), seen here about once
-in twenty stops.  Instead abs_graph.spin.SignalStop's handler sets a flag that the spin loop
+in twenty stops.  Instead abs_graph.signal_stop.SignalStop's handler sets a flag that the spin loop
 checks.
 """
 
@@ -16,7 +16,7 @@ import sys
 import time
 
 import abs_graph
-from abs_graph.spin import SignalStop
+from abs_graph.signal_stop import SignalStop
 from abs_msgs import msg as abs_msg
 import rclpy
 from rclpy.executors import SingleThreadedExecutor

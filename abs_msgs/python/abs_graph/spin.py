@@ -10,7 +10,8 @@ processes; but its ``spin_until_future_complete`` without a timeout never return
 signals (rclpy 7.1.6 wheels, measured).  And rclpy's own signal handler shuts the context down
 asynchronously, which makes a spin or ``try_shutdown`` caught in between fail ("context is not
 valid", "rcl_shutdown already called").  So rclpy gets no signal handler, a Python handler sets
-a flag (``SignalStop``), and the executor spins in bounded slices that check it.
+a flag (:class:`abs_graph.signal_stop.SignalStop`), and the executor spins in bounded slices
+that check it.
 
 When the node ends by itself (not by a signal), ``run_node`` waits (bounded) until every
 reliable subscriber has acknowledged every message the node published: a node that exits on
@@ -27,7 +28,6 @@ teardown takes longer than ``TEARDOWN_TIMEOUT_S``.
 from __future__ import annotations
 
 import faulthandler
-import signal
 import sys
 import threading
 import time
@@ -39,6 +39,8 @@ from rclpy.experimental import EventsExecutor
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
+from abs_graph.signal_stop import SignalStop
+
 #: Longest a signal waits to be noticed, s.
 SPIN_SLICE_S = 0.1
 #: Longest a node waits at exit for its subscribers to acknowledge what it published, s (all
@@ -48,40 +50,6 @@ ACK_TIMEOUT_S = 2.0
 TEARDOWN_TIMEOUT_S = 10.0
 
 EXIT_OK, EXIT_BAD_INPUT = 0, 2
-
-
-class SignalStop:
-    """While active (a context manager), SIGINT and SIGTERM set ``event`` and record the signal
-    in ``signum`` instead of raising, so the caller's clean-up always runs.
-
-    Only the first signal does anything: a later one, a second Ctrl-C included, is ignored.  This
-    is also what keeps the handler from deadlocking.  ``Event.set`` holds a non-reentrant lock,
-    and signals come in bursts: a process started under a parent-death signal (setpriv
-    --pdeathsig) gets one each time a thread of its dying parent exits, because the kernel
-    reparents it to the parent's next live thread and signals it again.  A handler that ran while
-    an earlier one held the lock blocked forever; a resim node was left behind that way (CI,
-    2026-12-14).  The first handler marks ``signum`` before it touches the lock, so a nested one
-    returns at once.
-    """
-
-    def __init__(self) -> None:
-        self.event = threading.Event()
-        self.signum: int | None = None
-
-    def _handler(self, signum: int, _frame) -> None:
-        if self.signum is not None:
-            return
-        self.signum = signum
-        self.event.set()
-
-    def __enter__(self) -> "SignalStop":
-        self._previous = {sig: signal.signal(sig, self._handler)
-                          for sig in (signal.SIGINT, signal.SIGTERM)}
-        return self
-
-    def __exit__(self, *exc_info) -> None:
-        for sig, handler in self._previous.items():
-            signal.signal(sig, handler)
 
 
 def spin_until_done(node, done: Future, stop: threading.Event | None = None) -> None:
