@@ -81,6 +81,19 @@ def test_graph_parameters_are_the_ones_run_stack_wrote(graph_run):
         assert values == theirs, node
 
 
+def test_graph_parameters_belong_to_their_caller():
+    # Cached per overrides (a sweep asks once per scenario): what a caller changes in its copy
+    # does not reach the next caller, and other overrides get other values.
+    first = graph_parameters(OVERRIDES)
+    first["plant"]["time_limit_s"] = -1.0
+    first["controller"].clear()
+    again = graph_parameters(OVERRIDES)
+    assert again["plant"]["time_limit_s"] == OVERRIDES["plant"]["time_limit_s"]
+    assert again["controller"] == graph_parameters(dict(OVERRIDES))["controller"] != {}
+    assert graph_parameters({"plant": {"time_limit_s": 2.5}})["plant"]["time_limit_s"] == 2.5
+    assert graph_parameters()["plant"]["time_limit_s"] != 2.5
+
+
 def test_the_overrides_change_the_run():
     """The comparison above would not notice overrides that the loop ignores, if they changed
     nothing: they do."""

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from abs_plant.metrics import _stop_profile, ideal_stop, stop_metrics
-from abs_plant.oracle import FullStateSlipTracker, constant_pressure_rate
+from abs_plant.oracle import FullStateSlipTracker, OptimalSlipTable, constant_pressure_rate
 from abs_plant.quarter_car import QuarterCar, VehicleParameters, free_rolling_state
 from abs_plant.road import load_scenario, shipped_scenario_names
 from abs_plant.simulation import simulate
@@ -143,6 +143,23 @@ def test_ideal_stop_profiles_are_shared_read_only_and_follow_the_parameters():
     heavier = PARAMS.with_overrides(mass_kg=2.0 * PARAMS.mass_kg)
     assert ideal_stop(load_scenario("dry_to_ice"), heavier).stop_distance_m \
         > first.stop_distance_m
+
+
+def test_oracle_tables_are_shared_read_only_and_follow_the_tyre():
+    # The per-(theta, v0) lambda* grids are cached like the ideal's profiles: a second table of
+    # the same road reads the same array, nobody can change it, and another tyre gets its own.
+    first = OptimalSlipTable([0.425, 8.0], PARAMS, 33.33)
+    second = OptimalSlipTable([8.0, 0.425], PARAMS, 33.33)
+    assert first._slip[8.0] is second._slip[8.0]
+    with pytest.raises(ValueError, match="read-only"):
+        first._slip[8.0][0] = 0.0
+    expected, _ = optimal_slip(8.0, first.speeds_m_s, PARAMS.tire)
+    np.testing.assert_array_equal(first._slip[8.0], expected)
+    stickier = PARAMS.with_overrides(**{"tire.mu_static": 2.0 * PARAMS.tire.mu_static})
+    other = OptimalSlipTable([8.0], stickier, 33.33)
+    assert other(8.0, 20.0) != first(8.0, 20.0)
+    np.testing.assert_array_equal(other._slip[8.0],
+                                  optimal_slip(8.0, other.speeds_m_s, stickier.tire)[0])
 
 
 def test_ideal_stop_on_a_road_with_a_jump_lies_between_the_two_uniform_roads():

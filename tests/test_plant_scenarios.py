@@ -18,6 +18,11 @@ def test_the_six_roads_of_the_design_are_shipped_with_their_theta():
 def test_theta_is_piecewise_constant_in_travelled_distance():
     scenario = load_scenario("dry_to_ice")
     assert [scenario.theta_at(x) for x in (0.0, 9.999, 10.0, 500.0)] == [0.425, 0.425, 8.0, 8.0]
+    # Before the first breakpoint (a negative distance) the first segment holds, on a uniform
+    # road (its own fast path) as on one with a jump.
+    assert scenario.theta_at(-1.0) == 0.425
+    uniform = load_scenario("wet")
+    assert [uniform.theta_at(x) for x in (-1.0, 0.0, 1e4)] == [uniform.road[0].theta] * 3
 
 
 def test_unknown_name_lists_the_shipped_scenarios():

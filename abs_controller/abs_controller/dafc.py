@@ -159,8 +159,9 @@ class FuzzyBasis:
                                   self._slip_error_widths)
         nu = gaussian_memberships(float(error_estimate[1]), self.slip_rate_error_centres,
                                   self._slip_rate_error_widths)
-        mu /= mu.sum()
-        nu /= nu.sum()
+        # np.add.reduce is what ndarray.sum runs, without its Python-level wrapper.
+        mu /= np.add.reduce(mu)
+        nu /= np.add.reduce(nu)
         return (mu[:, None] * nu).ravel()   # np.outer(mu, nu).ravel(), without its checks
 
 

@@ -12,12 +12,31 @@ first-order pressure loop of bandwidth k_pressure (the command is the pressure r
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 from abs_plant.quarter_car import PlantState, VehicleParameters, slip_ratio
 from abs_plant.road import Scenario
 from abs_plant.sensors import WheelMeasurement
-from abs_plant.tire import optimal_slip
+from abs_plant.tire import LuGreParameters, optimal_slip
+
+
+def _speed_grid(max_speed_m_s: float, speed_step_m_s: float) -> np.ndarray:
+    """The table's speeds, m/s: from 0.2 to 2 m/s above the largest speed of the run."""
+    return np.arange(0.2, max_speed_m_s + 2.0, speed_step_m_s)
+
+
+@lru_cache(maxsize=256)
+def _optimal_slip_on_grid(theta: float, max_speed_m_s: float, speed_step_m_s: float,
+                          tire: LuGreParameters) -> np.ndarray:
+    """lambda*(theta, v) on :func:`_speed_grid`, read-only.
+
+    Cached: the peak search takes 11-26 ms per theta (v0 10-40 m/s), and a sweep builds tables
+    for the same (theta, v0) pairs again and again (bench_sweep: 924 grids, 105 different)."""
+    slip, _ = optimal_slip(theta, _speed_grid(max_speed_m_s, speed_step_m_s), tire)
+    slip.flags.writeable = False
+    return slip
 
 
 class OptimalSlipTable:
@@ -29,10 +48,10 @@ class OptimalSlipTable:
 
     def __init__(self, thetas, params: VehicleParameters, max_speed_m_s: float,
                  speed_step_m_s: float = 0.05):
-        self.speeds_m_s = np.arange(0.2, max_speed_m_s + 2.0, speed_step_m_s)
-        self._slip = {}
-        for theta in sorted(set(float(t) for t in thetas)):
-            self._slip[theta], _ = optimal_slip(theta, self.speeds_m_s, params.tire)
+        self._slip = {theta: _optimal_slip_on_grid(theta, max_speed_m_s, speed_step_m_s,
+                                                   params.tire)
+                      for theta in sorted(set(float(t) for t in thetas))}
+        self.speeds_m_s = _speed_grid(max_speed_m_s, speed_step_m_s)
 
     def __call__(self, theta: float, vehicle_speed_m_s: float) -> float:
         return float(np.interp(vehicle_speed_m_s, self.speeds_m_s, self._slip[float(theta)]))

@@ -84,6 +84,8 @@ class Scenario:
 
     def theta_at(self, distance_m: float) -> float:
         """Road parameter theta at travelled distance x (m)."""
+        if len(self.road) == 1:
+            return self.road[0].theta   # a uniform road: no search, every sub-step
         index = bisect.bisect_right(self._starts_m, distance_m) - 1
         return self.road[max(index, 0)].theta
 

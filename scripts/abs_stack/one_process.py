@@ -30,8 +30,11 @@ No rclpy import.  Every core comes from its package's builder, which its node us
 
 from __future__ import annotations
 
+import copy
 import dataclasses
+import json
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -76,7 +79,15 @@ def graph_parameters(user: dict | None = None) -> dict[str, dict]:
         shipped defaults, run_stack's wiring, then ``user``, exactly as run_stack.sh writes
         DIR/params.yaml (the plant's ``scenario`` is not used here: the scenario is passed in).
     """
-    nested = {node: _nest(values) for node, values in (user or {}).items()}
+    # A copy of the cached values: callers own what they get.
+    return copy.deepcopy(_graph_parameters(json.dumps(user or {}, sort_keys=True)))
+
+
+@lru_cache(maxsize=64)
+def _graph_parameters(user_json: str) -> dict[str, dict]:
+    """:func:`graph_parameters` for ``user`` as JSON.  Cached: run_parameters reads five YAML
+    files (20-25 ms; a cached call takes 0.1 ms), and a sweep asks once per scenario."""
+    nested = {node: _nest(values) for node, values in json.loads(user_json).items()}
     sections = run_parameters(Path("scenario.yaml"), nested)
     return {node: flatten_parameters(sections[node]["ros__parameters"])
             for node in ("plant", "estimator", "mapping", "controller")}
