@@ -269,11 +269,17 @@ class BrakeCommandStage:
                                  f"{(stamp_ns - earlier[-1]) / _NS_PER_S:.3f} s older than the "
                                  f"wheel_state {stamp_ns} ns: fallback slip")
                 reference, source = None, FALLBACK
-        keep = [s for s in self._references if s >= stamp_ns]
-        older = [s for s in self._references if s < stamp_ns]
-        if older:
-            keep.insert(0, older[-1])
-        self._references = OrderedDict((s, self._references[s]) for s in keep)
+        # Keep the latest reference before this stamp (the next sample's LATEST) and all from
+        # it on.  The buffer is in stamp order (on_slip_reference drops any stamp going back),
+        # so that means dropping all but one of the older ones from its front; in lockstep
+        # there is one older reference and nothing to drop.
+        older = 0
+        for reference_stamp in self._references:
+            if reference_stamp >= stamp_ns:
+                break
+            older += 1
+        for _ in range(older - 1):
+            self._references.popitem(last=False)
         return reference, source
 
     # --- diagnostics ---------------------------------------------------------------------------
