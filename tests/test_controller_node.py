@@ -364,3 +364,22 @@ def test_inputs_are_subscribed_only_once_the_command_has_its_readers(ros_graph):
     ros_graph.wait_for_matched("wheel_state", subscribers=1)
     ros_graph.wait_for_matched("slip_reference", subscribers=1)
     assert ros_graph.stop(node) == 0
+
+
+def test_inputs_wait_for_the_diagnostics_readers_too(ros_graph):
+    # run_stack wires expected_diagnostics_subscribers:=1 (the recorder): a fast start must not
+    # publish the first /diagnostics before the recorder is matched.
+    from abs_msgs.msg import BrakeCommand
+    from diagnostic_msgs.msg import DiagnosticArray
+    node = ros_graph.start(PLAIN, args=["--ros-args", "--params-file", str(CONFIG),
+                                        "-p", "expected_diagnostics_subscribers:=1"])
+    ros_graph.collect(BrakeCommand, "brake_command")
+    ros_graph.wait_for_matched("brake_command", publishers=1, subscribers=1)
+    probe_settle = time.monotonic() + 0.5
+    while time.monotonic() < probe_settle:
+        ros_graph.spin_once(0.02)
+    assert ros_graph.node.count_subscribers("wheel_state") == 0
+    ros_graph.collect(DiagnosticArray, "/diagnostics")
+    ros_graph.wait_for_matched("wheel_state", subscribers=1)
+    ros_graph.wait_for_matched("slip_reference", subscribers=1)
+    assert ros_graph.stop(node) == 0

@@ -6,7 +6,8 @@ wheel_state with its stamp (the pairing, waiting and fallbacks are in
 :mod:`abs_controller.baselines`), ``/diagnostics`` every ``diagnostics_period_s`` of sim time,
 and exits 0 when the plant's ``run_status`` arrives (or on Ctrl-C / SIGTERM, through
 ``abs_graph.spin.run_node``).  The inputs are subscribed once ``brake_command`` has
-``expected_subscribers`` matched readers (``abs_graph.gating``).  Topic names are relative
+``expected_subscribers`` matched readers and ``/diagnostics`` has
+``expected_diagnostics_subscribers`` (``abs_graph.gating``).  Topic names are relative
 (remappable, namespaced), QoS is ``abs_graph.graph_qos()``.  Interface: README.md.
 
 * ``main``: a plain node that is running as soon as it starts.
@@ -85,6 +86,9 @@ PARAMETERS = [
     ("diagnostics_period_s", 0.1, "sim time between two /diagnostics messages, s",
      (0.001, 60.0)),
     ("expected_subscribers", 1, "brake_command: " + EXPECTED_SUBSCRIBERS_DESCRIPTION, (0, 100)),
+    ("expected_diagnostics_subscribers", 0, "matched /diagnostics subscribers to wait for as "
+     "well before subscribing to the inputs, so that a recorder gets the first one too "
+     "(run_stack: 1; 0: do not wait)", (0, 100)),
     ("dafc.slip_error_gain_per_s2", _DAFC.slip_error_gain_per_s2, "DAFC k2 of K_c, 1/s^2",
      (1e-3, 1e7)),
     ("dafc.slip_rate_error_gain_per_s", _DAFC.slip_rate_error_gain_per_s,
@@ -244,9 +248,13 @@ class ControllerNode(Node):
             subscribe_samples(self, SlipReference, abs_graph.SLIP_REFERENCE,
                               self.shell.on_slip_reference, qos)
 
-        # No first command lost to discovery: the inputs come once brake_command is matched.
-        subscribe_when_matched(self, self.shell.command_pub, values["expected_subscribers"],
-                               subscribe_inputs)
+        # No first command (or /diagnostics) lost to discovery: the inputs come once both
+        # outputs are matched.
+        subscribe_when_matched(
+            self, self.shell.command_pub, values["expected_subscribers"],
+            lambda: subscribe_when_matched(self, self.shell.diagnostics_pub,
+                                           values["expected_diagnostics_subscribers"],
+                                           subscribe_inputs))
         self.get_logger().info(f"{values['controller_type']} slip controller, lockstep="
                                f"{values['lockstep']}, R={values['wheel_radius_m']} m, K_b="
                                f"{values['brake_gain_nm_per_bar']} N*m/bar, I="
@@ -307,8 +315,11 @@ class LifecycleControllerNode(LifecycleNode):
                     self._when_active(shell.on_slip_reference), qos)),
             ]
 
-        subscribe_when_matched(self, command_pub, self.values["expected_subscribers"],
-                               subscribe_inputs)
+        subscribe_when_matched(
+            self, command_pub, self.values["expected_subscribers"],
+            lambda: subscribe_when_matched(self, diagnostics_pub,
+                                           self.values["expected_diagnostics_subscribers"],
+                                           subscribe_inputs))
         self.get_logger().info(f"configured: {self.values['controller_type']} slip controller")
         return TransitionCallbackReturn.SUCCESS
 
