@@ -6,12 +6,13 @@ the same invocation, and where a step's time goes (issue 8).
     python scripts/bench_graph_speed.py [--scenario wet] [--repeats 3] [--laps 3000]
                                         [--out bench_results/graph_speed] [--no-profile]
 
-1. Speed: ``repeats`` times, under each idle-CPU policy in turn (``--cpu-wakeup-latency-us 0``,
-   run_stack's default: idle CPUs kept awake; ``off``: the machine's default), the ring
-   (``python -m abs_stack.ring --hops 4``, the transport's limit: the same four hops as one
-   lockstep step's critical path, no work) with typed messages and with raw bytes (``--raw``, the
-   graph's own I/O style), and one ``run_stack.sh SCENARIO`` (steps/s = the plant's stepping wall
-   time); medians, the ratios and the targets of issues 7 and 8.
+1. Speed: ``repeats`` times, under each policy of ``POLICIES`` in turn (run_stack's defaults:
+   the four nodes under SCHED_FIFO 10 and idle CPUs kept awake; ``--realtime-priority off``;
+   ``--cpu-wakeup-latency-us off``), the ring (``python -m abs_stack.ring --hops 4``, the
+   transport's limit: the same four hops as one lockstep step's critical path, no work, the same
+   policy options) with typed messages and with raw bytes (``--raw``, the graph's own I/O style),
+   and one ``run_stack.sh SCENARIO`` (steps/s = the plant's stepping wall time); medians, the
+   ratios and the targets of issues 7 and 8.
 2. CPU per step: the graph's processes (run_stack's own process set, parameter file and
    supervision, :mod:`abs_stack.run_stack`) each started under a small wrapper that records its
    CPU time (``os.wait4``), once on a short run (``time_limit_s`` 0.2 s) and once on the full
@@ -25,7 +26,8 @@ the same invocation, and where a step's time goes (issue 8).
    the executor (take, deserialisation, dispatch), scaled to the measured CPU per step.  The
    profiler slows Python code more than C code, so the Python parts come out somewhat high.
 
-The wrapped runs hold run_stack's default wake-up latency request.  The wrapper is this script
+The wrapped runs use run_stack's defaults (SCHED_FIFO for the nodes, the wake-up latency
+request).  The wrapper is this script
 in ``--wrap`` mode, the profiled child in ``--profiled`` mode (no ROS parameter of the nodes
 changes).  All
 runs use one leased ROS_DOMAIN_ID (unless ROS_DOMAIN_ID is set).  Writes OUT/results.json,
@@ -57,16 +59,18 @@ DEFAULT_OUT = REPO / "bench_results" / "graph_speed"
 RING_RATIO_TARGET = 0.6
 #: Target of issue 7: graph steps/s on this machine.
 STEPS_PER_S_TARGET = 1000
-#: The two idle-CPU policies measured (run_stack's --cpu-wakeup-latency-us values); the first is
-#: run_stack's default, and the wrapped (CPU, profile) runs use it.
-LATENCY_REQUESTS = ("0", "off")
-DEFAULT_LATENCY = LATENCY_REQUESTS[0]
-LATENCY_LABELS = {"0": "kept awake (request 0 us, run_stack's default)",
-                  "off": "machine default (no request)"}
-#: The labels on a machine without a cpuidle driver, where the request changes nothing.
-LATENCY_LABELS_WITHOUT_CPUIDLE = {
-    "0": "request 0 us (run_stack's default; no cpuidle driver, so no effect)",
-    "off": "no request"}
+#: The policies measured: options given to run_stack.sh and to the ring alike.  The first is
+#: run_stack's defaults, which the wrapped (CPU, profile) runs use too.
+POLICIES = {
+    "defaults": (),
+    "normal_priority": ("--realtime-priority", "off"),
+    "no_latency_request": ("--cpu-wakeup-latency-us", "off"),
+}
+DEFAULT_POLICY = "defaults"
+POLICY_LABELS = {
+    "defaults": "run_stack's defaults (nodes at SCHED_FIFO 10, wake-up latency request 0 us)",
+    "normal_priority": "normal scheduling policy (--realtime-priority off)",
+    "no_latency_request": "no wake-up latency request (--cpu-wakeup-latency-us off)"}
 
 
 def _verdict(value: float, target: float) -> str:
@@ -145,10 +149,10 @@ def run_profiled(profile_file: Path, command: list[str]) -> int:
 
 
 # --- the measurements ------------------------------------------------------------------------------
-def ring_laps_per_s(laps: int, latency: str, raw: bool = False) -> float:
-    """laps/s of one ring run with the wake-up latency request ``latency`` ('0', 'off')."""
+def ring_laps_per_s(laps: int, options: tuple[str, ...], raw: bool = False) -> float:
+    """laps/s of one ring run with the policy ``options`` (a value of POLICIES)."""
     command = [sys.executable, "-m", "abs_stack.ring", "--hops", "4", "--laps", str(laps),
-               "--cpu-wakeup-latency-us", latency] + (["--raw"] if raw else [])
+               *options] + (["--raw"] if raw else [])
     result = subprocess.run(command, capture_output=True, text=True, cwd=REPO / "scripts",
                             check=True)
     return float(re.search(r"([0-9.]+) laps/s", result.stdout).group(1))
@@ -162,7 +166,7 @@ def wrapped_graph_run(scenario_name: str, out: Path, user: dict, profile: bool) 
 
     from abs_plant.road import load_scenario
     from abs_stack import run_stack
-    from abs_stack.cpu_latency import cpu_wakeup_latency
+    from abs_stack.cpu_latency import DEFAULT_MAX_LATENCY_US, cpu_wakeup_latency
     from abs_stack.summary import read_run
 
     scenario = load_scenario(scenario_name)
@@ -185,7 +189,7 @@ def wrapped_graph_run(scenario_name: str, out: Path, user: dict, profile: bool) 
     os.environ["PYTHONPATH"] = os.pathsep.join(
         [str(REPO / "scripts")] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p])
     try:
-        with cpu_wakeup_latency(int(DEFAULT_LATENCY)):  # run_stack's default
+        with cpu_wakeup_latency(DEFAULT_MAX_LATENCY_US):  # run_stack's default
             result = run_stack.supervise(processes)
     finally:
         run_stack.clean_shared_memory()
@@ -251,21 +255,25 @@ def main(argv=None) -> int:
     cpu_runs, top = {}, {}
     with DomainScope() as domain:
         for repeat in range(args.repeats):
-            for latency in LATENCY_REQUESTS:
-                typed = ring_laps_per_s(args.laps, latency)
-                raw = ring_laps_per_s(args.laps, latency, raw=True)
-                summary = run_graph(args.scenario, out / "graph" / f"run{repeat}-{latency}", {},
-                                    options=("--cpu-wakeup-latency-us", latency))
-                held = summary["cpu_wakeup_latency"]["held"]
-                pairs.append({"cpu_wakeup_latency_us": latency, "held": held,
-                              "idle_driver": summary["cpu_wakeup_latency"]["idle_driver"],
+            for policy, options in POLICIES.items():
+                typed = ring_laps_per_s(args.laps, options)
+                raw = ring_laps_per_s(args.laps, options, raw=True)
+                summary = run_graph(args.scenario, out / "graph" / f"run{repeat}-{policy}", {},
+                                    options=options)
+                latency = summary["cpu_wakeup_latency"]
+                scheduling = summary["realtime_priority"]
+                pairs.append({"policy": policy, "options": list(options),
+                              "latency_held": latency["held"],
+                              "idle_driver": latency["idle_driver"],
+                              "realtime_held": scheduling["held"],
+                              "scheduling": scheduling["description"],
                               "ring_laps_per_s": typed, "raw_ring_laps_per_s": raw,
                               "graph_steps_per_s": summary["steps_per_s"],
                               "ratio": summary["steps_per_s"] / typed,
                               "raw_ratio": summary["steps_per_s"] / raw})
-                print(f"latency request {latency} ({'held' if held else 'not held'}): ring "
-                      f"{typed:.0f} laps/s (raw {raw:.0f}), graph {summary['steps_per_s']:.0f} "
-                      f"steps/s (domain {domain})", flush=True)
+                print(f"{policy} (latency request {'held' if latency['held'] else 'not held'}; "
+                      f"{scheduling['description']}): ring {typed:.0f} laps/s (raw {raw:.0f}), "
+                      f"graph {summary['steps_per_s']:.0f} steps/s (domain {domain})", flush=True)
         if not args.no_profile:
             short = {"plant": {"time_limit_s": SHORT_RUN_S}}
             for label, user, profile in (("short", short, False), ("full", {}, False),
@@ -281,34 +289,41 @@ def main(argv=None) -> int:
 
     # The cpuidle driver the graph runs recorded in their summary.json.
     idle_driver = pairs[0]["idle_driver"]
-    labels = LATENCY_LABELS_WITHOUT_CPUIDLE if idle_driver == "none" else LATENCY_LABELS
+    labels = POLICY_LABELS
     medians, rows = {}, []
-    for latency in LATENCY_REQUESTS:
-        runs = [p for p in pairs if p["cpu_wakeup_latency_us"] == latency]
-        medians[latency] = {key: statistics.median(p[key] for p in runs)
-                            for key in ("ring_laps_per_s", "raw_ring_laps_per_s",
-                                        "graph_steps_per_s", "ratio", "raw_ratio")}
+    for policy in POLICIES:
+        runs = [p for p in pairs if p["policy"] == policy]
+        medians[policy] = {key: statistics.median(p[key] for p in runs)
+                           for key in ("ring_laps_per_s", "raw_ring_laps_per_s",
+                                       "graph_steps_per_s", "ratio", "raw_ratio")}
         for i, p in enumerate(runs):
-            rows.append([labels[latency], i + 1, f"{p['ring_laps_per_s']:.0f}",
+            rows.append([labels[policy], i + 1, f"{p['ring_laps_per_s']:.0f}",
                          f"{p['raw_ring_laps_per_s']:.0f}", f"{p['graph_steps_per_s']:.0f}",
                          f"{p['ratio']:.2f}", f"{p['raw_ratio']:.2f}"])
-        m = medians[latency]
-        rows.append([labels[latency], "**median**", f"{m['ring_laps_per_s']:.0f}",
+        m = medians[policy]
+        rows.append([labels[policy], "**median**", f"{m['ring_laps_per_s']:.0f}",
                      f"{m['raw_ring_laps_per_s']:.0f}", f"**{m['graph_steps_per_s']:.0f}**",
                      f"**{m['ratio']:.2f}** ({_verdict(m['ratio'], RING_RATIO_TARGET)})",
                      f"{m['raw_ratio']:.2f}"])
+    defaults = [p for p in pairs if p["policy"] == DEFAULT_POLICY]
+    note = (f"cpuidle driver: {idle_driver}"
+            + (" (so the wake-up latency request changes nothing here)"
+               if idle_driver == "none" else "")
+            + f"; with run_stack's defaults the latency request was held in "
+            f"{sum(p['latency_held'] for p in defaults)} of {len(defaults)} graph runs and "
+            f"SCHED_FIFO in {sum(p['realtime_held'] for p in defaults)} of {len(defaults)}.")
     tables = [markdown_table(
-        ["idle CPUs", "run", "ring, typed (laps/s)", "ring, raw (laps/s)", "graph (steps/s)",
+        ["policy", "run", "ring, typed (laps/s)", "ring, raw (laps/s)", "graph (steps/s)",
          f"graph ÷ typed ring (≥ {RING_RATIO_TARGET})", "graph ÷ raw ring"], rows)]
-    tables.append(markdown_table(["target", *(labels[l] for l in LATENCY_REQUESTS)], [
+    tables.append(markdown_table(["target", *(labels[p] for p in POLICIES)], [
         [f"graph ≥ {STEPS_PER_S_TARGET} steps/s (issue 7)",
-         *(f"{medians[l]['graph_steps_per_s']:.0f} "
-           f"{_verdict(medians[l]['graph_steps_per_s'], STEPS_PER_S_TARGET)}"
-           for l in LATENCY_REQUESTS)],
+         *(f"{medians[p]['graph_steps_per_s']:.0f} "
+           f"{_verdict(medians[p]['graph_steps_per_s'], STEPS_PER_S_TARGET)}"
+           for p in POLICIES)],
         [f"graph ≥ {RING_RATIO_TARGET} × typed ring (issue 8)",
-         *(f"{medians[l]['ratio']:.2f} {_verdict(medians[l]['ratio'], RING_RATIO_TARGET)}"
-           for l in LATENCY_REQUESTS)]]))
-    ring = medians[DEFAULT_LATENCY]["ring_laps_per_s"]
+         *(f"{medians[p]['ratio']:.2f} {_verdict(medians[p]['ratio'], RING_RATIO_TARGET)}"
+           for p in POLICIES)]]))
+    ring = medians[DEFAULT_POLICY]["ring_laps_per_s"]
     per_step = {}
     if cpu_runs:
         short, full = cpu_runs["short"], cpu_runs["full"]
@@ -361,7 +376,7 @@ def main(argv=None) -> int:
                "cpu_runs": cpu_runs, "cpu_per_step_s": per_step, "top_functions": top,
                "cpu_split_s_per_step": split}
     (out / "results.json").write_text(json.dumps(results, indent=2) + "\n")
-    text = f"Measured {machine_line(machine)}.\n\n" + "\n\n".join(tables) + "\n"
+    text = f"Measured {machine_line(machine)}.\n\n{note}\n\n" + "\n\n".join(tables) + "\n"
     (out / "table.md").write_text(text)
     print(text)
     return 0

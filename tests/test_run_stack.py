@@ -15,7 +15,9 @@ from pathlib import Path
 import pytest
 
 from abs_stack.cpu_latency import cpuidle_driver
+from abs_stack.realtime import DEFAULT_PRIORITY
 from ros_harness import REPO
+from test_realtime import fifo_permitted, without_realtime_permission
 
 RUN_STACK = REPO / "scripts" / "run_stack.sh"
 PER_STEP_TOPICS = ["/clock", "/wheel_state", "/plant_state", "/road_estimate",
@@ -23,13 +25,15 @@ PER_STEP_TOPICS = ["/clock", "/wheel_state", "/plant_state", "/road_estimate",
 NODES = ["plant", "estimator", "mapping", "controller", "recorder"]
 
 
-def start_stack(out: Path, *args: str) -> subprocess.Popen:
+def start_stack(out: Path, *args: str, preexec_fn=None) -> subprocess.Popen:
     return subprocess.Popen([str(RUN_STACK), *args, "--out", str(out)], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+                            stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            preexec_fn=preexec_fn)
 
 
-def run_stack(out: Path, *args: str, timeout: float = 240.0) -> subprocess.CompletedProcess:
-    process = start_stack(out, *args)
+def run_stack(out: Path, *args: str, timeout: float = 240.0,
+              preexec_fn=None) -> subprocess.CompletedProcess:
+    process = start_stack(out, *args, preexec_fn=preexec_fn)
     try:
         stdout, stderr = process.communicate(timeout=timeout)
     finally:
@@ -85,6 +89,14 @@ def test_dry_run_writes_bag_summary_plots_and_logs(dry_run):
     assert latency["held"] or latency["reason"]  # not held: it says why
     # The machine's cpuidle driver ("none" where the request cannot change anything).
     assert latency["idle_driver"] == cpuidle_driver()
+    # The four nodes under SCHED_FIFO where this machine permits it, the recorder never.
+    scheduling = summary["realtime_priority"]
+    node_policy = f"SCHED_FIFO {DEFAULT_PRIORITY}" if fifo_permitted() else "SCHED_OTHER"
+    assert scheduling["requested"] == DEFAULT_PRIORITY
+    assert scheduling["policies"] == {**{n: node_policy for n in NODES if n != "recorder"},
+                                      "recorder": "SCHED_OTHER"}
+    assert scheduling["held"] == fifo_permitted()
+    assert f"scheduling: {scheduling['description']}" in result.stdout
     assert {p.name for p in (out / "logs").iterdir()} == {f"{n}.log" for n in NODES}
     pngs = sorted((out / "plots").glob("*.png"))
     assert len(pngs) >= 6 and all(p.stat().st_size > 10_000 for p in pngs)
@@ -275,6 +287,29 @@ def test_bad_cpu_wakeup_latency_exits_2_before_any_node_starts(tmp_path):
     assert result.returncode == 2
     assert "--cpu-wakeup-latency-us" in result.stderr and "outside" in result.stderr
     assert not (tmp_path / "run").exists()
+
+
+def test_bad_realtime_priority_exits_2_before_any_node_starts(tmp_path):
+    result = run_stack(tmp_path / "run", "dry", "--realtime-priority", "0")
+    assert result.returncode == 2
+    assert "--realtime-priority" in result.stderr and "outside [1, 99]" in result.stderr
+    assert not (tmp_path / "run").exists()
+
+
+def test_without_realtime_permission_the_run_goes_on_and_says_so(tmp_path):
+    params = tmp_path / "params.yaml"
+    params.write_text("plant:\n  ros__parameters:\n    time_limit_s: 0.3\n")
+    out = tmp_path / "run"
+    result = run_stack(out, "wet", "--no-plots", "--ros-args-file", str(params),
+                       preexec_fn=without_realtime_permission)
+    assert result.returncode == 0, result.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["steps"] == 301 and summary["topics_not_matching_steps"] == []
+    scheduling = summary["realtime_priority"]
+    assert scheduling["held"] is False
+    assert set(scheduling["policies"].values()) == {"SCHED_OTHER"}
+    assert ("controller, estimator, mapping, plant not at SCHED_FIFO 10" in result.stdout
+            and "CAP_SYS_NICE" in result.stdout)
 
 
 def test_malformed_parameter_file_exits_2_naming_it(tmp_path):

@@ -5,13 +5,14 @@ plant); this ring has the same four hops with no work in them, same QoS and exec
 steps/s of the graph divided by laps/s of the ring says how much of a step is the transport.
 
     python -m abs_stack.ring --hops 4 --laps 3000 [--raw] [--cpu-wakeup-latency-us {US|off}]
-                                                             (prints laps/s)
+                             [--realtime-priority {1-99|off}]               (prints laps/s)
 
 By default each hop takes and publishes a typed BrakeCommand (rclpy builds the Python message and
 reads it back); ``--raw`` passes the serialised bytes on untouched, the way the graph's nodes do
 their I/O (:mod:`abs_graph.wire`), which leaves the transport alone.  The wake-up latency
-request is run_stack.sh's (:mod:`abs_stack.cpu_latency`, same default), so a ring and a graph
-run compare under the same idle-state policy.
+request is run_stack.sh's (:mod:`abs_stack.cpu_latency`, same default), and so is the
+scheduling: every process of the ring under SCHED_FIFO at run_stack's priority where permitted
+(:mod:`abs_stack.realtime`), so a ring and a graph run compare under the same policies.
 """
 
 from __future__ import annotations
@@ -31,6 +32,8 @@ from abs_graph.spin import run_node
 from abs_msgs.msg import BrakeCommand
 from abs_stack.cpu_latency import DEFAULT_MAX_LATENCY_US, cpu_wakeup_latency, describe, \
     request_argument
+from abs_stack.realtime import DEFAULT_PRIORITY, describe as describe_scheduling, policy_of, \
+    priority_argument, request_fifo
 
 
 def relay(index: int, hops: int, raw: bool) -> int:
@@ -92,17 +95,25 @@ def main(argv=None) -> int:
     parser.add_argument("--cpu-wakeup-latency-us", type=request_argument,
                         default=DEFAULT_MAX_LATENCY_US, metavar="{US|off}",
                         help="PM QoS wake-up latency request while the ring runs (as run_stack.sh)")
+    parser.add_argument("--realtime-priority", type=priority_argument, default=DEFAULT_PRIORITY,
+                        metavar="{1-99|off}",
+                        help="SCHED_FIFO priority of the ring's processes (as run_stack.sh's "
+                        "nodes); 'off': the normal policy")
     parser.add_argument("--raw", action="store_true",
                         help="pass serialised bytes (no rclpy message objects), as the graph does")
     parser.add_argument("--relay", type=int, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.relay is not None:
         return relay(args.relay, args.hops, args.raw)
+    # This process first: the relays inherit its policy.
+    request_fifo(args.realtime_priority)
+    policies = {"ring_0": policy_of()}
     with cpu_wakeup_latency(args.cpu_wakeup_latency_us) as latency:
         relays = [subprocess.Popen([sys.executable, "-m", "abs_stack.ring", "--hops",
                                     str(args.hops), "--relay", str(i)]
                                    + (["--raw"] if args.raw else []))
                   for i in range(1, args.hops)]
+        policies.update({f"ring_{i + 1}": policy_of(p.pid) for i, p in enumerate(relays)})
         try:
             laps_per_s = lead(args.hops, args.laps, args.raw)
         finally:
@@ -111,7 +122,8 @@ def main(argv=None) -> int:
             for process in relays:
                 process.wait(10)
     print(f"ring of {args.hops} processes ({'raw bytes' if args.raw else 'typed messages'}): "
-          f"{laps_per_s:.0f} laps/s ({describe(latency)})")
+          f"{laps_per_s:.0f} laps/s ({describe(latency)}; "
+          f"{describe_scheduling(args.realtime_priority, policies)})")
     return 0
 
 

@@ -1,7 +1,7 @@
 """Run the whole graph once: plant, estimator, mapping, controller and recorder, one process each.
 
     scripts/run_stack.sh SCENARIO [--out DIR] [--no-plots] [--ros-args-file YAML]
-                                  [--cpu-wakeup-latency-us {US|off}]
+                                  [--cpu-wakeup-latency-us {US|off}] [--realtime-priority {1-99|off}]
 
 SCENARIO is a shipped name or a scenario file.  Every node gets the same parameter file,
 DIR/params.yaml: the shipped defaults of each node, the run's wiring (start-up match counts, the
@@ -11,7 +11,11 @@ matched (abs_graph.gating), so nothing waits on a fixed sleep and no first messa
 While the nodes run, run_stack asks the kernel to keep idle CPUs within 0 us of waking (a PM QoS
 request, :mod:`abs_stack.cpu_latency`; 1.26x the steps/s on the Xeon VM of 2026-12-14, no effect
 on a machine without a cpuidle driver, needs root, ``--cpu-wakeup-latency-us off`` to leave the
-machine's default); summary.json records whether it was held and the cpuidle driver.
+machine's default); summary.json records whether it was held and the cpuidle driver.  The four
+lockstep nodes run under SCHED_FIFO at priority 10 where that is permitted
+(:mod:`abs_stack.realtime`; 1.3-1.6x the steps/s on the AMD EPYC VM of 2026-12-17, the recorder
+stays at the normal policy, ``--realtime-priority off`` for none); summary.json records the
+policy each process got.
 
 DIR (default runs/<timestamp>-<scenario>/) gets bag/ (rosbag2, MCAP), summary.json, plots/,
 logs/<node>.log, params.yaml and scenario.yaml.  Exit codes: 0 run completed; 1 a node failed
@@ -39,6 +43,8 @@ from abs_graph.signal_stop import SignalStop
 from abs_plant.road import ScenarioError, load_scenario, shipped_scenario_names
 from abs_stack.cpu_latency import DEFAULT_MAX_LATENCY_US, LatencyRequest, cpu_wakeup_latency, \
     request_argument
+from abs_stack.realtime import DEFAULT_PRIORITY, describe as describe_scheduling, fifo_in_child, \
+    policy_of, priority_argument
 from abs_stack.salvage import salvage_bag
 
 REPO = Path(__file__).resolve().parents[2]
@@ -59,7 +65,7 @@ RUN_WIRING = {
               "expected_command_publishers": 1},
     "estimator": {"expected_subscribers": 2},
     "mapping": {"expected_subscribers": 2},
-    "controller": {"expected_subscribers": 2},
+    "controller": {"expected_subscribers": 2, "expected_diagnostics_subscribers": 1},
     "recorder": {},
 }
 
@@ -81,15 +87,22 @@ class NodeProcess:
     name: str
     argv: list[str]
     log_path: Path
+    #: SCHED_FIFO priority to start it with (None: the normal policy).
+    realtime_priority: int | None = None
     popen: subprocess.Popen | None = None
+    #: The scheduling policy it got ("SCHED_FIFO 10", "SCHED_OTHER"), read back after start.
+    policy: str = ""
 
     def start(self, env: dict[str, str]) -> None:
         with open(self.log_path, "wb") as log:
             # Own process group: Ctrl-C in the terminal reaches only run_stack, which then stops
-            # every node in order (the recorder must close its bag last).
+            # every node in order (the recorder must close its bag last).  run_stack has no
+            # threads of its own, so a preexec_fn is safe here.
             self.popen = subprocess.Popen(self.argv, stdin=subprocess.DEVNULL, stdout=log,
                                           stderr=subprocess.STDOUT, env=env,
-                                          start_new_session=True)
+                                          start_new_session=True,
+                                          preexec_fn=fifo_in_child(self.realtime_priority))
+        self.policy = policy_of(self.popen.pid)
 
     def stop(self) -> None:
         """SIGINT to the group, then SIGTERM, then SIGKILL; returns when it is gone."""
@@ -117,6 +130,8 @@ class RunResult:
     failure: str | None = None
     stepping_wall_s: float | None = None
     cpu_wakeup_latency: LatencyRequest | None = None
+    #: {"requested": priority or None, "policies": {process: policy}, "held": bool}
+    realtime_priority: dict | None = None
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
@@ -134,6 +149,12 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
                         "waking (Linux PM QoS, needs root and a cpuidle driver; default "
                         "%(default)s: idle CPUs poll); 'off' leaves the machine's idle states "
                         "alone")
+    parser.add_argument("--realtime-priority", type=priority_argument, default=DEFAULT_PRIORITY,
+                        metavar="{1-99|off}",
+                        help="run the plant, estimator, mapping and controller under SCHED_FIFO "
+                        "at this priority (needs root, CAP_SYS_NICE or RLIMIT_RTPRIO; without, "
+                        "they run at the normal policy and summary.json says so; default "
+                        "%(default)s); 'off': the normal policy")
     return parser.parse_args(argv)
 
 
@@ -200,7 +221,10 @@ def run_parameters(scenario_file: Path, user: dict) -> dict:
     return {node: {"ros__parameters": values} for node, values in sections.items()}
 
 
-def node_processes(out: Path, params_file: Path) -> list[NodeProcess]:
+def node_processes(out: Path, params_file: Path,
+                   realtime_priority: int | None = DEFAULT_PRIORITY) -> list[NodeProcess]:
+    """The recorder and the four nodes; the nodes start under SCHED_FIFO at
+    ``realtime_priority`` (None: the normal policy), the recorder at the normal policy."""
     ros_args = ["--ros-args", "--params-file", str(params_file)]
     processes = [NodeProcess("recorder", [sys.executable, "-m", "abs_stack.recorder",
                                           str(out / "bag"), *ros_args], out / "logs" / "recorder.log")]
@@ -209,8 +233,19 @@ def node_processes(out: Path, params_file: Path) -> list[NodeProcess]:
         if not executable.exists():
             raise UsageError(f"{executable} is missing: run scripts/setup.sh")
         processes.append(NodeProcess(node, [str(executable), *ros_args],
-                                     out / "logs" / f"{node}.log"))
+                                     out / "logs" / f"{node}.log", realtime_priority))
     return processes
+
+
+def scheduling_record(processes: list[NodeProcess], priority: int | None) -> dict:
+    """summary.json's ``realtime_priority``: what was asked, what each process got, and
+    whether every node got it."""
+    policies = {p.name: p.policy for p in processes}
+    nodes = {name: policy for name, policy in policies.items() if name in NODES}
+    return {"requested": priority, "policies": policies,
+            "held": priority is not None
+            and all(policy == f"SCHED_FIFO {priority}" for policy in nodes.values()),
+            "description": describe_scheduling(priority, nodes)}
 
 
 def supervise(processes: list[NodeProcess], stop: threading.Event | None = None) -> RunResult | None:
@@ -287,6 +322,8 @@ def report(out: Path, scenario, result: RunResult, plots: bool) -> int:
     summary["exit_code"] = result.exit_code
     if result.cpu_wakeup_latency is not None:
         summary["cpu_wakeup_latency"] = result.cpu_wakeup_latency.as_dict()
+    if result.realtime_priority is not None:
+        summary["realtime_priority"] = result.realtime_priority
     if result.failure:
         summary["failure"] = result.failure
     write_summary(out, summary)
@@ -294,6 +331,8 @@ def report(out: Path, scenario, result: RunResult, plots: bool) -> int:
         from abs_stack.run_figures import draw_run_figures
         draw_run_figures(run, out / "plots", scenario_name=scenario.name)
     print(summary_line(summary))
+    if result.realtime_priority is not None:
+        print(f"scheduling: {result.realtime_priority['description']}")
     print(f"run folder: {out}")
     return result.exit_code
 
@@ -315,7 +354,7 @@ def main(argv: list[str] | None = None) -> int:
     params_file = out / "params.yaml"
     params_file.write_text(yaml.safe_dump(run_parameters(scenario_file, user), sort_keys=False))
     try:
-        processes = node_processes(out, params_file)
+        processes = node_processes(out, params_file, args.realtime_priority)
     except UsageError as error:
         print(f"run_stack: {error}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -330,6 +369,7 @@ def main(argv: list[str] | None = None) -> int:
                 result = RunResult(128 + signals.signum,
                                    f"interrupted by {signal.Signals(signals.signum).name}")
         result.cpu_wakeup_latency = latency
+        result.realtime_priority = scheduling_record(processes, args.realtime_priority)
     finally:
         clean_shared_memory()
     result.stepping_wall_s = stepping_wall_time(out / "logs" / "plant.log")
