@@ -289,7 +289,6 @@ def main(argv=None) -> int:
 
     # The cpuidle driver the graph runs recorded in their summary.json.
     idle_driver = pairs[0]["idle_driver"]
-    labels = POLICY_LABELS
     medians, rows = {}, []
     for policy in POLICIES:
         runs = [p for p in pairs if p["policy"] == policy]
@@ -297,11 +296,11 @@ def main(argv=None) -> int:
                            for key in ("ring_laps_per_s", "raw_ring_laps_per_s",
                                        "graph_steps_per_s", "ratio", "raw_ratio")}
         for i, p in enumerate(runs):
-            rows.append([labels[policy], i + 1, f"{p['ring_laps_per_s']:.0f}",
+            rows.append([POLICY_LABELS[policy], i + 1, f"{p['ring_laps_per_s']:.0f}",
                          f"{p['raw_ring_laps_per_s']:.0f}", f"{p['graph_steps_per_s']:.0f}",
                          f"{p['ratio']:.2f}", f"{p['raw_ratio']:.2f}"])
         m = medians[policy]
-        rows.append([labels[policy], "**median**", f"{m['ring_laps_per_s']:.0f}",
+        rows.append([POLICY_LABELS[policy], "**median**", f"{m['ring_laps_per_s']:.0f}",
                      f"{m['raw_ring_laps_per_s']:.0f}", f"**{m['graph_steps_per_s']:.0f}**",
                      f"**{m['ratio']:.2f}** ({_verdict(m['ratio'], RING_RATIO_TARGET)})",
                      f"{m['raw_ratio']:.2f}"])
@@ -315,7 +314,7 @@ def main(argv=None) -> int:
     tables = [markdown_table(
         ["policy", "run", "ring, typed (laps/s)", "ring, raw (laps/s)", "graph (steps/s)",
          f"graph ÷ typed ring (≥ {RING_RATIO_TARGET})", "graph ÷ raw ring"], rows)]
-    tables.append(markdown_table(["target", *(labels[p] for p in POLICIES)], [
+    tables.append(markdown_table(["target", *(POLICY_LABELS[p] for p in POLICIES)], [
         [f"graph ≥ {STEPS_PER_S_TARGET} steps/s (issue 7)",
          *(f"{medians[p]['graph_steps_per_s']:.0f} "
            f"{_verdict(medians[p]['graph_steps_per_s'], STEPS_PER_S_TARGET)}"

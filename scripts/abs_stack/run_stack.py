@@ -130,7 +130,7 @@ class RunResult:
     failure: str | None = None
     stepping_wall_s: float | None = None
     cpu_wakeup_latency: LatencyRequest | None = None
-    #: {"requested": priority or None, "policies": {process: policy}, "held": bool}
+    #: scheduling_record(): requested priority, each process's policy, held, description
     realtime_priority: dict | None = None
 
 
