@@ -251,10 +251,9 @@ class ControllerNode(Node):
         # No first command (or /diagnostics) lost to discovery: the inputs come once both
         # outputs are matched.
         subscribe_when_matched(
-            self, self.shell.command_pub, values["expected_subscribers"],
-            lambda: subscribe_when_matched(self, self.shell.diagnostics_pub,
-                                           values["expected_diagnostics_subscribers"],
-                                           subscribe_inputs))
+            self, [(self.shell.command_pub, values["expected_subscribers"]),
+                   (self.shell.diagnostics_pub, values["expected_diagnostics_subscribers"])],
+            subscribe_inputs)
         self.get_logger().info(f"{values['controller_type']} slip controller, lockstep="
                                f"{values['lockstep']}, R={values['wheel_radius_m']} m, K_b="
                                f"{values['brake_gain_nm_per_bar']} N*m/bar, I="
@@ -316,10 +315,9 @@ class LifecycleControllerNode(LifecycleNode):
             ]
 
         subscribe_when_matched(
-            self, command_pub, self.values["expected_subscribers"],
-            lambda: subscribe_when_matched(self, diagnostics_pub,
-                                           self.values["expected_diagnostics_subscribers"],
-                                           subscribe_inputs))
+            self, [(command_pub, self.values["expected_subscribers"]),
+                   (diagnostics_pub, self.values["expected_diagnostics_subscribers"])],
+            subscribe_inputs)
         self.get_logger().info(f"configured: {self.values['controller_type']} slip controller")
         return TransitionCallbackReturn.SUCCESS
 

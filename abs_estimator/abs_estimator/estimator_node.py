@@ -102,7 +102,7 @@ class EstimatorNode(Node):
         qos = abs_graph.graph_qos()
         self.estimate_pub = self.create_publisher(RoadEstimate, abs_graph.ROAD_ESTIMATE, qos)
         self.create_subscription(RunStatus, abs_graph.RUN_STATUS, self.on_run_status, qos)
-        subscribe_when_matched(self, self.estimate_pub, values["expected_subscribers"],
+        subscribe_when_matched(self, [(self.estimate_pub, values["expected_subscribers"])],
                                lambda: subscribe_samples(
                                    self, WheelState, abs_graph.WHEEL_STATE, self.on_wheel_state,
                                    qos))

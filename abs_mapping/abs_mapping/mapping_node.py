@@ -88,7 +88,7 @@ class MappingNode(Node):
             subscribe_samples(self, RoadEstimate, abs_graph.ROAD_ESTIMATE, self.on_road_estimate,
                               qos)
 
-        subscribe_when_matched(self, self.reference_pub, values["expected_subscribers"],
+        subscribe_when_matched(self, [(self.reference_pub, values["expected_subscribers"])],
                                subscribe_inputs)
         meta = slip_map.metadata
         self.get_logger().info(

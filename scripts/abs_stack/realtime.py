@@ -24,6 +24,7 @@ Without, the nodes run at the normal policy; the run reads back what each proces
 from __future__ import annotations
 
 import argparse
+import functools
 import os
 from typing import Callable
 
@@ -69,17 +70,11 @@ def request_fifo(priority: int | None, pid: int = 0) -> str:
     return ""
 
 
-def fifo_in_child(priority: int | None) -> Callable[[], None] | None:
+def fifo_in_child(priority: int | None) -> Callable[[], str] | None:
     """A ``subprocess.Popen`` ``preexec_fn`` that requests SCHED_FIFO in the child before it
     runs the node (None when nothing is asked).  A refusal is not an error there: the child
     runs at the normal policy, and the parent reads what it got with :func:`policy_of`."""
-    if priority is None:
-        return None
-
-    def request_in_child() -> None:
-        request_fifo(priority)
-
-    return request_in_child
+    return None if priority is None else functools.partial(request_fifo, priority)
 
 
 def policy_of(pid: int = 0) -> str:
@@ -96,13 +91,18 @@ def policy_of(pid: int = 0) -> str:
     return f"{name} {priority}" if policy in (os.SCHED_FIFO, os.SCHED_RR) else name
 
 
+def missed(priority: int, policies: dict[str, str]) -> list[str]:
+    """The names in ``policies`` ({name: policy_of(...)}) not at SCHED_FIFO ``priority``, sorted."""
+    return sorted(name for name, policy in policies.items()
+                  if policy != f"SCHED_FIFO {priority}")
+
+
 def describe(priority: int | None, policies: dict[str, str]) -> str:
     """One phrase for logs: 'nodes at SCHED_FIFO 10', or which did not get it and why."""
     if priority is None:
         return "nodes at the normal scheduling policy (--realtime-priority off)"
-    wanted = f"SCHED_FIFO {priority}"
-    missed = sorted(name for name, policy in policies.items() if policy != wanted)
-    if not missed:
-        return f"nodes at {wanted}"
-    return (f"{', '.join(missed)} not at {wanted} (needs root, CAP_SYS_NICE or RLIMIT_RTPRIO "
-            f">= {priority}): normal scheduling policy")
+    names = missed(priority, policies)
+    if not names:
+        return f"nodes at SCHED_FIFO {priority}"
+    return (f"{', '.join(names)} not at SCHED_FIFO {priority} (needs root, CAP_SYS_NICE or "
+            f"RLIMIT_RTPRIO >= {priority}): normal scheduling policy")

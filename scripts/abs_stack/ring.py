@@ -44,7 +44,7 @@ def relay(index: int, hops: int, raw: bool) -> int:
         publisher = node.create_publisher(BrakeCommand, f"ring_{(index + 1) % hops}", qos)
         # Like the graph's nodes: listen only once the next hop is matched, so the lead's
         # first match means the whole ring is (no first message lost).
-        subscribe_when_matched(node, publisher, 1, lambda: node.create_subscription(
+        subscribe_when_matched(node, [(publisher, 1)], lambda: node.create_subscription(
             BrakeCommand, f"ring_{index}", publisher.publish, qos, raw=raw))
         node.done = Future()  # never: a relay runs until it is stopped
         return node

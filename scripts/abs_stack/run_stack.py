@@ -44,7 +44,7 @@ from abs_plant.road import ScenarioError, load_scenario, shipped_scenario_names
 from abs_stack.cpu_latency import DEFAULT_MAX_LATENCY_US, LatencyRequest, cpu_wakeup_latency, \
     request_argument
 from abs_stack.realtime import DEFAULT_PRIORITY, describe as describe_scheduling, fifo_in_child, \
-    policy_of, priority_argument
+    missed as missed_realtime, policy_of, priority_argument
 from abs_stack.salvage import salvage_bag
 
 REPO = Path(__file__).resolve().parents[2]
@@ -243,8 +243,7 @@ def scheduling_record(processes: list[NodeProcess], priority: int | None) -> dic
     policies = {p.name: p.policy for p in processes}
     nodes = {name: policy for name, policy in policies.items() if name in NODES}
     return {"requested": priority, "policies": policies,
-            "held": priority is not None
-            and all(policy == f"SCHED_FIFO {priority}" for policy in nodes.values()),
+            "held": priority is not None and not missed_realtime(priority, nodes),
             "description": describe_scheduling(priority, nodes)}
 
 
@@ -254,6 +253,7 @@ def supervise(processes: list[NodeProcess], stop: threading.Event | None = None)
     A node that exits before the plant has ended the run is a failure: the others are stopped
     at once (the recorder last, so it closes the bag after everything it can still get).
     Returns None, leaving the nodes running, as soon as ``stop`` is set (a signal)."""
+    stop = stop or threading.Event()
     by_name = {p.name: p for p in processes}
     env = dict(os.environ)
     for process in processes:
@@ -262,9 +262,7 @@ def supervise(processes: list[NodeProcess], stop: threading.Event | None = None)
     failure = None
     plant_done_at = None
     while True:
-        if stop is None:
-            time.sleep(SUPERVISE_POLL_S)
-        elif stop.wait(SUPERVISE_POLL_S):
+        if stop.wait(SUPERVISE_POLL_S):
             return None
         for process in processes:
             code = process.popen.poll()

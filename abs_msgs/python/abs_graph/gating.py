@@ -9,7 +9,7 @@ matched, and no first message is lost to discovery.
 
 from __future__ import annotations
 
-from typing import Callable
+from typing import Callable, Sequence
 
 #: Poll period of the matched count, s (wall time; start-up only).
 POLL_S = 0.005
@@ -19,21 +19,23 @@ EXPECTED_SUBSCRIBERS_DESCRIPTION = (
     "inputs (1: the next node; 2 with a recorder; 0: do not wait)")
 
 
-def subscribe_when_matched(node, publisher, expected_subscribers: int,
+def subscribe_when_matched(node, expectations: Sequence[tuple[object, int]],
                            subscribe: Callable[[], None]) -> None:
-    """Call ``subscribe()`` once ``publisher`` has >= ``expected_subscribers`` matched
-    subscriptions (at once for 0).  Polls on a wall timer that is destroyed afterwards."""
-    if expected_subscribers <= 0:
+    """Call ``subscribe()`` once every ``(publisher, expected_subscribers)`` of ``expectations``
+    has that many matched subscriptions (counts <= 0 need nothing; at once if none needs any).
+    Polls on a wall timer that is destroyed afterwards."""
+    waiting = [(publisher, count) for publisher, count in expectations if count > 0]
+    if not waiting:
         subscribe()
         return
     timer = None
 
     def check():
-        if publisher.get_subscription_count() >= expected_subscribers:
+        if all(publisher.get_subscription_count() >= count for publisher, count in waiting):
             node.destroy_timer(timer)
-            node.get_logger().info(
-                f"{publisher.topic_name}: {expected_subscribers} subscriber(s) matched; "
-                "subscribing to the inputs")
+            node.get_logger().info(", ".join(
+                f"{publisher.topic_name}: {count} subscriber(s) matched"
+                for publisher, count in waiting) + "; subscribing to the inputs")
             subscribe()
 
     timer = node.create_timer(POLL_S, check)
