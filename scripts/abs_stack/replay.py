@@ -44,7 +44,6 @@ import shutil
 import signal
 import subprocess
 import sys
-import threading
 import time
 from contextlib import contextmanager
 from pathlib import Path
@@ -57,7 +56,7 @@ from rosbags.highlevel import AnyReader, AnyReaderError
 
 import abs_graph
 from abs_graph import wire
-from abs_graph.signal_stop import SignalStop
+from abs_graph.signal_stop import SignalStop, StopFlag
 from abs_graph.spin import spin_until_done, wait_for_acknowledgements
 from abs_msgs.msg import RunStatus, WheelState
 from abs_stack.bag_types import graph_typestore
@@ -175,7 +174,7 @@ def select_connections(reader: AnyReader, topics: list[str] | None) -> list:
 
 # --- replay --------------------------------------------------------------------------------------
 def wait_for_subscribers(publishers: dict, count: int, timeout_s: float,
-                         stop: threading.Event) -> bool:
+                         stop: StopFlag) -> bool:
     """Wait until every publisher has >= count matched subscriptions.  False if ``stop`` was set
     first; RuntimeError naming the topics short of subscribers after timeout_s."""
     deadline = time.monotonic() + timeout_s
@@ -191,7 +190,7 @@ def wait_for_subscribers(publishers: dict, count: int, timeout_s: float,
             return False
 
 
-def sleep_until(wall_due_s: float, stop: threading.Event) -> bool:
+def sleep_until(wall_due_s: float, stop: StopFlag) -> bool:
     """Sleep until time.monotonic() reaches wall_due_s; False if ``stop`` was set first."""
     while not stop.is_set():
         remaining = wall_due_s - time.monotonic()
@@ -201,7 +200,7 @@ def sleep_until(wall_due_s: float, stop: threading.Event) -> bool:
     return False
 
 
-def play(reader: AnyReader, args, ros_argv: list[str], stop: threading.Event) -> int:
+def play(reader: AnyReader, args, ros_argv: list[str], stop: StopFlag) -> int:
     """Publish the chosen topics of the bag at their sim times / rate (see the module doc)."""
     connections = select_connections(reader, args.topics)
     topics = sorted({connection.topic for connection in connections})

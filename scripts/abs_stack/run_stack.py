@@ -39,7 +39,7 @@ from pathlib import Path
 
 import yaml
 
-from abs_graph.signal_stop import SignalStop
+from abs_graph.signal_stop import SignalStop, StopFlag
 from abs_plant.road import ScenarioError, load_scenario, shipped_scenario_names
 from abs_stack.cpu_latency import DEFAULT_MAX_LATENCY_US, LatencyRequest, cpu_wakeup_latency, \
     request_argument
@@ -247,7 +247,8 @@ def scheduling_record(processes: list[NodeProcess], priority: int | None) -> dic
             "description": describe_scheduling(priority, nodes)}
 
 
-def supervise(processes: list[NodeProcess], stop: threading.Event | None = None) -> RunResult | None:
+def supervise(processes: list[NodeProcess],
+              stop: StopFlag | threading.Event | None = None) -> RunResult | None:
     """Start every process, wait for the plant to end the run, then for the others to exit.
 
     A node that exits before the plant has ended the run is a failure: the others are stopped

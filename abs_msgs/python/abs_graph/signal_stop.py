@@ -4,26 +4,61 @@ supervisors that start no node of their own pay nothing for it."""
 
 from __future__ import annotations
 
+import os
+import select
 import signal
-import threading
 
 
-class SignalStop:
-    """While active (a context manager), SIGINT and SIGTERM set ``event`` and record the signal
-    in ``signum`` instead of raising, so the caller's clean-up always runs.
+class StopFlag:
+    """A latched flag that a signal handler may set: ``set``, ``is_set`` and ``wait`` as in
+    threading.Event, without its lock.
 
-    Only the first signal does anything: a later one, a second Ctrl-C included, is ignored.  This
-    is also what keeps the handler from deadlocking.  ``Event.set`` holds a non-reentrant lock,
-    and signals come in bursts: a process started under a parent-death signal (setpriv
-    --pdeathsig) gets one each time a thread of its dying parent exits, because the kernel
-    reparents it to the parent's next live thread and signals it again.  A handler that ran while
-    an earlier one held the lock blocked forever; a resim node was left behind that way (CI,
-    2026-12-14).  The first handler marks ``signum`` before it touches the lock, so a nested one
-    returns at once.
+    A Python signal handler runs in the main thread, between two bytecodes of whatever that thread
+    is doing.  If it is inside ``Event.wait`` -- whose Condition holds a non-reentrant lock around
+    its timed wait, the main thread's supervision loops spend their time there -- the handler's
+    ``Event.set`` blocks on that lock forever.  run_stack.sh hung so once, ignoring a SIGTERM
+    while its nodes ran on (CI, 2026-12-17).  Here ``set`` writes one byte to a pipe and ``wait``
+    selects on its read end: neither takes a lock, and a wait in any thread wakes up at once.
     """
 
     def __init__(self) -> None:
-        self.event = threading.Event()
+        self._read_fd, self._write_fd = os.pipe()
+        self._set = False
+
+    def set(self) -> None:
+        if self._set:
+            return  # the pipe already holds its byte (and never holds more: it cannot fill up)
+        self._set = True
+        os.write(self._write_fd, b"\0")
+
+    def is_set(self) -> bool:
+        return self._set
+
+    def wait(self, timeout: float | None = None) -> bool:
+        """Block until the flag is set or ``timeout`` wall seconds passed; the flag."""
+        if not self._set:
+            select.select([self._read_fd], [], [], timeout)
+        return self._set
+
+    def close(self) -> None:
+        os.close(self._read_fd)
+        os.close(self._write_fd)
+
+
+class SignalStop:
+    """While active (a context manager), SIGINT and SIGTERM set ``event`` (a :class:`StopFlag`) and
+    record the signal in ``signum`` instead of raising, so the caller's clean-up always runs.
+
+    Only the first signal does anything: a later one, a second Ctrl-C included, is ignored and
+    ``signum`` stays the first.  Signals come in bursts: a process started under a parent-death
+    signal (setpriv --pdeathsig) gets one each time a thread of its dying parent exits, because
+    the kernel reparents it to the parent's next live thread and signals it again.  (With a
+    threading.Event, a handler nested in the first one's ``set`` blocked on its lock and left a
+    resim node behind, CI 2026-12-14; the StopFlag takes no lock at all.)
+    """
+
+    def __init__(self) -> None:
+        self.event = StopFlag()
         self.signum: int | None = None
 
     def _handler(self, signum: int, _frame) -> None:
@@ -40,3 +75,4 @@ class SignalStop:
     def __exit__(self, *exc_info) -> None:
         for sig, handler in self._previous.items():
             signal.signal(sig, handler)
+        self.event.close()

@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import faulthandler
 import sys
-import threading
 import time
 from typing import Callable
 
@@ -39,7 +38,7 @@ from rclpy.experimental import EventsExecutor
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
-from abs_graph.signal_stop import SignalStop
+from abs_graph.signal_stop import SignalStop, StopFlag
 
 #: Longest a signal waits to be noticed, s.
 SPIN_SLICE_S = 0.1
@@ -52,7 +51,7 @@ TEARDOWN_TIMEOUT_S = 10.0
 EXIT_OK, EXIT_BAD_INPUT = 0, 2
 
 
-def spin_until_done(node, done: Future, stop: threading.Event | None = None) -> None:
+def spin_until_done(node, done: Future, stop: StopFlag | None = None) -> None:
     """Spin ``node`` with an EventsExecutor until ``done`` completes, ``stop`` is set or the
     node's context is shut down."""
     executor = EventsExecutor(context=node.context)
