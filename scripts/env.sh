@@ -12,6 +12,11 @@
 #   ROS_LOG_DIR                    $ABS_REPO/.cache/ros_log (git-ignored; created), unless
 #                                  ABS_KEEP_ROS_LOG_DIR=1 and ROS_LOG_DIR is already set
 #   RMW_IMPLEMENTATION             rmw_fastrtps_cpp (the only RMW the PyPI wheels ship)
+#   NUMBA_CACHE_DIR                $ABS_REPO/.cache/numba/<digest> (git-ignored): the compiled
+#                                  sub-step loops of abs_plant and abs_estimator.  The digest is
+#                                  of those packages' sources: numba checks only the file of the
+#                                  function it loads, so an edit of abs_plant/tire.py would leave
+#                                  the observer's loop, which inlines its kernels, stale.
 # Returns 1 with a message when the venv or the overlay is missing (run scripts/setup.sh).
 
 _abs_env() {
@@ -68,6 +73,10 @@ _abs_env() {
     export ROS_LOG_DIR="$repo/.cache/ros_log"
   fi
   mkdir -p "$ROS_LOG_DIR"
+  local compiled_sources
+  compiled_sources="$(cat "$repo"/abs_plant/abs_plant/*.py "$repo"/abs_estimator/abs_estimator/*.py \
+    | sha256sum)" || rc=1
+  export NUMBA_CACHE_DIR="$repo/.cache/numba/${compiled_sources:0:16}"
 
   [[ $had_pipefail == 1 ]] && set -o pipefail
   [[ $had_u == 1 ]] && set -u

@@ -1,7 +1,10 @@
-"""scripts/env.sh and the abs_graph contract: discovery, log dir, imports, QoS, exact stamps."""
+"""scripts/env.sh and the abs_graph contract: discovery, log and cache dirs, imports, QoS, exact
+stamps."""
 
 import json
+import re
 import subprocess
+from pathlib import Path
 
 from hypothesis import given, strategies as st
 import pytest
@@ -19,7 +22,8 @@ python - <<'EOF'
 import json, os
 import rclpy, abs_msgs.msg, abs_graph
 print('JSON=' + json.dumps({k: os.environ.get(k) for k in (
-    'ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_LOG_DIR', 'RMW_IMPLEMENTATION', 'ABS_REPO')} | {
+    'ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_LOG_DIR', 'RMW_IMPLEMENTATION', 'ABS_REPO',
+    'NUMBA_CACHE_DIR')} | {
     'abs_graph': abs_graph.__file__, 'abs_msgs': abs_msgs.msg.__file__}))
 EOF
 '''
@@ -50,8 +54,12 @@ def test_env_sh_in_a_fresh_strict_shell(cwd, env_sh):
     log_dir = values['ROS_LOG_DIR']
     assert log_dir == str(REPO / '.cache' / 'ros_log')
     assert (REPO / '.cache' / 'ros_log').is_dir()
-    ignored = subprocess.run(['git', '-C', str(REPO), 'check-ignore', '-q', log_dir])
-    assert ignored.returncode == 0, f'{log_dir} must be git-ignored'
+    numba_cache = Path(values['NUMBA_CACHE_DIR'])
+    assert numba_cache.parent == REPO / '.cache' / 'numba'
+    assert re.fullmatch('[0-9a-f]{16}', numba_cache.name), 'a digest of the compiled sources'
+    for folder in (log_dir, values['NUMBA_CACHE_DIR']):
+        ignored = subprocess.run(['git', '-C', str(REPO), 'check-ignore', '-q', folder])
+        assert ignored.returncode == 0, f'{folder} must be git-ignored'
     overlay = str(REPO / 'ros2_ws' / 'install' / 'abs_msgs')
     assert values['abs_graph'].startswith(overlay) and values['abs_msgs'].startswith(overlay)
 

@@ -9,12 +9,17 @@ from hypothesis import given, settings, strategies as st
 from abs_plant.metrics import _stop_profile, ideal_stop, stop_metrics
 from abs_plant.oracle import FullStateSlipTracker, OptimalSlipTable, constant_pressure_rate
 from abs_plant.quarter_car import QuarterCar, VehicleParameters, free_rolling_state
-from abs_plant.road import load_scenario, shipped_scenario_names
+from abs_plant.road import RoadSegment, Scenario, load_scenario, shipped_scenario_names
 from abs_plant.simulation import simulate
 from abs_plant.tire import optimal_slip, steady_state_mu_lumped
 
 PARAMS = VehicleParameters()
 G_EFF = PARAMS.normal_force_n / PARAMS.mass_kg
+
+
+def road(*segments: tuple[float, float]) -> Scenario:
+    """A scenario with the road (from_x m, theta), ... for QuarterCar.step."""
+    return Scenario(name="road", road=tuple(RoadSegment(x, theta) for x, theta in segments))
 
 
 @pytest.mark.parametrize("road", ["dry", "wet", "ice"])
@@ -80,7 +85,7 @@ def test_state_stays_finite_and_within_limits_for_any_finite_command(commands, t
     state = free_rolling_state(33.33, PARAMS)
     for command in commands:
         for _ in range(20):
-            state = car.step(state, command, lambda x: theta, 1e-3)
+            state = car.step(state, command, road((0.0, theta)), 1e-3)
         values = [state.vehicle_speed_m_s, state.omega_rad_s, state.bristle_deflection_m,
                   state.brake_pressure_bar, state.distance_m]
         assert all(math.isfinite(value) for value in values)
@@ -92,12 +97,12 @@ def test_state_stays_finite_and_within_limits_for_any_finite_command(commands, t
 def test_step_refuses_a_non_finite_pressure_rate(bad):
     car = QuarterCar(PARAMS)
     with pytest.raises(ValueError, match="finite"):
-        car.step(free_rolling_state(30.0, PARAMS), bad, lambda x: 1.0, 1e-3)
+        car.step(free_rolling_state(30.0, PARAMS), bad, road((0.0, 1.0)), 1e-3)
 
 
 def test_pressure_rate_is_clipped_to_the_actuator_limit():
     car = QuarterCar(PARAMS)
-    state = car.step(free_rolling_state(30.0, PARAMS), 1e6, lambda x: 1.0, 1e-3)
+    state = car.step(free_rolling_state(30.0, PARAMS), 1e6, road((0.0, 1.0)), 1e-3)
     assert state.brake_pressure_bar == pytest.approx(PARAMS.pressure_rate_max_bar_s * 1e-3)
 
 
@@ -105,9 +110,36 @@ def test_brake_holds_a_stopped_wheel_without_turning_it_backwards():
     car = QuarterCar(PARAMS)
     state = free_rolling_state(10.0, PARAMS)
     for _ in range(2000):
-        state = car.step(state, PARAMS.pressure_rate_max_bar_s, lambda x: 1.0, 1e-3)
+        state = car.step(state, PARAMS.pressure_rate_max_bar_s, road((0.0, 1.0)), 1e-3)
     assert state.omega_rad_s == 0.0
     assert state.vehicle_speed_m_s < 10.0
+
+
+def test_the_sub_steps_take_theta_where_the_wheel_is():
+    """Across a jump at 2 m the state follows the uniform first road until a sub-step starts at
+    or past the jump, and the second road's from there on."""
+    car = QuarterCar(PARAMS)
+    jump, first, second = road((0.0, 0.425), (2.0, 8.0)), road((0.0, 0.425)), road((0.0, 8.0))
+    on_jump = on_first = free_rolling_state(30.0, PARAMS)
+    starts = []
+    while on_jump == on_first and len(starts) < 1000:
+        starts.append(on_jump.distance_m)
+        on_jump = car.step(on_jump, 1000.0, jump, 1e-3)
+        on_first = car.step(on_first, 1000.0, first, 1e-3)
+    # A step that started at or past 2 m would have read theta 8 in its first sub-step; the one
+    # that differs is the first to reach it (a step travels < 30 mm).
+    assert max(starts[:-1]) < 2.0 <= on_jump.distance_m
+    assert starts[-1] > 2.0 - 0.03
+    for _ in range(300):
+        on_jump = car.step(on_jump, 0.0, jump, 1e-3)
+    following = car.step(on_jump, 0.0, second, 1e-3)
+    assert car.step(on_jump, 0.0, jump, 1e-3) == following
+    assert car.friction_coefficient(following) < 0.5 * car.friction_coefficient(on_first)
+
+
+def test_a_scenario_needs_a_road():
+    with pytest.raises(ValueError, match="no segment"):
+        Scenario(name="nowhere", road=())
 
 
 @pytest.mark.parametrize("road", ["dry", "wet", "snow", "ice"])

@@ -38,7 +38,7 @@ from dataclasses import dataclass, fields, replace
 import numpy as np
 
 from abs_plant.quarter_car import VehicleParameters
-from abs_plant.tire import bristle_decay_rate, bristle_step, stribeck
+from abs_plant.tire import bristle_decay_rate, bristle_step, compiled, stribeck_level
 
 
 @dataclass(frozen=True)
@@ -194,13 +194,23 @@ class ThetaObserver:
         self._z_to_chi = v.wheel_radius_m * v.normal_force_n * v.tire.sigma1_s_per_m
         p, tire = self.params, v.tire
         radius, fz = v.wheel_radius_m, v.normal_force_n
-        # Products _propagate needs in every sub-step, grouped as its formulas group them (so
-        # the results are bit-identical to evaluating them in place).
-        self._sub = (radius, v.wheel_inertia_kg_m2, self._z_to_chi, self._r_m,
-                     -v.brake_gain_nm_per_bar, -radius * fz * tire.sigma0_per_m,
-                     radius * fz * tire.sigma2_s_per_m,
-                     v.wheel_inertia_kg_m2 * p.wheel_speed_injection_per_s,
-                     radius * fz * tire.sigma0_per_m, p.sensitivity_floor_rad_s2 ** 2)
+        # Everything _propagate_interval needs, in its order.  The products are grouped as its
+        # formulas group them, so the results are bit-identical to evaluating them in place.
+        self._constants = np.array([
+            radius, v.wheel_inertia_kg_m2, self._z_to_chi, self._r_m, -v.brake_gain_nm_per_bar,
+            -radius * fz * tire.sigma0_per_m, radius * fz * tire.sigma2_s_per_m,
+            v.wheel_inertia_kg_m2 * p.wheel_speed_injection_per_s, radius * fz * tire.sigma0_per_m,
+            p.sensitivity_floor_rad_s2 ** 2,
+            tire.sigma0_per_m, tire.mu_coulomb, tire.mu_static, tire.stribeck_speed_m_s,
+            tire.kappa_per_m,
+            p.theta_min, p.theta_max, p.adaptation_gain, float(p.normalise_adaptation),
+            p.momentum_injection, p.bristle_injection, -p.relative_speed_min_m_s,
+            p.vehicle_speed_min_m_s, p.wheel_speed_min_rad_s, p.alpha_scale,
+            p.residual_time_constant_s])
+        # Load the compiled interval now (the first load in a process starts LLVM, about 0.5 s):
+        # in the first sample it would stall the lockstep.  One sub-step of length 0 from rest.
+        _propagate_interval(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1, False,
+                            self._constants)
         self.counters = ObserverCounters()
         self._forget()
 
@@ -299,105 +309,21 @@ class ThetaObserver:
 
     def _propagate(self, omega_end: float, pressure_end: float, dt: float, substeps: int,
                    adapt: bool) -> None:
-        # Runs 10 times per sample in the lockstep graph: the constants come precomputed from
-        # __init__ (self._sub); the tyre model is abs_plant.tire's, as in the plant.
-        (radius, inertia, z_to_chi, r_m, neg_kb, neg_radius_fz_sigma0, radius_fz_sigma2,
-         inertia_injection, sensitivity_gain, floor_sq) = self._sub
-        p, tire = self.params, self.vehicle.tire
-        sigma0 = tire.sigma0_per_m
-        theta_min, theta_max, gain = p.theta_min, p.theta_max, p.adaptation_gain
-        normalise, k1, k3 = p.normalise_adaptation, p.momentum_injection, p.bristle_injection
-        neg_v_r_min, speed_min = -p.relative_speed_min_m_s, p.vehicle_speed_min_m_s
-        omega_min, alpha_on = p.wheel_speed_min_rad_s, p.alpha_scale != 0.0
-        h = dt / substeps
-        decay_tau = math.exp(-h / p.residual_time_constant_s)
-        residual_weight = 1.0 - decay_tau
-        mean_square = self._mean_square_residual
-        eta, chi, z, theta = (self.state.eta_n_m_s, self.state.chi_n_m_s,
-                              self.state.bristle_deflection_m, self.state.theta_hat)
-        omega0, pressure0 = self._last_omega_rad_s, self._last_pressure_bar
-        omega_change, pressure_change = omega_end - omega0, pressure_end - pressure0
-        excited_any = False
-        w_end = 0.0
-        for j in range(substeps):
-            w_start, w_end = w_end, (j + 1) / substeps
-            omega = omega0 + omega_change * w_start
-            pressure_mean = pressure0 + pressure_change * 0.5 * (w_start + w_end)
-            speed = (eta - inertia * omega) / r_m                 # v_hat
-            v_r = radius * omega - speed
-            error = omega - (chi - z_to_chi * z) / inertia      # taken at the start of the sub-step
-            level = stribeck(v_r, tire)
-            phi = sigma0 * abs(v_r) * z / level
-            rate = bristle_decay_rate(v_r, omega, theta, radius, tire, level)
-
-            # Braking slip only: a braked wheel running ahead of the vehicle (v_r_hat > 0) means
-            # the model has lost v (e.g. a wrong K_b); learning there only makes theta_hat worse.
-            if adapt and v_r <= neg_v_r_min and speed >= speed_min and omega >= omega_min:
-                excited_any = True
-                # theta_hat_dot = gamma*phi*e over the sub-step, projected onto [theta_min, theta_max].
-                if normalise:
-                    # Quasi-steady sensitivity of omega_dot to theta: z_ss = v_r/a, d z_ss/d theta
-                    # = -phi/a, and omega_dot depends on z through -R*F_z*sigma0/I.
-                    sensitivity = sensitivity_gain * phi / (rate * inertia)
-                    step = gain * sensitivity * error / (sensitivity ** 2 + floor_sq)
-                else:
-                    step = gain * phi * error
-                theta = theta + step * h
-                if theta < theta_min:
-                    theta = theta_min
-                elif theta > theta_max:
-                    theta = theta_max
-
-            # z channel: k3*e - alpha*(1+theta)*e with e = omega - (chi - c*z)/I is linear in z,
-            # so it joins the exact exponential update (stable for any injection gain).
-            injection = k3 - self._alpha(v_r, omega) * (1.0 + theta) if alpha_on else k3
-            if injection == 0.0:
-                forcing, total_rate = v_r, rate   # no injection (the default): exactly the plant's
-            else:
-                total_rate = rate - injection * z_to_chi / inertia
-                forcing = v_r + injection * (omega - chi / inertia)
-            z_new, z_integral = bristle_step(z, forcing, total_rate, h)
-
-            torque_input = neg_kb * pressure_mean
-            eta_new = eta + (torque_input + k1 * error) * h
-            # chi_dot = -(sigma0/sigma1)(chi - I*omega) - ... + k2*e is, with omega_hat's
-            # definition, -R*F_z*sigma0*z + (I*sigma0/sigma1 + k2)*e = ... + I*b*e; written so,
-            # the bristle integral keeps it exact in z.
-            chi_new = chi + (neg_radius_fz_sigma0 * z_integral - radius_fz_sigma2 * v_r * h
-                             + torque_input * h + inertia_injection * error * h)
-            eta, chi, z = eta_new, chi_new, z_new
-
-            # The wheel cannot turn backwards (the brake is a friction torque): as in the plant,
-            # a predicted negative omega_hat is clipped, the clipped momentum going to the brake.
-            omega_hat = (chi - z_to_chi * z) / inertia
-            if omega_hat < 0.0:
-                eta -= inertia * omega_hat
-                chi -= inertia * omega_hat
-            if (eta - inertia * omega) / r_m < 0.0:
-                eta = inertia * omega
-            mean_square = decay_tau * mean_square + residual_weight * error * error
-        self._mean_square_residual = mean_square
+        s = self.state
+        eta, chi, z, theta, self._mean_square_residual, excited = _propagate_interval(
+            s.eta_n_m_s, s.chi_n_m_s, s.bristle_deflection_m, s.theta_hat,
+            self._mean_square_residual, self._last_omega_rad_s, self._last_pressure_bar,
+            omega_end, pressure_end, dt, substeps, adapt, self._constants)
         self.state = ObserverState(eta_n_m_s=eta, chi_n_m_s=chi, bristle_deflection_m=z,
                                    theta_hat=theta)
-        self._excited = excited_any
-        if excited_any:
+        self._excited = excited
+        if excited:
             self._excited_time_s += dt
             self._unexcited_time_s = 0.0
         else:
             self._unexcited_time_s += dt
-            if self._unexcited_time_s > p.stale_time_s:
+            if self._unexcited_time_s > self.params.stale_time_s:
                 self._excited_time_s = 0.0
-
-    def _alpha(self, v_r: float, omega: float) -> float:
-        """alpha(y) = (theta_max*rho_phi^2 + rho_psi^2) * alpha_scale, eqs. (15)-(16) fixed.
-
-        rho_phi = sigma0*|v_r|/mu_c bounds the z-Lipschitz constant of phi (g >= mu_c);
-        rho_psi = kappa*R*|omega| is that of psi (eq. 16).  (Not called when alpha_scale = 0.)
-        """
-        p, tire = self.params, self.vehicle.tire
-        rho_phi = tire.sigma0_per_m * abs(v_r) / tire.mu_coulomb
-        rho_psi = tire.kappa_per_m * self.vehicle.wheel_radius_m * abs(omega)
-        return p.alpha_scale * (p.theta_max * rho_phi ** 2 + rho_psi ** 2)
 
     def _output(self, omega: float) -> RoadEstimate:
         p, s = self.params, self.state
@@ -412,6 +338,101 @@ class ThetaObserver:
                            residual_rms_rad_s=residual, excited=self._excited)
         self._last_output = out
         return out
+
+
+@compiled
+def _propagate_interval(eta, chi, z, theta, mean_square, omega0, pressure0, omega_end,
+                        pressure_end, dt, substeps, adapt, constants):
+    """ThetaObserver's integration of one sample interval (compiled; see the module docstring).
+
+    From the state (eta, chi N*m*s, z m, theta_hat) and the residual's mean square (rad^2/s^2)
+    at the previous sample (omega0 rad/s, P0 bar) to the sample (omega_end, pressure_end)
+    dt s later, in ``substeps`` sub-steps; theta_hat adapts only if ``adapt``.  constants:
+    ThetaObserver._constants.  Returns (eta, chi, z, theta_hat, mean_square, excited: whether
+    the adaptation ran in any sub-step).
+    """
+    radius, inertia, z_to_chi, r_m = constants[0], constants[1], constants[2], constants[3]
+    neg_kb, neg_radius_fz_sigma0, radius_fz_sigma2 = constants[4], constants[5], constants[6]
+    inertia_injection, sensitivity_gain, floor_sq = constants[7], constants[8], constants[9]
+    sigma0, mu_c, mu_s, v_s, kappa = (constants[10], constants[11], constants[12],
+                                      constants[13], constants[14])
+    theta_min, theta_max, gain = constants[15], constants[16], constants[17]
+    normalise, k1, k3 = constants[18] != 0.0, constants[19], constants[20]
+    neg_v_r_min, speed_min, omega_min = constants[21], constants[22], constants[23]
+    alpha_scale, residual_time_constant_s = constants[24], constants[25]
+    alpha_on = alpha_scale != 0.0
+    h = dt / substeps
+    decay_tau = math.exp(-h / residual_time_constant_s)
+    residual_weight = 1.0 - decay_tau
+    omega_change, pressure_change = omega_end - omega0, pressure_end - pressure0
+    excited_any = False
+    w_end = 0.0
+    for j in range(substeps):
+        w_start, w_end = w_end, (j + 1) / substeps
+        omega = omega0 + omega_change * w_start
+        pressure_mean = pressure0 + pressure_change * 0.5 * (w_start + w_end)
+        speed = (eta - inertia * omega) / r_m                 # v_hat
+        v_r = radius * omega - speed
+        error = omega - (chi - z_to_chi * z) / inertia      # taken at the start of the sub-step
+        level = stribeck_level(v_r, mu_c, mu_s, v_s)
+        phi = sigma0 * abs(v_r) * z / level
+        rate = bristle_decay_rate(v_r, omega, theta, radius, sigma0, kappa, level)
+
+        # Braking slip only: a braked wheel running ahead of the vehicle (v_r_hat > 0) means
+        # the model has lost v (e.g. a wrong K_b); learning there only makes theta_hat worse.
+        if adapt and v_r <= neg_v_r_min and speed >= speed_min and omega >= omega_min:
+            excited_any = True
+            # theta_hat_dot = gamma*phi*e over the sub-step, projected onto [theta_min, theta_max].
+            if normalise:
+                # Quasi-steady sensitivity of omega_dot to theta: z_ss = v_r/a, d z_ss/d theta
+                # = -phi/a, and omega_dot depends on z through -R*F_z*sigma0/I.
+                sensitivity = sensitivity_gain * phi / (rate * inertia)
+                step = gain * sensitivity * error / (sensitivity ** 2 + floor_sq)
+            else:
+                step = gain * phi * error
+            theta = theta + step * h
+            if theta < theta_min:
+                theta = theta_min
+            elif theta > theta_max:
+                theta = theta_max
+
+        # z channel: k3*e - alpha*(1+theta)*e with e = omega - (chi - c*z)/I is linear in z,
+        # so it joins the exact exponential update (stable for any injection gain).  alpha(y) =
+        # (theta_max*rho_phi^2 + rho_psi^2)*alpha_scale, eqs. (15)-(16) fixed: rho_phi =
+        # sigma0*|v_r|/mu_c bounds the z-Lipschitz constant of phi (g >= mu_c), rho_psi =
+        # kappa*R*|omega| that of psi (eq. 16).
+        if alpha_on:
+            rho_phi = sigma0 * abs(v_r) / mu_c
+            rho_psi = kappa * radius * abs(omega)
+            injection = k3 - alpha_scale * (theta_max * rho_phi ** 2 + rho_psi ** 2) * (1.0 + theta)
+        else:
+            injection = k3
+        if injection == 0.0:
+            forcing, total_rate = v_r, rate   # no injection (the default): exactly the plant's
+        else:
+            total_rate = rate - injection * z_to_chi / inertia
+            forcing = v_r + injection * (omega - chi / inertia)
+        z_new, z_integral = bristle_step(z, forcing, total_rate, h)
+
+        torque_input = neg_kb * pressure_mean
+        eta_new = eta + (torque_input + k1 * error) * h
+        # chi_dot = -(sigma0/sigma1)(chi - I*omega) - ... + k2*e is, with omega_hat's
+        # definition, -R*F_z*sigma0*z + (I*sigma0/sigma1 + k2)*e = ... + I*b*e; written so,
+        # the bristle integral keeps it exact in z.
+        chi_new = chi + (neg_radius_fz_sigma0 * z_integral - radius_fz_sigma2 * v_r * h
+                         + torque_input * h + inertia_injection * error * h)
+        eta, chi, z = eta_new, chi_new, z_new
+
+        # The wheel cannot turn backwards (the brake is a friction torque): as in the plant,
+        # a predicted negative omega_hat is clipped, the clipped momentum going to the brake.
+        omega_hat = (chi - z_to_chi * z) / inertia
+        if omega_hat < 0.0:
+            eta -= inertia * omega_hat
+            chi -= inertia * omega_hat
+        if (eta - inertia * omega) / r_m < 0.0:
+            eta = inertia * omega
+        mean_square = decay_tau * mean_square + residual_weight * error * error
+    return eta, chi, z, theta, mean_square, excited_any
 
 
 def build_observer(values: dict) -> "ThetaObserver":

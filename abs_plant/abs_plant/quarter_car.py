@@ -21,7 +21,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, asdict, replace
 
-from abs_plant.tire import LuGreParameters, bristle_decay_rate, bristle_step
+import numpy as np
+
+from abs_plant.tire import (LuGreParameters, bristle_decay_rate, bristle_step, compiled,
+                            stribeck_level)
 
 GRAVITY_M_S2 = 9.8
 
@@ -149,61 +152,89 @@ class QuarterCar:
             raise ValueError(f"substeps must be >= 1, got {substeps}")
         self.params = params
         self.substeps = int(substeps)
+        p, tire = params, params.tire
+        self._constants = np.array([
+            p.mass_kg, p.wheel_radius_m, p.wheel_inertia_kg_m2, p.normal_force_n,
+            p.brake_gain_nm_per_bar, p.wheel_viscous_damping_nms, p.pressure_max_bar,
+            tire.sigma0_per_m, tire.sigma1_s_per_m, tire.sigma2_s_per_m, tire.mu_coulomb,
+            tire.mu_static, tire.stribeck_speed_m_s, tire.kappa_per_m])
+        # Load the compiled sub-steps now, for the argument types step() passes (a Scenario's
+        # read-only road arrays): the first load in a process starts LLVM, about 0.5 s, which
+        # in the first control period would stall a run on the clock.
+        _integrate_period(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0, _WARM_UP_ROAD,
+                          _WARM_UP_ROAD, self._constants)
 
-    def step(self, state: PlantState, pressure_rate_bar_s: float, theta_of_distance,
+    def step(self, state: PlantState, pressure_rate_bar_s: float, scenario,
              period_s: float) -> PlantState:
         """Advance ``state`` by ``period_s`` holding the pressure rate u; returns a new state.
 
         Args:
             state: state at the start of the period.
             pressure_rate_bar_s: commanded dP/dt, bar/s (clipped to +-U_max; must be finite).
-            theta_of_distance: callable x_m -> theta (road parameter at that distance).
+            scenario: the road theta(x), as an :class:`abs_plant.road.Scenario` (its
+                ``road_starts_m`` and ``road_thetas``).
             period_s: control period, s.
         """
         if not math.isfinite(pressure_rate_bar_s):
             raise ValueError(f"pressure rate must be finite, got {pressure_rate_bar_s}")
-        p = self.params
-        tire = p.tire
-        u = clip_pressure_rate(pressure_rate_bar_s, p)
-        h = period_s / self.substeps
-        m, radius, inertia, fz = p.mass_kg, p.wheel_radius_m, p.wheel_inertia_kg_m2, p.normal_force_n
-        kb, damping, p_max = p.brake_gain_nm_per_bar, p.wheel_viscous_damping_nms, p.pressure_max_bar
-
-        sigma0, sigma1, sigma2 = tire.sigma0_per_m, tire.sigma1_s_per_m, tire.sigma2_s_per_m
-
-        v, omega, z = state.vehicle_speed_m_s, state.omega_rad_s, state.bristle_deflection_m
-        pressure, x = state.brake_pressure_bar, state.distance_m
-        force = state.friction_force_n
-        # This loop runs `substeps` (10) times per sample, so the tyre constants are locals and
-        # the clamps are comparisons, not min()/max() calls: the same values (max(a, 0.0) is 0.0
-        # only where 0.0 > a) at 0.72 x the step's time.
-        for _ in range(self.substeps):
-            theta = theta_of_distance(x)
-            v_r = radius * omega - v
-            rate = bristle_decay_rate(v_r, omega, theta, radius, tire)
-            z_new, z_integral = bristle_step(z, v_r, rate, h)
-            impulse = fz * (sigma0 * z_integral + sigma1 * (z_new - z) + sigma2 * v_r * h)
-            force = impulse / h
-            # Pressure is linear in time within the sub-step unless it hits a limit.
-            pressure_new = pressure + u * h
-            if pressure_new < 0.0:
-                pressure_new = 0.0
-            if p_max < pressure_new:
-                pressure_new = p_max
-            brake_impulse = kb * 0.5 * (pressure + pressure_new) * h
-            v_new = v + impulse / m
-            if v_new < 0.0:
-                v_new = 0.0
-            omega_new = omega + (-radius * impulse - brake_impulse - damping * omega * h) / inertia
-            # The brake is a friction torque: it stops the wheel but never turns it backwards,
-            # and holds it locked while K_b*P exceeds the tyre torque.
-            if omega_new < 0.0:
-                omega_new = 0.0
-            x += 0.5 * (v + v_new) * h
-            v, omega, z, pressure = v_new, omega_new, z_new, pressure_new
+        v, omega, z, pressure, x, force = _integrate_period(
+            state.vehicle_speed_m_s, state.omega_rad_s, state.bristle_deflection_m,
+            state.brake_pressure_bar, state.distance_m, state.friction_force_n,
+            clip_pressure_rate(pressure_rate_bar_s, self.params), period_s / self.substeps,
+            self.substeps, scenario.road_starts_m, scenario.road_thetas, self._constants)
         return PlantState(vehicle_speed_m_s=v, omega_rad_s=omega, bristle_deflection_m=z,
                           brake_pressure_bar=pressure, distance_m=x, friction_force_n=force)
 
     def friction_coefficient(self, state: PlantState) -> float:
         """mu = -F/F_z from the mean force of the last sub-step (0 before any step)."""
         return -state.friction_force_n / self.params.normal_force_n
+
+
+#: A road as Scenario keeps it (a read-only float array) for QuarterCar's warm-up call.
+_WARM_UP_ROAD = np.zeros(1)
+_WARM_UP_ROAD.flags.writeable = False
+
+
+@compiled
+def _integrate_period(v, omega, z, pressure, x, force, u, h, substeps, road_starts_m,
+                      road_thetas, constants):
+    """QuarterCar.step's sub-steps (compiled): the state (v m/s, omega rad/s, z m, P bar,
+    x m, F N) after ``substeps`` sub-steps of h s at pressure rate u bar/s (already clipped).
+
+    road_starts_m, road_thetas: the road's breakpoints (sorted) and their theta; constants:
+    QuarterCar._constants (m, R, I, F_z, K_b, delta_w, P_max, then the LuGre parameters).
+    """
+    m, radius, inertia, fz = constants[0], constants[1], constants[2], constants[3]
+    kb, damping, p_max = constants[4], constants[5], constants[6]
+    sigma0, sigma1, sigma2 = constants[7], constants[8], constants[9]
+    mu_c, mu_s, v_s, kappa = constants[10], constants[11], constants[12], constants[13]
+    uniform = road_starts_m.shape[0] == 1
+    for _ in range(substeps):
+        if uniform:
+            theta = road_thetas[0]
+        else:  # Scenario.theta_at: the last segment starting at or before x (the first before 0)
+            theta = road_thetas[max(np.searchsorted(road_starts_m, x, side="right") - 1, 0)]
+        v_r = radius * omega - v
+        level = stribeck_level(v_r, mu_c, mu_s, v_s)
+        rate = bristle_decay_rate(v_r, omega, theta, radius, sigma0, kappa, level)
+        z_new, z_integral = bristle_step(z, v_r, rate, h)
+        impulse = fz * (sigma0 * z_integral + sigma1 * (z_new - z) + sigma2 * v_r * h)
+        force = impulse / h
+        # Pressure is linear in time within the sub-step unless it hits a limit.
+        pressure_new = pressure + u * h
+        if pressure_new < 0.0:
+            pressure_new = 0.0
+        if p_max < pressure_new:
+            pressure_new = p_max
+        brake_impulse = kb * 0.5 * (pressure + pressure_new) * h
+        v_new = v + impulse / m
+        if v_new < 0.0:
+            v_new = 0.0
+        omega_new = omega + (-radius * impulse - brake_impulse - damping * omega * h) / inertia
+        # The brake is a friction torque: it stops the wheel but never turns it backwards,
+        # and holds it locked while K_b*P exceeds the tyre torque.
+        if omega_new < 0.0:
+            omega_new = 0.0
+        x += 0.5 * (v + v_new) * h
+        v, omega, z, pressure = v_new, omega_new, z_new, pressure_new
+    return v, omega, z, pressure, x, force

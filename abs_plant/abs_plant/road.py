@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 
+import numpy as np
 import yaml
 
 DEFAULT_INITIAL_SPEED_M_S = 33.33
@@ -76,11 +77,22 @@ class Scenario:
     sensors: SensorModel = field(default_factory=SensorModel)
     description: str = ""
 
-    # Breakpoints of the road, cached because theta_at runs every sub-step.
+    # Breakpoints of the road, cached because theta_at runs in every sample.
     _starts_m: tuple[float, ...] = field(init=False, repr=False, compare=False)
+    #: The road as arrays, for the plant's compiled sub-steps (read-only): each segment's
+    #: from_x, m (sorted), and its theta.
+    road_starts_m: np.ndarray = field(init=False, repr=False, compare=False)
+    road_thetas: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
+        if not self.road:  # the compiled sub-steps read road_thetas[0] unchecked
+            raise ValueError(f"scenario '{self.name}': the road has no segment")
         object.__setattr__(self, "_starts_m", tuple(s.from_x_m for s in self.road))
+        for name, values in (("road_starts_m", self._starts_m),
+                             ("road_thetas", [s.theta for s in self.road])):
+            array = np.array(values, dtype=float)
+            array.flags.writeable = False
+            object.__setattr__(self, name, array)
 
     def theta_at(self, distance_m: float) -> float:
         """Road parameter theta at travelled distance x (m)."""

@@ -141,7 +141,7 @@ class PlantRun:
         Raises ValueError for a non-finite command (the caller decides what to apply instead).
         """
         command = clip_pressure_rate(pressure_rate_bar_s, self.params)
-        self.state = self.car.step(self.state, command, self.scenario.theta_at, self.period_s)
+        self.state = self.car.step(self.state, command, self.scenario, self.period_s)
         self.step_index += 1
         return command
 

@@ -13,6 +13,7 @@ import math
 from dataclasses import dataclass, asdict
 
 import numpy as np
+from numba import njit
 
 
 @dataclass(frozen=True)
@@ -43,37 +44,52 @@ class LuGreParameters:
         return asdict(self)
 
 
+#: Compiles the scalar kernels of the tyre model and of the loops that call them 20 times per
+#: control step (the plant's and the observer's sub-steps): numba, on first call, cached on disk
+#: (NUMBA_CACHE_DIR, set by scripts/env.sh).  No fastmath: IEEE operations in the written order,
+#: so a compiled expression gives the bits CPython gives for it.
+compiled = njit(cache=True)
+
+
+@compiled
+def stribeck_level(relative_velocity_m_s: float, mu_coulomb: float, mu_static: float,
+                   stribeck_speed_m_s: float) -> float:
+    """g(v_r) = mu_c + (mu_s - mu_c) * exp(-|v_r| / v_s) for one v_r in m/s (a compiled kernel;
+    :func:`stribeck` takes a LuGreParameters and arrays)."""
+    return mu_coulomb + (mu_static - mu_coulomb) * math.exp(
+        -abs(relative_velocity_m_s) / stribeck_speed_m_s)
+
+
 def stribeck(relative_velocity_m_s, tire: LuGreParameters):
     """g(v_r) = mu_c + (mu_s - mu_c) * exp(-|v_r| / v_s); works on floats and numpy arrays."""
     if isinstance(relative_velocity_m_s, float):
-        return tire.mu_coulomb + (tire.mu_static - tire.mu_coulomb) * math.exp(
-            -abs(relative_velocity_m_s) / tire.stribeck_speed_m_s
-        )
+        return stribeck_level(relative_velocity_m_s, tire.mu_coulomb, tire.mu_static,
+                              tire.stribeck_speed_m_s)
     v_r = np.asarray(relative_velocity_m_s, dtype=float)
     return tire.mu_coulomb + (tire.mu_static - tire.mu_coulomb) * np.exp(
         -np.abs(v_r) / tire.stribeck_speed_m_s
     )
 
 
+@compiled
 def bristle_decay_rate(relative_velocity_m_s: float, omega_rad_s: float, theta: float,
-                       wheel_radius_m: float, tire: LuGreParameters,
-                       stribeck_level: float | None = None) -> float:
-    """Rate a (1/s) of the bristle equation z_dot = v_r - a*z (DESIGN §2).
+                       wheel_radius_m: float, sigma0_per_m: float, kappa_per_m: float,
+                       level: float) -> float:
+    """Rate a (1/s) of the bristle equation z_dot = v_r - a*z (DESIGN §2), a compiled kernel.
 
-    a = theta*sigma0*|v_r|/g(v_r) + kappa*R*|omega|.  For fixed v_r and omega the bristle
-    equation is linear in z with this rate, which is what makes the exact exponential update of
-    :func:`bristle_step` possible.  ``stribeck_level``: g(v_r) if the caller has computed it
-    already (the observer needs it for its regressor too), else it is computed here.
+    a = theta*sigma0*|v_r|/g(v_r) + kappa*R*|omega|, with ``level`` = g(v_r) (the
+    observer needs it for its regressor too).  For fixed v_r and omega the bristle equation is
+    linear in z with this rate, which is what makes the exact exponential update of
+    :func:`bristle_step` possible.
     """
-    if stribeck_level is None:
-        stribeck_level = stribeck(relative_velocity_m_s, tire)
-    return (theta * tire.sigma0_per_m * abs(relative_velocity_m_s) / stribeck_level
-            + tire.kappa_per_m * wheel_radius_m * abs(omega_rad_s))
+    return (theta * sigma0_per_m * abs(relative_velocity_m_s) / level
+            + kappa_per_m * wheel_radius_m * abs(omega_rad_s))
 
 
+@compiled
 def bristle_step(z_m: float, relative_velocity_m_s: float, decay_rate_per_s: float,
                  dt_s: float) -> tuple[float, float]:
-    """Exact update of z_dot = v_r - a*z over dt with v_r and a held constant.
+    """Exact update of z_dot = v_r - a*z over dt with v_r and a held constant (compiled kernel).
 
     Returns ``(z_new_m, z_integral_m_s)`` where ``z_integral_m_s`` is the integral of z over the
     step, so that the mean force over the step can be formed without resolving the stiff bristle
