@@ -13,7 +13,7 @@ import sys
 import pytest
 
 from abs_stack.realtime import (DEFAULT_PRIORITY, describe, fifo_in_child, parse_priority,
-                                policy_of, priority_argument, request_fifo)
+                                policy_of, priority_argument, recorder_priority, request_fifo)
 from ros_harness import REPO
 
 PR_CAPBSET_DROP, CAP_SYS_NICE = 24, 23
@@ -50,6 +50,11 @@ def test_bad_priorities_are_refused_naming_the_range(text, message):
         parse_priority(text)
     with pytest.raises(argparse.ArgumentTypeError, match="outside|neither"):
         priority_argument(text)
+
+
+@pytest.mark.parametrize("nodes, recorder", [(10, 9), (99, 98), (2, 1), (1, None), (None, None)])
+def test_the_recorder_runs_one_below_the_nodes(nodes, recorder):
+    assert recorder_priority(nodes) == recorder
 
 
 def test_a_child_started_with_the_request_runs_under_sched_fifo_where_permitted():

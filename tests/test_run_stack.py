@@ -9,6 +9,7 @@ import math
 import os
 import signal
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -89,12 +90,15 @@ def test_dry_run_writes_bag_summary_plots_and_logs(dry_run):
     assert latency["held"] or latency["reason"]  # not held: it says why
     # The machine's cpuidle driver ("none" where the request cannot change anything).
     assert latency["idle_driver"] == cpuidle_driver()
-    # The four nodes under SCHED_FIFO where this machine permits it, the recorder never.
+    # The four nodes under SCHED_FIFO where this machine permits it, the recorder one below.
     scheduling = summary["realtime_priority"]
-    node_policy = f"SCHED_FIFO {DEFAULT_PRIORITY}" if fifo_permitted() else "SCHED_OTHER"
+    node_policy, recorder_policy = ((f"SCHED_FIFO {DEFAULT_PRIORITY}",
+                                     f"SCHED_FIFO {DEFAULT_PRIORITY - 1}")
+                                    if fifo_permitted() else ("SCHED_OTHER", "SCHED_OTHER"))
     assert scheduling["requested"] == DEFAULT_PRIORITY
     assert scheduling["policies"] == {**{n: node_policy for n in NODES if n != "recorder"},
-                                      "recorder": "SCHED_OTHER"}
+                                      "recorder": recorder_policy}
+    assert scheduling["description"].endswith(f"; recorder at {recorder_policy}")
     assert scheduling["held"] == fifo_permitted()
     assert f"scheduling: {scheduling['description']}" in result.stdout
     assert {p.name for p in (out / "logs").iterdir()} == {f"{n}.log" for n in NODES}
@@ -310,6 +314,28 @@ def test_without_realtime_permission_the_run_goes_on_and_says_so(tmp_path):
     assert set(scheduling["policies"].values()) == {"SCHED_OTHER"}
     assert ("controller, estimator, mapping, plant not at SCHED_FIFO 10" in result.stdout
             and "CAP_SYS_NICE" in result.stdout)
+
+
+def test_busy_cpus_do_not_make_the_recorder_lose_messages(tmp_path):
+    """Two busy loops take the CPU the nodes leave.  At the normal policy the recorder then lost
+    messages of every run (4 of 4, 9-795 per topic); one priority below the nodes it keeps up.
+    Without the permission for SCHED_FIFO the run may lose some, and must say which."""
+    out = tmp_path / "run"
+    busy = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(2)]
+    try:
+        result = run_stack(out, "wet", "--no-plots")
+    finally:
+        for loop in busy:
+            loop.kill()
+            loop.wait()
+    summary = json.loads((out / "summary.json").read_text())
+    per_step = {topic: count for topic, count in summary["topic_counts"].items()
+                if topic not in ("/run_status", "/diagnostics")}
+    short = sorted(topic for topic, count in per_step.items() if count != summary["steps"])
+    assert summary["topics_not_matching_steps"] == short
+    if fifo_permitted():
+        assert result.returncode == 0, result.stderr
+        assert short == [] and summary["topic_counts"]["/run_status"] == 1
 
 
 def test_malformed_parameter_file_exits_2_naming_it(tmp_path):

@@ -12,9 +12,16 @@ alternated): 745-825 steps/s at the normal policy, 967-1211 with the four nodes 
 What: the node processes are started with SCHED_FIFO at ``priority`` (default 10), inherited by
 every thread they create (the DDS threads too).  10 is below the kernel's threaded interrupt
 handlers (50), and the kernel's real-time throttling (``/proc/sys/kernel/sched_rt_runtime_us``,
-95 % of each second by default) leaves normal threads CPU even if a node were to spin.  The
-recorder keeps the normal policy: it is outside the lockstep, reads keep-all and drains at the
-end.
+95 % of each second by default) leaves normal threads CPU even if a node were to spin.
+
+The recorder runs one priority below the nodes (:func:`recorder_priority`): it never delays a
+node, but no normal thread delays it.  At the normal policy it lost messages whenever other work
+took the CPU the nodes left: with two busy loops running beside the graph, 5 of 8 wet runs
+lacked 10-795 messages of a per-step topic, scattered in runs of 1-12 (a reader the writers'
+transport could not deliver to in time, repaired only after the writers had dropped the
+samples), three of them their run_status too; with the recorder at SCHED_FIFO 9, 12 of 12 were
+complete (2026-12-17).  A benchmark run without busy loops once ended the same way: the
+recorder never got the last 9 steps and run_status.
 
 Setting SCHED_FIFO needs root, CAP_SYS_NICE or an RLIMIT_RTPRIO of at least the priority.
 Without, the nodes run at the normal policy; the run reads back what each process got
@@ -54,6 +61,14 @@ def priority_argument(text: str) -> int | None:
         return parse_priority(text)
     except ValueError as error:
         raise argparse.ArgumentTypeError(str(error)) from None
+
+
+def recorder_priority(node_priority: int | None) -> int | None:
+    """SCHED_FIFO priority of the recorder for nodes at ``node_priority``: one below, so that a
+    node is never kept waiting by it (None, the normal policy, with nodes at None or 1)."""
+    if node_priority is None or node_priority <= MIN_PRIORITY:
+        return None
+    return node_priority - 1
 
 
 def request_fifo(priority: int | None, pid: int = 0) -> str:

@@ -13,9 +13,9 @@ request, :mod:`abs_stack.cpu_latency`; 1.26x the steps/s on the Xeon VM of 2026-
 on a machine without a cpuidle driver, needs root, ``--cpu-wakeup-latency-us off`` to leave the
 machine's default); summary.json records whether it was held and the cpuidle driver.  The four
 lockstep nodes run under SCHED_FIFO at priority 10 where that is permitted
-(:mod:`abs_stack.realtime`; 1.3-1.6x the steps/s on the AMD EPYC VM of 2026-12-17, the recorder
-stays at the normal policy, ``--realtime-priority off`` for none); summary.json records the
-policy each process got.
+(:mod:`abs_stack.realtime`; 1.3-1.6x the steps/s on the AMD EPYC VM of 2026-12-17), the recorder
+one priority below them (so other work cannot make it lose messages), ``--realtime-priority off``
+for none; summary.json records the policy each process got.
 
 DIR (default runs/<timestamp>-<scenario>/) gets bag/ (rosbag2, MCAP), summary.json, plots/,
 logs/<node>.log, params.yaml and scenario.yaml.  Exit codes: 0 run completed; 1 a node failed
@@ -44,7 +44,7 @@ from abs_plant.road import ScenarioError, load_scenario, shipped_scenario_names
 from abs_stack.cpu_latency import DEFAULT_MAX_LATENCY_US, LatencyRequest, cpu_wakeup_latency, \
     request_argument
 from abs_stack.realtime import DEFAULT_PRIORITY, describe as describe_scheduling, fifo_in_child, \
-    missed as missed_realtime, policy_of, priority_argument
+    missed as missed_realtime, policy_of, priority_argument, recorder_priority
 from abs_stack.salvage import salvage_bag
 
 REPO = Path(__file__).resolve().parents[2]
@@ -152,9 +152,9 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     parser.add_argument("--realtime-priority", type=priority_argument, default=DEFAULT_PRIORITY,
                         metavar="{1-99|off}",
                         help="run the plant, estimator, mapping and controller under SCHED_FIFO "
-                        "at this priority (needs root, CAP_SYS_NICE or RLIMIT_RTPRIO; without, "
-                        "they run at the normal policy and summary.json says so; default "
-                        "%(default)s); 'off': the normal policy")
+                        "at this priority and the recorder one below (needs root, CAP_SYS_NICE or "
+                        "RLIMIT_RTPRIO; without, they run at the normal policy and summary.json "
+                        "says so; default %(default)s); 'off': the normal policy")
     return parser.parse_args(argv)
 
 
@@ -224,10 +224,12 @@ def run_parameters(scenario_file: Path, user: dict) -> dict:
 def node_processes(out: Path, params_file: Path,
                    realtime_priority: int | None = DEFAULT_PRIORITY) -> list[NodeProcess]:
     """The recorder and the four nodes; the nodes start under SCHED_FIFO at
-    ``realtime_priority`` (None: the normal policy), the recorder at the normal policy."""
+    ``realtime_priority`` (None: the normal policy), the recorder one below
+    (:func:`abs_stack.realtime.recorder_priority`)."""
     ros_args = ["--ros-args", "--params-file", str(params_file)]
     processes = [NodeProcess("recorder", [sys.executable, "-m", "abs_stack.recorder",
-                                          str(out / "bag"), *ros_args], out / "logs" / "recorder.log")]
+                                          str(out / "bag"), *ros_args], out / "logs" / "recorder.log",
+                             recorder_priority(realtime_priority))]
     for node, (package, script, _) in NODES.items():
         executable = INSTALL / package / "lib" / package / script
         if not executable.exists():
@@ -244,7 +246,8 @@ def scheduling_record(processes: list[NodeProcess], priority: int | None) -> dic
     nodes = {name: policy for name, policy in policies.items() if name in NODES}
     return {"requested": priority, "policies": policies,
             "held": priority is not None and not missed_realtime(priority, nodes),
-            "description": describe_scheduling(priority, nodes)}
+            "description": f"{describe_scheduling(priority, nodes)}; recorder at "
+                           f"{policies['recorder']}"}
 
 
 def supervise(processes: list[NodeProcess],
