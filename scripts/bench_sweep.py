@@ -136,6 +136,9 @@ LOOP_PARTS = {
 
 def profile_loop(scenario: Scenario, user: dict) -> dict:
     """cProfile of one stack run and one oracle run: us per step of each part of the loop."""
+    # A first run outside the timings: it loads the compiled sub-step loops, and the first load
+    # in a process starts LLVM (about 0.5 s, 0.1 ms per step of this run).
+    run_stack_loop(scenario, user)
     profiler = cProfile.Profile()
     profiler.enable()
     run = run_stack_loop(scenario, user)
