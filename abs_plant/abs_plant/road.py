@@ -77,18 +77,15 @@ class Scenario:
     sensors: SensorModel = field(default_factory=SensorModel)
     description: str = ""
 
-    # Breakpoints of the road, cached because theta_at runs in every sample.
-    _starts_m: tuple[float, ...] = field(init=False, repr=False, compare=False)
-    #: The road as arrays, for the plant's compiled sub-steps (read-only): each segment's
-    #: from_x, m (sorted), and its theta.
+    #: The road as arrays (read-only), for theta_at and the plant's compiled sub-steps: each
+    #: segment's from_x, m (sorted), and its theta.
     road_starts_m: np.ndarray = field(init=False, repr=False, compare=False)
     road_thetas: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
         if not self.road:  # the compiled sub-steps read road_thetas[0] unchecked
             raise ValueError(f"scenario '{self.name}': the road has no segment")
-        object.__setattr__(self, "_starts_m", tuple(s.from_x_m for s in self.road))
-        for name, values in (("road_starts_m", self._starts_m),
+        for name, values in (("road_starts_m", [s.from_x_m for s in self.road]),
                              ("road_thetas", [s.theta for s in self.road])):
             array = np.array(values, dtype=float)
             array.flags.writeable = False
@@ -97,8 +94,8 @@ class Scenario:
     def theta_at(self, distance_m: float) -> float:
         """Road parameter theta at travelled distance x (m)."""
         if len(self.road) == 1:
-            return self.road[0].theta   # a uniform road: no search, every sub-step
-        index = bisect.bisect_right(self._starts_m, distance_m) - 1
+            return self.road[0].theta   # a uniform road: no search, every sample
+        index = bisect.bisect_right(self.road_starts_m, distance_m) - 1
         return self.road[max(index, 0)].theta
 
 
