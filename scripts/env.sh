@@ -12,6 +12,8 @@
 #   ROS_LOG_DIR                    $ABS_REPO/.cache/ros_log (git-ignored; created), unless
 #                                  ABS_KEEP_ROS_LOG_DIR=1 and ROS_LOG_DIR is already set
 #   RMW_IMPLEMENTATION             rmw_fastrtps_cpp (the only RMW the PyPI wheels ship)
+#   FASTRTPS_DEFAULT_PROFILES_FILE $ABS_REPO/scripts/fastdds_profiles.xml: reliable writers
+#                                  send heartbeats every 20 ms (why: in the file)
 #   NUMBA_CACHE_DIR                $ABS_REPO/.cache/numba/<digest> (git-ignored): the compiled
 #                                  sub-step loops of abs_plant and abs_estimator.  The digest is
 #                                  of those packages' sources: numba checks only the file of the
@@ -69,6 +71,7 @@ _abs_env() {
 
   export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
   export RMW_IMPLEMENTATION=rmw_fastrtps_cpp
+  export FASTRTPS_DEFAULT_PROFILES_FILE="$repo/scripts/fastdds_profiles.xml"
   if [[ "${ABS_KEEP_ROS_LOG_DIR:-0}" != 1 || -z "${ROS_LOG_DIR:-}" ]]; then
     export ROS_LOG_DIR="$repo/.cache/ros_log"
   fi

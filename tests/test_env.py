@@ -23,7 +23,7 @@ import json, os
 import rclpy, abs_msgs.msg, abs_graph
 print('JSON=' + json.dumps({k: os.environ.get(k) for k in (
     'ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_LOG_DIR', 'RMW_IMPLEMENTATION', 'ABS_REPO',
-    'NUMBA_CACHE_DIR')} | {
+    'NUMBA_CACHE_DIR', 'FASTRTPS_DEFAULT_PROFILES_FILE')} | {
     'abs_graph': abs_graph.__file__, 'abs_msgs': abs_msgs.msg.__file__}))
 EOF
 '''
@@ -51,6 +51,9 @@ def test_env_sh_in_a_fresh_strict_shell(cwd, env_sh):
     assert values['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
     assert values['RMW_IMPLEMENTATION'] == 'rmw_fastrtps_cpp'
     assert values['ABS_REPO'] == str(REPO)
+    profiles = Path(values['FASTRTPS_DEFAULT_PROFILES_FILE'])
+    assert profiles == REPO / 'scripts' / 'fastdds_profiles.xml'
+    assert '<heartbeatPeriod>' in profiles.read_text()
     log_dir = values['ROS_LOG_DIR']
     assert log_dir == str(REPO / '.cache' / 'ros_log')
     assert (REPO / '.cache' / 'ros_log').is_dir()
