@@ -6,19 +6,17 @@
   <description>Direct adaptive fuzzy (DAFC) slip controller node, plain and lifecycle variants.</description>
   <maintainer email="maintainers@users.noreply.github.com">ABS stack maintainers</maintainer>
   <license>Apache-2.0</license>
-
+  <!-- model-free: no dependency on abs_plant (the controller plugs into other vehicle stacks) -->
   <exec_depend>rclpy</exec_depend>
   <exec_depend>abs_msgs</exec_depend>
-  <exec_depend>std_msgs</exec_depend>
-  <exec_depend>builtin_interfaces</exec_depend>
-  <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
-  <exec_depend>lifecycle_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
-  <exec_depend>python3-yaml</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-hypothesis</test_depend>
+  <test_depend>python3-yaml</test_depend>
+  <test_depend>lifecycle_msgs</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -26,7 +26,7 @@ setup(
     entry_points={
         'console_scripts': [
             'controller_node = abs_controller.controller_node:main',
-            'lifecycle_controller_node = abs_controller.controller_node:lifecycle_main',
+            'lifecycle_controller_node = abs_controller.lifecycle_controller_node:main',
         ],
     },
 )

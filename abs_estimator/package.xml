@@ -6,18 +6,15 @@
   <description>Road-parameter (theta) observer node: estimates the LuGre road parameter from the wheel speed and the brake input.</description>
   <maintainer email="maintainers@users.noreply.github.com">ABS stack maintainers</maintainer>
   <license>Apache-2.0</license>
-
   <exec_depend>rclpy</exec_depend>
   <exec_depend>abs_msgs</exec_depend>
-  <exec_depend>std_msgs</exec_depend>
-  <exec_depend>builtin_interfaces</exec_depend>
-  <exec_depend>rosgraph_msgs</exec_depend>
+  <!-- the tyre and vehicle model (abs_plant.tire, abs_plant.quarter_car) is the plant's: the observer uses the same equations and parameter set, so it stays there, and the observer depends on it -->
+  <exec_depend>abs_plant</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
-  <exec_depend>python3-numba</exec_depend>
-  <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-hypothesis</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -6,17 +6,15 @@
   <description>Mapping-net node: feedforward net approximating the optimal slip surface lambda_d = M(theta, omega), plus its training script.</description>
   <maintainer email="maintainers@users.noreply.github.com">ABS stack maintainers</maintainer>
   <license>Apache-2.0</license>
-
   <exec_depend>rclpy</exec_depend>
   <exec_depend>abs_msgs</exec_depend>
-  <exec_depend>std_msgs</exec_depend>
-  <exec_depend>builtin_interfaces</exec_depend>
-  <exec_depend>rosgraph_msgs</exec_depend>
+  <!-- the tyre and vehicle model (abs_plant.tire, abs_plant.quarter_car) is the plant's: the mapping uses the plant's steady state to train on and parameter set, so it stays there, and the mapping depends on it -->
+  <exec_depend>abs_plant</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
-  <exec_depend>python3-scipy</exec_depend>
-  <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-yaml</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -6,15 +6,11 @@
   <description>Quarter-vehicle plant with lumped LuGre tyre friction, as a lockstep ROS 2 node publishing /clock, wheel_state and ground truth.</description>
   <maintainer email="maintainers@users.noreply.github.com">ABS stack maintainers</maintainer>
   <license>Apache-2.0</license>
-
   <exec_depend>rclpy</exec_depend>
   <exec_depend>abs_msgs</exec_depend>
-  <exec_depend>std_msgs</exec_depend>
-  <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-numba</exec_depend>
-  <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
 
   <test_depend>python3-pytest</test_depend>

@@ -10,7 +10,7 @@ For each scenario, on the same plant:
 
 * ``graph``: the four-node graph, ``scripts/run_stack.sh`` in a subprocess (its own --out
   folder under OUT/graph/, on a leased ROS_DOMAIN_ID unless one is set);
-* ``one_process``: the same cores in one process (:mod:`abs_stack.one_process`);
+* ``one_process``: the same cores in one process (:mod:`abs_stack.runs.one_process`);
 * ``locked``: full brake rate from t = 0 (a wheel without ABS);
 * ``bang_bang_0.2``: the bang-bang law of abs_controller.baselines (MathWorks sldemo_absbrake
   style, +-U_max by the sign of the slip error, the package's 0.002 hysteresis) on a fixed slip
@@ -20,48 +20,40 @@ For each scenario, on the same plant:
 * ``full_state_0.2``: the full-state tracker of abs_plant.oracle on a constant 0.2 (what
   perfect tracking of 0.2 would give; oracle class, not a target baseline);
 * ``oracle``: the full-state tracker of the true lambda*(theta, v) under the actuator limits;
-* ``ideal``: the closed-form stop at mu*(theta, v) everywhere (abs_plant.metrics.ideal_stop).
+* ``ideal``: the closed-form stop at mu*(theta, v) everywhere (abs_stack.runs.stops.ideal_stop).
 
-Metrics are abs_stack.summary's (for the graph: its summary.json); the graph's plant_state is
+Metrics are abs_stack.runs.metrics's (for the graph: its summary.json); the graph's plant_state is
 compared with the one-process loop's sample by sample.  ``--set`` applies parameter overrides to
 the graph (as a --ros-args-file) and to the one-process loop, e.g.
 ``--set estimator.valid_excited_time_s=0.05`` to measure a proposed default.
 
-Writes OUT/results.json and OUT/table.md and prints the tables.  A measurement, not a test:
+Writes OUT/results.json and OUT.md (the tables, beside OUT: bench_results/braking.md is
+committed) and prints the tables.  A measurement, not a test:
 no assertion on the targets, which are reported as met or missed.
 """
 
 from __future__ import annotations
 
 import argparse
-import datetime
 import json
-import math
-import os
-import platform
-import shutil
-import subprocess
 import sys
 import time
 from multiprocessing import Pool
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
-# The cores from the source tree, as pytest.ini does (run_stack.sh rebuilds the installed copy
-# the graph runs from the same sources).
-sys.path[:0] = [str(REPO / name) for name in ("abs_plant", "abs_estimator", "abs_mapping",
-                                              "abs_controller", "scripts")]
+from abs_plant.oracle import constant_pressure_rate
+from abs_plant.road import load_scenario
+from abs_plant.simulation import build_plant_run, simulate
+from abs_stack.bag_reader import read_run
+from abs_stack.bench.common import (DomainScope, machine_line, machine_summary, markdown_table,
+                                    number, parse_overrides, repository, run_graph,
+                                    shipped_scenarios_in_order)
+from abs_stack.runs.metrics import summarize
+from abs_stack.runs.one_process import (compare_runs, graph_parameters, oracle_run,
+                                        run_stack_loop, trajectory_run)
+from abs_stack.summary import summary_json
 
-import yaml  # noqa: E402
-
-from abs_plant.oracle import constant_pressure_rate  # noqa: E402
-from abs_plant.road import load_scenario, shipped_scenario_names  # noqa: E402
-from abs_plant.simulation import build_plant_run, simulate  # noqa: E402
-from abs_stack.one_process import (compare_runs, graph_parameters, oracle_run,  # noqa: E402
-                                   run_stack_loop, trajectory_run)
-from abs_stack.summary import read_run, summarize, summary_json  # noqa: E402
-
-RUN_STACK = REPO / "scripts" / "run_stack.sh"
+REPO = repository()
 DEFAULT_OUT = REPO / "bench_results" / "braking"
 FIXED_SLIP = 0.2
 #: Targets of issue 8.
@@ -69,115 +61,8 @@ ORACLE_RATIO_TARGET = 1.03
 AGREEMENT_TARGET = 1e-3
 #: Baselines the stack must beat (the oracle class -- full state -- is not among them).
 TARGET_BASELINES = ("locked", "bang_bang_0.2", "pid_0.2")
-#: The shipped scenarios in the order of DESIGN.md's road table.
-SCENARIO_ORDER = ("dry", "wet", "snow", "ice", "dry_to_ice", "ice_to_dry")
 METHODS = ("graph", "one_process", "locked", "bang_bang_0.2", "pid_0.2", "full_state_0.2",
            "oracle", "ideal")
-
-
-# --- shared by the bench scripts ------------------------------------------------------------------
-def shipped_scenarios_in_order() -> list[str]:
-    """Shipped scenario names, DESIGN.md's roads first in its order, any others after."""
-    names = shipped_scenario_names()
-    return [n for n in SCENARIO_ORDER if n in names] + [n for n in names if n not in SCENARIO_ORDER]
-
-
-def machine_summary() -> dict:
-    """Date, host, cores, CPU model and load, for the record of a measurement."""
-    cpu = "unknown"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    load = os.getloadavg()
-    return {"date": datetime.datetime.now().astimezone().isoformat(timespec="seconds"),
-            "host": platform.node(), "nproc": os.cpu_count(), "cpu": cpu,
-            "loadavg_1_5_15": [round(x, 2) for x in load], "python": platform.python_version()}
-
-
-def machine_line(machine: dict) -> str:
-    return (f"{machine['date']}, {machine['nproc']} cores ({machine['cpu']}), load average "
-            f"{' / '.join(f'{x:.2f}' for x in machine['loadavg_1_5_15'])} (1/5/15 min) at the "
-            "start")
-
-
-def markdown_table(header: list[str], rows: list[list]) -> str:
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    lines += ["| " + " | ".join(str(cell) for cell in row) + " |" for row in rows]
-    return "\n".join(lines)
-
-
-def number(value, spec: str) -> str:
-    if value is None or (isinstance(value, float) and not math.isfinite(value)):
-        return "–"
-    return f"{value:{spec}}"
-
-
-def parse_overrides(items: list[str]) -> dict:
-    """["estimator.valid_excited_time_s=0.05"] -> {"estimator": {"valid_excited_time_s": 0.05}}
-    (values parsed as YAML; NODE is plant, estimator, mapping, controller or /**)."""
-    user: dict = {}
-    for item in items:
-        name, sep, text = item.partition("=")
-        node, dot, parameter = name.partition(".")
-        if not sep or not dot or not parameter:
-            raise SystemExit(f"--set {item!r}: expected NODE.PARAMETER=VALUE")
-        user.setdefault(node, {})[parameter] = yaml.safe_load(text)
-    return user
-
-
-def ros_args_file(user: dict, path: Path) -> Path:
-    """The overrides as a ROS parameter file for run_stack.sh --ros-args-file."""
-    path.write_text(yaml.safe_dump({node: {"ros__parameters": values}
-                                    for node, values in user.items()}, sort_keys=False))
-    return path
-
-
-class DomainScope:
-    """Use $ROS_DOMAIN_ID if set, else lease a free one the way the tests do (flock in the tmp
-    dir, tests/ros_harness.py), so a benchmark never shares a DDS domain with a test run."""
-
-    def __enter__(self):
-        self.lease = None
-        if "ROS_DOMAIN_ID" not in os.environ:
-            sys.path.insert(0, str(REPO / "tests"))
-            from ros_harness import DomainLease
-            self.lease = DomainLease.acquire()
-            os.environ["ROS_DOMAIN_ID"] = str(self.lease.domain_id)
-        return int(os.environ["ROS_DOMAIN_ID"])
-
-    def __exit__(self, *exc):
-        if self.lease is not None:
-            self.lease.release()
-            del os.environ["ROS_DOMAIN_ID"]
-
-
-def run_graph(scenario_name: str, out: Path, user: dict, plots: bool = False,
-              options: tuple[str, ...] = ()) -> dict:
-    """One run_stack.sh run into ``out`` (replaced), with more run_stack ``options``; returns
-    its summary.json plus the wall time of the whole command (start-up and recording included)
-    as ``command_wall_s``."""
-    if out.exists():
-        shutil.rmtree(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    command = [str(RUN_STACK), scenario_name, "--out", str(out), *options]
-    if not plots:
-        command.append("--no-plots")
-    if user:
-        command += ["--ros-args-file", str(ros_args_file(user, out.parent / f"{out.name}.params.yaml"))]
-    started = time.monotonic()
-    result = subprocess.run(command, capture_output=True, text=True)
-    wall = time.monotonic() - started
-    (out.parent / f"{out.name}.log").write_text(result.stdout + result.stderr)
-    if result.returncode != 0:
-        raise RuntimeError(f"run_stack.sh {scenario_name} failed ({result.returncode}): "
-                           f"{result.stderr.strip()[-2000:]}")
-    summary = json.loads((out / "summary.json").read_text())
-    summary["command_wall_s"] = wall
-    return summary
 
 
 # --- one-process methods --------------------------------------------------------------------------
@@ -370,9 +255,9 @@ def main(argv=None) -> int:
     text = (f"Measured {machine_line(machine)}; {wall:.0f} s in all."
             + (f" Overrides: `{json.dumps(user)}`." if user else "") + "\n\n"
             + "\n\n".join(tables.values()) + "\n")
-    (out / "table.md").write_text(text)
+    (out.parent / f"{out.name}.md").write_text(text)
     print(text)
-    print(f"results: {out / 'results.json'}, {out / 'table.md'}")
+    print(f"results: {out / 'results.json'}, {out.parent / (out.name + '.md')}")
     return 0
 
 

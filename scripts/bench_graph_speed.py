@@ -31,7 +31,8 @@ request).  The wrapper is this script
 in ``--wrap`` mode, the profiled child in ``--profiled`` mode (no ROS parameter of the nodes
 changes).  All
 runs use one leased ROS_DOMAIN_ID (unless ROS_DOMAIN_ID is set).  Writes OUT/results.json,
-OUT/table.md, OUT/profile/<node>.prof and prints the tables.
+OUT.md (the tables, beside OUT: bench_results/graph_speed.md is committed),
+OUT/profile/<node>.prof and prints the tables.
 """
 
 from __future__ import annotations
@@ -51,8 +52,9 @@ import sys
 import time
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path[:0] = [str(REPO / name) for name in ("abs_plant", "scripts")]
+from abs_stack.bench.common import repository
+
+REPO = repository()
 
 DEFAULT_OUT = REPO / "bench_results" / "graph_speed"
 #: Target of issue 8: graph steps/s >= this times the ring's laps/s.
@@ -167,7 +169,7 @@ def wrapped_graph_run(scenario_name: str, out: Path, user: dict, profile: bool) 
     from abs_plant.road import load_scenario
     from abs_stack import run_stack
     from abs_stack.cpu_latency import DEFAULT_MAX_LATENCY_US, cpu_wakeup_latency
-    from abs_stack.summary import read_run
+    from abs_stack.bag_reader import read_run
 
     scenario = load_scenario(scenario_name)
     out = run_stack.prepare_out_dir(out, scenario.name)
@@ -185,9 +187,6 @@ def wrapped_graph_run(scenario_name: str, out: Path, user: dict, profile: bool) 
         if profile:
             wrapper += ["--profile", str(out / "profile" / f"{process.name}.prof")]
         process.argv = wrapper + ["--", *process.argv]
-    # As run_stack.sh: the recorder is abs_stack.recorder from scripts/.
-    os.environ["PYTHONPATH"] = os.pathsep.join(
-        [str(REPO / "scripts")] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p])
     try:
         with cpu_wakeup_latency(DEFAULT_MAX_LATENCY_US):  # run_stack's default
             result = run_stack.supervise(processes)
@@ -240,7 +239,8 @@ def main(argv=None) -> int:
     if argv is None and len(sys.argv) > 1 and sys.argv[1] in ("--wrap", "--profiled"):
         return wrapper_main(sys.argv[1:])
     # Imported here, not at the top: the --wrap mode (one per node process) needs none of it.
-    from bench_braking import DomainScope, machine_line, machine_summary, markdown_table, run_graph
+    from abs_stack.bench.common import (DomainScope, machine_line, machine_summary,
+                                        markdown_table, run_graph)
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenario", default="wet", help="scenario of the graph runs")
     parser.add_argument("--repeats", type=int, default=3, help="ring/graph pairs")
@@ -376,7 +376,7 @@ def main(argv=None) -> int:
                "cpu_split_s_per_step": split}
     (out / "results.json").write_text(json.dumps(results, indent=2) + "\n")
     text = f"Measured {machine_line(machine)}.\n\n{note}\n\n" + "\n\n".join(tables) + "\n"
-    (out / "table.md").write_text(text)
+    (out.parent / f"{out.name}.md").write_text(text)
     print(text)
     return 0
 

@@ -11,13 +11,9 @@ import argparse
 import statistics
 import sys
 import timeit
-from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path[:0] = [str(REPO / "abs_plant"), str(REPO / "abs_mapping")]
-
-from abs_mapping.mapping_net import SlipMap, shipped_weights_path  # noqa: E402
-from abs_mapping.mlp import TwoInputEvaluator  # noqa: E402
+from abs_mapping.mapping_net import SlipMap, shipped_weights_path
+from abs_mapping.mlp import TwoInputEvaluator
 
 
 def microseconds_per_call(function, calls: int, repeats: int) -> float:

@@ -27,7 +27,8 @@ error per road segment (median of (theta_hat - theta)/theta from 0.3 s after ent
 segment while v > 3 m/s, if that leaves at least 0.2 s) and the stop-distance cost against the
 nominal stack.
 
-Writes OUT/results.json and OUT/table.md and prints the tables.
+Writes OUT/results.json and OUT.md (the tables, beside OUT: bench_results/robustness.md is
+committed) and prints the tables.
 """
 
 from __future__ import annotations
@@ -40,20 +41,17 @@ import time
 from multiprocessing import Pool
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path[:0] = [str(REPO / name) for name in ("abs_plant", "abs_estimator", "abs_mapping",
-                                              "abs_controller", "scripts")]
+import numpy as np
+from tqdm import tqdm
 
-import numpy as np  # noqa: E402
-from tqdm import tqdm  # noqa: E402
+from abs_plant.road import SensorModel, load_scenario
+from abs_plant.simulation import build_plant_run
+from abs_stack.bench.common import (machine_line, machine_summary, markdown_table,
+                                    parse_overrides, repository, shipped_scenarios_in_order)
+from abs_stack.runs.metrics import summarize
+from abs_stack.runs.one_process import graph_parameters, oracle_run, run_stack_loop
 
-from abs_plant.road import SensorModel, load_scenario  # noqa: E402
-from abs_plant.simulation import build_plant_run  # noqa: E402
-from abs_stack.one_process import graph_parameters, oracle_run, run_stack_loop  # noqa: E402
-from abs_stack.summary import summarize  # noqa: E402
-from bench_braking import (machine_line, machine_summary, markdown_table,  # noqa: E402
-                           parse_overrides, shipped_scenarios_in_order)
-
+REPO = repository()
 DEFAULT_OUT = REPO / "bench_results" / "robustness"
 LAWS = ("dafc", "pid", "bang_bang")
 OMEGA_NOISE_RAD_S = 0.05
@@ -246,7 +244,7 @@ def main(argv=None) -> int:
     text = (f"Measured {machine_line(machine)}; {len(results)} runs in {wall:.0f} s."
             + (f" Overrides: `{json.dumps(user)}`." if user else "") + "\n\n"
             + "\n\n".join(tables) + "\n")
-    (out / "table.md").write_text(text)
+    (out.parent / f"{out.name}.md").write_text(text)
     print(text)
     return 0
 

@@ -8,8 +8,7 @@
   3 s, so a sample a reader missed (its shared-memory port queue full for a moment) is asked for
   and resent while the writer still keeps it (the last 1000 samples, under a second of a run) and
   before a node that has ended stops waiting for acknowledgements (2 s).  With the 3 s default, a
-  0.5 s dry run lost every per-step message after about step 87 in 3 of 3 runs (2026-12-17), and
-  the rare early losses of longer runs had the same shape; with 20 ms, 3 of 3 were complete.
+  run shorter than the first heartbeat loses every sample a reader missed (docs/performance.md).
 -->
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <profiles>

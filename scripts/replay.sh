@@ -5,7 +5,7 @@
 #                         [--wait-for-subscribers N] [--start-timeout S] [--ros-args ...]
 #   scripts/replay.sh BAG --resim [--out DIR] [--ros-args-file YAML] [--answer-timeout S]
 #
-# Every option and the exit codes: scripts/replay.sh --help (the Python is abs_stack/replay.py).
+# Every option and the exit codes: scripts/replay.sh --help (the Python is the abs_stack.replay package).
 # On a fresh clone it runs scripts/setup.sh first (its output goes to stderr).
 set -euo pipefail
 REPO="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -17,5 +17,4 @@ if ! . "$REPO/scripts/env.sh" 2>/dev/null; then
   # shellcheck source=scripts/env.sh
   . "$REPO/scripts/env.sh"
 fi
-export PYTHONPATH="$REPO/scripts${PYTHONPATH:+:$PYTHONPATH}"
-exec python -m abs_stack.replay "$@"
+exec "$REPO/ros2_ws/install/abs_stack/lib/abs_stack/replay" "$@"

@@ -7,5 +7,4 @@ repo="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 "$repo/scripts/setup.sh" >/dev/null
 # shellcheck source=scripts/env.sh
 . "$repo/scripts/env.sh"
-export PYTHONPATH="$repo/scripts${PYTHONPATH:+:$PYTHONPATH}"
-exec python -m abs_stack.run_stack "$@"
+exec "$repo/ros2_ws/install/abs_stack/lib/abs_stack/run_stack" "$@"

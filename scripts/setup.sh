@@ -18,7 +18,7 @@
 #   4. colcon build in ros2_ws/ (ros2_ws/src/ holds committed relative symlinks to the packages
 #      at the repo root). Stamp ros2_ws/build/.abs_sources.sha256 = sha256 of every file of the
 #      packages (contents and names), the symlinks, the pip stamp and this script.
-#   5. smoke import of abs_msgs.msg and abs_graph through scripts/env.sh.
+#   5. smoke import of abs_msgs.msg, abs_graph and abs_stack through scripts/env.sh.
 # Logs: .cache/setup/*.log (git-ignored). A lock (.cache/setup.lock) serialises concurrent runs.
 #
 # Environment:
@@ -35,7 +35,7 @@ VENV="${ABS_VENV:-$REPO/.venv}"
 REQUIREMENTS="${ABS_REQUIREMENTS:-$REPO/requirements.txt}"
 WS="$REPO/ros2_ws"
 LOGDIR="${ABS_SETUP_LOG_DIR:-$REPO/.cache/setup}"
-PACKAGES=(abs_msgs abs_plant abs_estimator abs_mapping abs_controller)
+PACKAGES=(abs_msgs abs_plant abs_estimator abs_mapping abs_controller abs_stack)
 USE_SYSTEM_ROS="${ABS_USE_SYSTEM_ROS:-0}"
 ROS_SETUP="${ABS_ROS_SETUP:-/opt/ros/jazzy/setup.bash}"
 
@@ -188,7 +188,7 @@ sources_hash() {
     echo "pip $PIP_STAMP_VALUE"
     sha256sum <"${BASH_SOURCE[0]}"
     ( cd "$WS/src" && for p in "${PACKAGES[@]}"; do echo "$p -> $(readlink "$p")"; done )
-    ( cd "$REPO" && find "${PACKAGES[@]}" -type f \
+    ( cd "$WS/src" && find -L "${PACKAGES[@]}" -type f \
         ! -path '*/__pycache__/*' ! -name '*.pyc' ! -path '*.egg-info/*' \
         ! -path '*/.pytest_cache/*' ! -path '*/.hypothesis/*' -print0 \
       | LC_ALL=C sort -z | xargs -0 -r sha256sum )
@@ -212,6 +212,6 @@ fi
 # ---- 5. smoke test --------------------------------------------------------------------------
 # shellcheck source=scripts/env.sh
 . "$REPO/scripts/env.sh"
-run_logged smoke "smoke import of abs_msgs.msg and abs_graph through scripts/env.sh" \
-  python -c 'import abs_msgs.msg, abs_graph, rclpy; abs_msgs.msg.WheelState(); abs_graph.graph_qos()'
+run_logged smoke "smoke import of abs_msgs.msg, abs_graph and abs_stack through scripts/env.sh" \
+  python -c 'import abs_msgs.msg, abs_graph.qos, abs_stack, rclpy; abs_msgs.msg.WheelState(); abs_graph.qos.graph_qos()'
 say "ready: . scripts/env.sh to use the workspace"

@@ -1,15 +1,41 @@
-"""Shared fixtures. Graph tests use ``ros_graph``; see tests/ros_harness.py and README.md (Tests).
+"""Shared fixtures and the test tiers. Graph tests use ``ros_graph``; see tests/support/ros_harness.py
+and README.md (Tests).
 
-ROS-free tests (the pure-Python cores) need nothing from here.  Fixtures that need ROS fail --
-they never skip -- when rclpy or the overlay is missing: run the suite with scripts/test.sh,
-which sets up and sources scripts/env.sh first.
+Tiers: every test carries exactly one of the markers ``unit`` (starts no process and no rclpy
+context), ``graph`` (starts node processes, a subprocess or an rclpy context) and ``slow``
+(longer runs and benchmarks in miniature), registered in pytest.ini; collection fails naming
+every test with none or more than one.  ``scripts/test.sh -m unit`` runs the quick tier; plain
+``scripts/test.sh`` (and CI) runs everything.
+
+Shared helpers live in ``tests/support/`` (``from support.<module> import ...``), never in a
+test module.  ROS-free tests (the pure-Python cores) need nothing from here: the harness is
+imported only by the fixtures that use it.  Fixtures that need ROS fail -- they never skip --
+when rclpy or the overlay is missing: run the suite with scripts/test.sh, which sets up and
+sources scripts/env.sh first.
 """
 
 from __future__ import annotations
 
 import pytest
 
-from ros_harness import REPO, DomainLease, RosGraph, console_script  # noqa: F401 (re-export)
+TIERS = ('unit', 'graph', 'slow')
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_collection_modifyitems(config, items):
+    """Fail the collection for every test without exactly one tier marker.
+
+    tryfirst: before ``-m`` / ``-k`` deselect anything, so ``-m unit`` finds an unmarked graph
+    test too."""
+    wrong = []
+    for item in items:
+        tiers = sorted({mark.name for mark in item.iter_markers() if mark.name in TIERS})
+        if len(tiers) != 1:
+            wrong.append(f'  {item.nodeid}: {", ".join(tiers) if tiers else "no tier marker"}')
+    if wrong:
+        raise pytest.UsageError(
+            f'{len(wrong)} test(s) without exactly one of the markers {", ".join(TIERS)} '
+            '(see pytest.ini and tests/conftest.py):\n' + '\n'.join(wrong))
 
 
 @pytest.hookimpl(hookwrapper=True, tryfirst=True)
@@ -38,6 +64,8 @@ def _require_ros():
 @pytest.fixture
 def ros_domain(monkeypatch):
     """A ROS_DOMAIN_ID in 1..101 leased for this test alone (also set in os.environ)."""
+    from support.ros_harness import DomainLease
+
     lease = DomainLease.acquire()
     monkeypatch.setenv('ROS_DOMAIN_ID', str(lease.domain_id))
     monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
@@ -52,6 +80,8 @@ def ros_graph(request, tmp_path, ros_domain, monkeypatch):
     """RosGraph on the test's private domain: start()/stop() node processes, a probe node,
     wait_for_matched(), spin_until(). Teardown stops everything; on failure it prints the logs."""
     _require_ros()
+    from support.ros_harness import RosGraph
+
     monkeypatch.setenv('ROS_LOG_DIR', str(tmp_path / 'ros_log'))
     graph = RosGraph(tmp_path, ros_domain)
     try:

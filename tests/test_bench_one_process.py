@@ -1,4 +1,4 @@
-"""The one-process loop of the benchmarks (scripts/abs_stack/one_process.py) and the sweep runner.
+"""The one-process loop of the benchmarks (abs_stack.runs.one_process) and the sweep runner.
 
 The loop must give the graph's numbers: a short real run_stack.sh run (non-default parameters on
 every node, so the parameter plumbing is checked too) is compared with it value by value."""
@@ -12,13 +12,13 @@ import numpy as np
 import pytest
 import yaml
 
-from abs_plant.metrics import ideal_stop
+from abs_stack.runs.stops import ideal_stop
 from abs_plant.road import RoadSegment, Scenario, load_scenario
-from abs_stack.one_process import (compare_runs, flatten_parameters, graph_parameters, oracle_run,
-                                   run_stack_loop)
-from abs_stack.summary import read_run, summarize
-from bench_sweep import run_sweep, sweep_scenarios
-from ros_harness import REPO
+from abs_stack.runs.one_process import (compare_runs, flatten_parameters, graph_parameters, oracle_run, run_stack_loop)
+from abs_stack.bag_reader import read_run
+from abs_stack.runs.metrics import summarize
+from abs_stack.bench.sweep import run_sweep, sweep_scenarios
+from support.ros_harness import REPO
 
 #: Non-default values on every node (and a short run).
 OVERRIDES = {
@@ -32,7 +32,7 @@ OVERRIDES = {
 @pytest.fixture(scope="module")
 def graph_run(tmp_path_factory):
     """run_stack.sh dry with OVERRIDES on a leased ROS domain: (run folder, RunData)."""
-    from ros_harness import DomainLease, ros_env
+    from support.ros_harness import DomainLease, ros_env
     folder = tmp_path_factory.mktemp("graph")
     params = folder / "overrides.yaml"
     params.write_text(yaml.safe_dump({node: {"ros__parameters": values}
@@ -50,6 +50,7 @@ def graph_run(tmp_path_factory):
     return folder / "run", read_run(folder / "run" / "bag")
 
 
+@pytest.mark.slow
 def test_one_process_loop_reproduces_the_graph_exactly(graph_run):
     _, graph = graph_run
     loop = run_stack_loop(load_scenario("dry"), OVERRIDES)
@@ -69,18 +70,22 @@ def test_one_process_loop_reproduces_the_graph_exactly(graph_run):
         assert summarize(graph, scenario)[key] == summarize(loop, scenario)[key], key
 
 
+@pytest.mark.slow
 def test_graph_parameters_are_the_ones_run_stack_wrote(graph_run):
     folder, _ = graph_run
     written = yaml.safe_load((folder / "params.yaml").read_text())
     mine = graph_parameters(OVERRIDES)
     for node, values in mine.items():
         theirs = flatten_parameters(written[node]["ros__parameters"])
-        theirs.pop("scenario", None)
         values = dict(values)
-        values.pop("scenario", None)
+        # Paths into the run folder, which the one-process loop has none of.
+        for run_file in ("scenario", "timing_file"):
+            theirs.pop(run_file, None)
+            values.pop(run_file, None)
         assert values == theirs, node
 
 
+@pytest.mark.unit
 def test_graph_parameters_belong_to_their_caller():
     # Cached per overrides (a sweep asks once per scenario): what a caller changes in its copy
     # does not reach the next caller, and other overrides get other values.
@@ -94,6 +99,7 @@ def test_graph_parameters_belong_to_their_caller():
     assert graph_parameters()["plant"]["time_limit_s"] != 2.5
 
 
+@pytest.mark.unit
 def test_the_overrides_change_the_run():
     """The comparison above would not notice overrides that the loop ignores, if they changed
     nothing: they do."""
@@ -104,6 +110,7 @@ def test_the_overrides_change_the_run():
     assert comparison["max_relative_difference"]["plant_state.distance_m"] > 1e-4
 
 
+@pytest.mark.unit
 def test_fixed_slip_baseline_tracks_its_constant():
     run = run_stack_loop(load_scenario("wet"), {"plant": {"time_limit_s": 1.0},
                                                 "controller": {"controller_type": "pid"}},
@@ -114,11 +121,13 @@ def test_fixed_slip_baseline_tracks_its_constant():
     assert np.max(np.abs(run.plant_state.slip_ratio[late] - 0.2)) < 0.01
 
 
+@pytest.mark.unit
 def test_a_bad_override_is_refused():
     with pytest.raises(ValueError, match="fallback_slip_ratio"):
         run_stack_loop(load_scenario("dry"), {"mapping": {"fallback_slip_ratio": 0.95}})
 
 
+@pytest.mark.unit
 def test_sweep_grid_covers_the_issue():
     scenarios = sweep_scenarios()
     assert len(scenarios) >= 500
@@ -130,6 +139,7 @@ def test_sweep_grid_covers_the_issue():
     assert len({s.road[1].from_x_m for s in scenarios if len(s.road) > 1}) >= 3
 
 
+@pytest.mark.slow
 def test_sweep_runner_on_tiny_scenarios():
     """Four tiny stops (4 m/s, two with a jump at 0.2 m) and one repeated."""
     scenarios = [
@@ -163,6 +173,7 @@ def test_sweep_runner_on_tiny_scenarios():
         oracle_run(scenarios[1]), scenarios[1])["stop_distance_m"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("min_control_speed_m_s", [1.0, 2.0])
 @pytest.mark.parametrize("theta_after", [5.0, 10.0])
 def test_the_sweeps_creep_scenarios_stop(theta_after, min_control_speed_m_s):

@@ -16,7 +16,10 @@ from hypothesis import given, settings, strategies as st
 from abs_controller.baselines import BangBangSlipLaw, PidSlipLaw
 from abs_controller.dafc import DafcSlipLaw
 from abs_controller.slip_control import (STATUS_LOW_SPEED, STATUS_REJECTED, STATUS_STANDSTILL,
-                                         ActuatorLimits, GuardSettings, SlipController, slip_ratio)
+                                         ActuatorLimits, GuardSettings, SlipController)
+from abs_graph.kinematics import slip_ratio
+
+pytestmark = pytest.mark.unit
 
 LAWS = {"dafc": DafcSlipLaw, "bang_bang": BangBangSlipLaw, "pid": PidSlipLaw}
 U_MAX = ActuatorLimits().pressure_rate_max_bar_s
@@ -74,7 +77,7 @@ def test_below_the_control_speed_the_brake_goes_to_full_pressure(controller, spe
     # Released first (slip far above its reference), so a held pressure would stay low.
     assert run_good(controller, error=-0.05) < 0.0
     for wheel_speed_fraction in (1.0, 0.5, 0.0):  # rolling, slipping, locked
-        slip = slip_ratio(wheel_speed_fraction * speed / 0.25, speed, 0.25)
+        slip = slip_ratio(speed, wheel_speed_fraction * speed / 0.25, 0.25)
         command = controller.step(slip, 0.12, speed, PERIOD_S, 60.0)
         assert command == U_MAX
     diag = controller.diagnostics
@@ -96,7 +99,7 @@ def test_a_slow_car_with_a_fast_wheel_is_rejected_not_braked(controller):
     # wheel of a car that is in fact fast.
     raising = run_good(controller)
     assert raising > 0.0
-    command = controller.step(slip_ratio(80.0, 0.5, 0.25), 0.12, 0.5, PERIOD_S, 60.0)
+    command = controller.step(slip_ratio(0.5, 80.0, 0.25), 0.12, 0.5, PERIOD_S, 60.0)
     assert command == 0.0
     assert controller.diagnostics.rejected_samples == 1
     assert controller.diagnostics.low_speed_samples == 0
@@ -176,10 +179,10 @@ def test_guard_settings_are_validated():
 
 
 def test_slip_ratio_is_undefined_at_standstill_and_for_bad_inputs():
-    assert slip_ratio(80.0, 20.0, 0.25) == pytest.approx(0.0)
-    assert slip_ratio(0.0, 20.0, 0.25) == 1.0
+    assert slip_ratio(20.0, 80.0, 0.25) == pytest.approx(0.0)
+    assert slip_ratio(20.0, 0.0, 0.25) == 1.0
     for omega, speed in ((80.0, 0.0), (80.0, -1.0), (math.nan, 20.0), (80.0, math.inf)):
-        assert math.isnan(slip_ratio(omega, speed, 0.25))
+        assert math.isnan(slip_ratio(speed, omega, 0.25))
 
 
 anything = st.one_of(st.floats(allow_nan=True, allow_infinity=True),

@@ -9,6 +9,8 @@ import pytest
 from abs_controller.baselines import BangBangSlipLaw, PidGains, PidSlipLaw
 from abs_controller.slip_control import ActuatorLimits, VehicleConstants
 
+pytestmark = pytest.mark.unit
+
 U_MAX = ActuatorLimits().pressure_rate_max_bar_s
 
 

@@ -18,7 +18,7 @@ import math
 import numpy as np
 import pytest
 
-from abs_plant.metrics import stop_metrics
+from abs_stack.runs.stops import stop_metrics
 from abs_plant.oracle import FullStateSlipTracker, OptimalSlipTable
 from abs_plant.quarter_car import VehicleParameters
 from abs_plant.road import load_scenario
@@ -26,7 +26,10 @@ from abs_plant.simulation import simulate
 
 from abs_controller.baselines import BangBangSlipLaw, PidSlipLaw
 from abs_controller.dafc import DafcSlipLaw
-from abs_controller.slip_control import SlipController, slip_ratio
+from abs_controller.slip_control import SlipController
+from abs_graph.kinematics import slip_ratio
+
+pytestmark = pytest.mark.slow
 
 ROADS = ("dry", "wet", "snow", "ice")
 TRANSIENT_S = 0.2
@@ -49,7 +52,7 @@ class ClosedLoopRecorder:
         self.observer_error = []
 
     def __call__(self, time_s, measured, state):
-        slip = slip_ratio(measured.omega_rad_s, measured.vehicle_speed_m_s,
+        slip = slip_ratio(measured.vehicle_speed_m_s, measured.omega_rad_s,
                           self.params.wheel_radius_m)
         reference = self.table(self.scenario.theta_at(state.distance_m),
                                state.vehicle_speed_m_s)
@@ -166,7 +169,7 @@ def test_dafc_tracks_better_than_the_baselines_on_dry():
 
 def main() -> None:
     """Print the measured numbers of the issue's targets (the tests assert them):
-    ``PYTHONPATH=abs_plant:abs_controller python3 tests/test_controller_closed_loop.py``."""
+    ``python tests/test_controller_closed_loop.py`` after ``. scripts/env.sh``."""
     print(f"{'law':9s} {'road':5s} {'RMS':>7s} {'stop m':>8s} {'oracle m':>8s} {'ratio':>7s} "
           f"{'max slip':>8s} {'max|theta|':>10s} {'bound':>7s}")
     oracle = {}

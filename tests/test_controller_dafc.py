@@ -11,6 +11,8 @@ import pytest
 from abs_controller.dafc import DafcGains, DafcSlipLaw, FuzzyBasis, project_onto_ball
 from abs_controller.slip_control import ActuatorLimits, VehicleConstants
 
+pytestmark = pytest.mark.unit
+
 UNLIMITED = ActuatorLimits(pressure_rate_max_bar_s=1e12, pressure_max_bar=1e12)
 
 

@@ -15,12 +15,14 @@ import time
 import pytest
 import yaml
 
-from ros_harness import REPO
+from support.ros_harness import REPO
 
 from abs_controller.command_stage import FALLBACK, LATEST, PAIRED
-from abs_controller.controller_node import LIFECYCLE_PARAMETERS, PARAMETERS
+from abs_controller.controller_node import PARAMETERS
+from abs_controller.lifecycle_controller_node import LIFECYCLE_PARAMETERS
 from abs_controller.laws import build_command_stage
-from abs_controller.slip_control import SlipController, slip_ratio
+from abs_controller.slip_control import SlipController
+from abs_graph.kinematics import slip_ratio
 
 PLAIN = ("abs_controller", "controller_node")
 MANAGED = ("abs_controller", "lifecycle_controller_node")
@@ -61,13 +63,13 @@ class Probe:
         self.graph.wait_for_publishers(self.command_sub, 1, timeout=30)
 
     def send_wheel(self, stamp_ns, omega, speed=SPEED_M_S, pressure=50.0):
-        from abs_graph import ns_to_stamp
+        from abs_graph.stamps import ns_to_stamp
         msg = self.WheelState(omega=omega, brake_pressure=pressure, vehicle_speed=speed)
         msg.header.stamp = ns_to_stamp(stamp_ns)
         self.wheel.publish(msg)
 
     def send_reference(self, stamp_ns, slip):
-        from abs_graph import ns_to_stamp
+        from abs_graph.stamps import ns_to_stamp
         msg = self.SlipReference(slip_ratio=slip)
         msg.header.stamp = ns_to_stamp(stamp_ns)
         self.reference.publish(msg)
@@ -95,7 +97,7 @@ class Probe:
             self.graph.spin_once(0.02)
 
     def command_pairs(self):
-        from abs_graph import stamp_to_ns
+        from abs_graph.stamps import stamp_to_ns
         return [(stamp_to_ns(m.header.stamp), m.pressure_rate) for m in self.commands]
 
     def last_diagnostics(self) -> dict:
@@ -115,6 +117,7 @@ def core(**overrides):
     return build_command_stage({**DEFAULTS, **overrides})
 
 
+@pytest.mark.graph
 def test_one_command_per_wheel_state_paired_by_stamp_and_equal_to_the_core(ros_graph):
     node, probe = start(ros_graph)
     stage = core()
@@ -132,6 +135,7 @@ def test_one_command_per_wheel_state_paired_by_stamp_and_equal_to_the_core(ros_g
     assert "duplicate wheel_state" in node.stderr() + node.stdout()
 
 
+@pytest.mark.graph
 def test_missing_slip_reference_uses_the_fallback_slip(ros_graph):
     node, probe = start(ros_graph, PLAIN, "-p", "reference_wait_s:=0.05",
                         "-p", "diagnostics_period_s:=0.005")
@@ -139,7 +143,7 @@ def test_missing_slip_reference_uses_the_fallback_slip(ros_graph):
     expected = []
     for k in range(12):
         probe.exchange(k * MS, omega_of(k), None)
-        expected.append(direct.step(slip_ratio(omega_of(k), SPEED_M_S, RADIUS_M), None,
+        expected.append(direct.step(slip_ratio(SPEED_M_S, omega_of(k), RADIUS_M), None,
                                     SPEED_M_S, 0.0 if k == 0 else 1e-3, 50.0))
     assert [u for _, u in probe.command_pairs()] == expected
     assert all(math.isfinite(u) for u in expected)
@@ -151,6 +155,7 @@ def test_missing_slip_reference_uses_the_fallback_slip(ros_graph):
     assert "fallback slip" in node.stderr() + node.stdout()
 
 
+@pytest.mark.graph
 def test_nan_inputs_give_finite_held_commands_and_are_counted(ros_graph):
     node, probe = start(ros_graph, PLAIN, "-p", "diagnostics_period_s:=0.005")
     for k in range(14):
@@ -173,6 +178,7 @@ def test_nan_inputs_give_finite_held_commands_and_are_counted(ros_graph):
     assert ros_graph.stop(node) == 0
 
 
+@pytest.mark.graph
 def test_stamps_going_backwards_reset_the_controller(ros_graph):
     node, probe = start(ros_graph)
     for k in list(range(30)) + list(range(10)):
@@ -185,6 +191,7 @@ def test_stamps_going_backwards_reset_the_controller(ros_graph):
     assert "went back" in node.stderr() + node.stdout()
 
 
+@pytest.mark.graph
 def test_topics_can_be_remapped(ros_graph):
     node, probe = start(ros_graph, PLAIN, "-r", "wheel_state:=other_wheel_state",
                         "-r", "brake_command:=other_command", wheel_topic="other_wheel_state",
@@ -196,13 +203,14 @@ def test_topics_can_be_remapped(ros_graph):
     assert ros_graph.stop(node) == 0
 
 
+@pytest.mark.graph
 def test_diagnostics_are_published_in_sim_time(ros_graph):
     node, probe = start(ros_graph, PLAIN, "-p", "diagnostics_period_s:=0.01")
     for k in range(45):
         probe.exchange(k * MS, omega_of(k), reference_of(k))
     ros_graph.spin_until(lambda: len(probe.diagnostics) >= 4, timeout=30, what="diagnostics")
     probe.settle()
-    from abs_graph import stamp_to_ns
+    from abs_graph.stamps import stamp_to_ns
     assert [stamp_to_ns(d.header.stamp) for d in probe.diagnostics] == [10 * MS, 20 * MS,
                                                                         30 * MS, 40 * MS]
     diag = probe.last_diagnostics()
@@ -215,6 +223,7 @@ def test_diagnostics_are_published_in_sim_time(ros_graph):
     assert ros_graph.stop(node) == 0
 
 
+@pytest.mark.graph
 @pytest.mark.parametrize("controller_type", ["bang_bang", "pid"])
 def test_controller_type_selects_the_law(ros_graph, controller_type):
     node, probe = start(ros_graph, PLAIN, "-p", f"controller_type:={controller_type}")
@@ -228,6 +237,7 @@ def test_controller_type_selects_the_law(ros_graph, controller_type):
     assert ros_graph.stop(node) == 0
 
 
+@pytest.mark.graph
 @pytest.mark.parametrize("what", [PLAIN, MANAGED], ids=["plain", "lifecycle"])
 def test_run_status_ends_the_node_with_exit_code_0(ros_graph, what):
     node, probe = start(ros_graph, what)
@@ -237,6 +247,7 @@ def test_run_status_ends_the_node_with_exit_code_0(ros_graph, what):
     assert "run_status received" in node.stderr() + node.stdout()
 
 
+@pytest.mark.graph
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["sigint", "sigterm"])
 def test_signals_end_the_node_cleanly(ros_graph, sig):
     node, _ = start(ros_graph)
@@ -245,6 +256,7 @@ def test_signals_end_the_node_cleanly(ros_graph, sig):
     assert node.wait(timeout=30) == 0
 
 
+@pytest.mark.graph
 def test_lifecycle_autostart_answers_at_once(ros_graph):
     node, probe = start(ros_graph, MANAGED)
     stage = core()
@@ -263,6 +275,7 @@ def _call(graph, client, request):
     return future.result()
 
 
+@pytest.mark.graph
 def test_lifecycle_transitions_through_the_change_state_service(ros_graph):
     from lifecycle_msgs.msg import State, Transition
     from lifecycle_msgs.srv import ChangeState, GetState
@@ -303,6 +316,7 @@ def test_lifecycle_transitions_through_the_change_state_service(ros_graph):
     assert ros_graph.stop(node) == 0
 
 
+@pytest.mark.graph
 @pytest.mark.parametrize("what", [PLAIN, MANAGED], ids=["plain", "lifecycle"])
 @pytest.mark.parametrize("bad", ["controller_type:=fuzzy", "wheel_radius_m:=-0.3",
                                  "dafc.slip_error_centres:=[0.1, 0.0]"])
@@ -321,16 +335,18 @@ def _flatten(tree, prefix=""):
             yield f"{prefix}{key}", value
 
 
+@pytest.mark.unit
 def test_shipped_yaml_holds_exactly_the_declared_defaults():
     shipped = dict(_flatten(yaml.safe_load(CONFIG.read_text())["controller"]["ros__parameters"]))
     declared = {name: default for name, default, _, _ in PARAMETERS + LIFECYCLE_PARAMETERS}
     assert shipped == declared
 
 
+@pytest.mark.slow
 def test_closes_the_loop_with_the_plant_node_until_the_stop(ros_graph):
     """With the real plant node and no mapping (lockstep off: every sample tracks the fallback
     slip), the controller answers every sample, the plant stops the car, both exit 0."""
-    from abs_graph import recorder_qos
+    from abs_graph.qos import recorder_qos
     from abs_msgs.msg import BrakeCommand, RunStatus
     controller = ros_graph.start(PLAIN, args=["--ros-args", "--params-file", str(CONFIG),
                                               "-p", "lockstep:=false"])
@@ -350,6 +366,7 @@ def test_closes_the_loop_with_the_plant_node_until_the_stop(ros_graph):
     assert all(math.isfinite(c.pressure_rate) for c in commands)
 
 
+@pytest.mark.graph
 def test_inputs_are_subscribed_only_once_the_command_has_its_readers(ros_graph):
     from abs_msgs.msg import BrakeCommand
     node = ros_graph.start(PLAIN, args=["--ros-args", "--params-file", str(CONFIG),
@@ -366,6 +383,7 @@ def test_inputs_are_subscribed_only_once_the_command_has_its_readers(ros_graph):
     assert ros_graph.stop(node) == 0
 
 
+@pytest.mark.graph
 def test_inputs_wait_for_the_diagnostics_readers_too(ros_graph):
     # run_stack wires expected_diagnostics_subscribers:=1 (the recorder): a fast start must not
     # publish the first /diagnostics before the recorder is matched.

@@ -14,7 +14,10 @@ import pytest
 from abs_controller.command_stage import (FALLBACK, LATEST, PAIRED, BrakeCommandStage,
                                           PairingSettings)
 from abs_controller.dafc import DafcSlipLaw
-from abs_controller.slip_control import STATUS_REJECTED, SlipController, slip_ratio
+from abs_controller.slip_control import STATUS_REJECTED, SlipController
+from abs_graph.kinematics import slip_ratio
+
+pytestmark = pytest.mark.unit
 
 PERIOD_NS = 1_000_000
 RADIUS_M = 0.25
@@ -60,7 +63,7 @@ def test_the_command_is_what_the_controller_gives_for_that_pair():
         slip = 0.1 + 0.001 * k
         reference(stage, k, 0.12)
         out = wheel(stage, k, slip)
-        expected = direct.step(slip_ratio(omega_for(slip), SPEED_M_S, RADIUS_M), 0.12, SPEED_M_S,
+        expected = direct.step(slip_ratio(SPEED_M_S, omega_for(slip), RADIUS_M), 0.12, SPEED_M_S,
                                0.0 if k == 0 else 1e-3, 50.0)
         assert out[0].pressure_rate_bar_s == expected
 

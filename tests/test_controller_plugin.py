@@ -19,7 +19,10 @@ import numpy as np
 import pytest
 
 from abs_controller.dafc import DafcGains, DafcSlipLaw
-from abs_controller.slip_control import SlipController, VehicleConstants, slip_ratio
+from abs_controller.slip_control import SlipController, VehicleConstants
+from abs_graph.kinematics import slip_ratio
+
+pytestmark = pytest.mark.unit
 
 SLIP_REFERENCE = 0.12
 GRAVITY_M_S2 = 9.81
@@ -74,7 +77,7 @@ def brake_other_car(controller: SlipController, tyre, car: OtherCar, period_ns: 
     rows = []
     stamp_ns, previous_ns = start_ns, None
     while speed > car.stop_speed_m_s and len(rows) < 20 * 10**9 // period_ns:
-        slip = slip_ratio(omega, speed, car.wheel_radius_m)
+        slip = slip_ratio(speed, omega, car.wheel_radius_m)
         dt_s = 0.0 if previous_ns is None else (stamp_ns - previous_ns) * 1e-9
         command = controller.step(slip, SLIP_REFERENCE, speed, dt_s, pressure)
         rows.append(((stamp_ns - start_ns) * 1e-9, speed, slip,
@@ -154,7 +157,7 @@ def test_adaptation_learns_an_unmodelled_load():
 
 def main() -> None:
     """Print the measured numbers (the tests assert them):
-    ``PYTHONPATH=abs_controller python3 tests/test_controller_plugin.py``."""
+    ``python tests/test_controller_plugin.py`` after ``. scripts/env.sh``."""
     car = OtherCar()
     for tyre_name, period_ns in CASES:
         law = law_for(car)

@@ -11,6 +11,8 @@ import pytest
 from abs_stack.cpu_latency import (MAX_REQUEST_US, cpuidle_driver, cpu_wakeup_latency, describe,
                                    parse_request)
 
+pytestmark = pytest.mark.unit
+
 
 def open_descriptors(path: Path) -> int:
     """How many of this process's file descriptors point at ``path``."""

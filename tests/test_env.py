@@ -9,7 +9,7 @@ from pathlib import Path
 from hypothesis import given, strategies as st
 import pytest
 
-from ros_harness import REPO
+from support.ros_harness import REPO
 
 # What a fresh shell prints after sourcing env.sh under `set -euo pipefail` from another cwd.
 _PROBE = r'''
@@ -36,6 +36,7 @@ def _fresh_bash(cwd, env_sh):
                           capture_output=True, text=True, timeout=120)
 
 
+@pytest.mark.graph
 @pytest.mark.parametrize('cwd, env_sh', [
     ('/', REPO / 'scripts' / 'env.sh'),           # absolute path, unrelated cwd
     (REPO / 'tests', '../scripts/env.sh'),        # relative path
@@ -67,6 +68,7 @@ def test_env_sh_in_a_fresh_strict_shell(cwd, env_sh):
     assert values['abs_graph'].startswith(overlay) and values['abs_msgs'].startswith(overlay)
 
 
+@pytest.mark.graph
 def test_env_sh_fails_clearly_without_a_venv(tmp_path):
     env = {'HOME': str(tmp_path), 'PATH': '/usr/bin:/bin', 'ABS_VENV': str(tmp_path / 'none')}
     script = f'set -euo pipefail; . {REPO}/scripts/env.sh; echo SHOULD-NOT-GET-HERE'
@@ -77,74 +79,80 @@ def test_env_sh_fails_clearly_without_a_venv(tmp_path):
     assert 'scripts/setup.sh' in result.stderr
 
 
+@pytest.mark.unit
 def test_graph_qos_is_reliable_volatile_keep_last_10_or_more():
-    import abs_graph
+    from abs_graph.qos import GRAPH_QOS_DEPTH, graph_qos, recorder_qos
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
 
-    qos = abs_graph.graph_qos()
+    qos = graph_qos()
     assert qos.reliability == ReliabilityPolicy.RELIABLE
     assert qos.durability == DurabilityPolicy.VOLATILE
     assert qos.history == HistoryPolicy.KEEP_LAST
-    assert qos.depth == abs_graph.GRAPH_QOS_DEPTH >= 10
+    assert qos.depth == GRAPH_QOS_DEPTH >= 10
 
-    rec = abs_graph.recorder_qos()
+    rec = recorder_qos()
     assert rec.reliability == ReliabilityPolicy.RELIABLE
     assert rec.durability == DurabilityPolicy.VOLATILE
     assert rec.history == HistoryPolicy.KEEP_ALL
 
 
+@pytest.mark.unit
 def test_topic_names():
-    import abs_graph
+    from abs_graph import topology
 
-    assert (abs_graph.WHEEL_STATE, abs_graph.ROAD_ESTIMATE, abs_graph.SLIP_REFERENCE,
-            abs_graph.BRAKE_COMMAND, abs_graph.PLANT_STATE, abs_graph.RUN_STATUS,
-            abs_graph.CLOCK) == ('wheel_state', 'road_estimate', 'slip_reference',
+    assert (topology.WHEEL_STATE.name, topology.ROAD_ESTIMATE.name, topology.SLIP_REFERENCE.name,
+            topology.BRAKE_COMMAND.name, topology.PLANT_STATE.name, topology.RUN_STATUS.name,
+            topology.CLOCK.name) == ('wheel_state', 'road_estimate', 'slip_reference',
                                  'brake_command', 'plant_state', 'run_status', '/clock')
 
 
+@pytest.mark.unit
 @given(st.integers(min_value=0, max_value=(2**31 - 1) * 10**9 + 10**9 - 1))
 def test_stamp_round_trip_is_exact(ns):
-    import abs_graph
+    from abs_graph import stamps
 
-    assert abs_graph.STAMP_NS_MAX == (2**31 - 1) * 10**9 + 10**9 - 1
-    stamp = abs_graph.ns_to_stamp(ns)
+    assert stamps.STAMP_NS_MAX == (2**31 - 1) * 10**9 + 10**9 - 1
+    stamp = stamps.ns_to_stamp(ns)
     assert 0 <= stamp.nanosec < 10**9
     assert stamp.sec * 10**9 + stamp.nanosec == ns
-    back = abs_graph.stamp_to_ns(stamp)
+    back = stamps.stamp_to_ns(stamp)
     assert type(back) is int and back == ns
 
 
+@pytest.mark.unit
 @given(st.integers(min_value=(2**31) * 10**9, max_value=2**62))
 def test_stamps_beyond_int32_seconds_are_rejected(ns):
     # builtin_interfaces/Time.sec is int32: 2**62 ns (146 years) does not fit; never wrap.
-    import abs_graph
+    from abs_graph import stamps
 
     with pytest.raises(ValueError):
-        abs_graph.ns_to_stamp(ns)
+        stamps.ns_to_stamp(ns)
 
 
+@pytest.mark.unit
 def test_stamp_conversions_reject_floats_and_accept_numpy_ints():
-    import abs_graph
+    from abs_graph import stamps
     import numpy as np
 
     with pytest.raises(TypeError):
-        abs_graph.ns_to_stamp(1.0)
+        stamps.ns_to_stamp(1.0)
     with pytest.raises(TypeError):
-        abs_graph.ns_to_stamp(True)
+        stamps.ns_to_stamp(True)
     k = np.int64(123_456)
-    assert abs_graph.stamp_to_ns(abs_graph.ns_to_stamp(k * 1_000_000)) == 123_456_000_000
+    assert stamps.stamp_to_ns(stamps.ns_to_stamp(k * 1_000_000)) == 123_456_000_000
     # t_k = k * T_s stays exact far beyond float64's 2**53 ns (~104 days):
     big = 2**60 + 1
-    assert abs_graph.stamp_to_ns(abs_graph.ns_to_stamp(big)) == big
+    assert stamps.stamp_to_ns(stamps.ns_to_stamp(big)) == big
 
 
+@pytest.mark.unit
 def test_stamp_survives_serialization():
-    import abs_graph
+    from abs_graph import stamps
     from abs_msgs.msg import WheelState
     from rclpy.serialization import deserialize_message, serialize_message
 
     ns = 2**60 + 987_654_321
     msg = WheelState()
-    msg.header.stamp = abs_graph.ns_to_stamp(ns)
+    msg.header.stamp = stamps.ns_to_stamp(ns)
     back = deserialize_message(serialize_message(msg), WheelState)
-    assert abs_graph.stamp_to_ns(back.header.stamp) == ns
+    assert stamps.stamp_to_ns(back.header.stamp) == ns

@@ -13,6 +13,8 @@ from hypothesis import given, settings, strategies as st
 from abs_estimator.accuracy import offline_run
 from abs_estimator.observer import ObserverParameters, ThetaObserver
 
+pytestmark = pytest.mark.unit
+
 PERIOD_S = 1e-3
 
 

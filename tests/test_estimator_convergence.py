@@ -16,6 +16,8 @@ import pytest
 
 from abs_estimator.accuracy import MIN_SPEED_M_S, offline_run
 
+pytestmark = pytest.mark.unit
+
 ONSET_LIMIT_S = 0.3
 JUMP_LIMIT_S = 0.5
 TOLERANCE = 0.05

@@ -12,6 +12,8 @@ from abs_plant.oracle import FullStateSlipTracker, constant_pressure_rate
 from abs_plant.road import load_scenario
 from abs_plant.simulation import simulate
 
+pytestmark = pytest.mark.unit
+
 
 def observe(trajectory, omega=None, observer=None):
     observer = observer or ThetaObserver()

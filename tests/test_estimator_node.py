@@ -11,7 +11,7 @@ import math
 import pytest
 import yaml
 
-from ros_harness import REPO
+from support.ros_harness import REPO
 
 PACKAGE = ("abs_estimator", "estimator_node")
 CONFIG = REPO / "abs_estimator" / "config" / "estimator.yaml"
@@ -49,9 +49,9 @@ class EstimatorLink:
         graph.wait_for_publishers(subscription, 1, timeout=30.0)
 
     def send(self, stamp_ns, omega, pressure, expect_answer=True):
-        import abs_graph
+        from abs_graph import stamps
         msg = self.wheel_type()
-        msg.header.stamp = abs_graph.ns_to_stamp(stamp_ns)
+        msg.header.stamp = stamps.ns_to_stamp(stamp_ns)
         msg.omega, msg.brake_pressure, msg.vehicle_speed = omega, pressure, -1.0
         before = len(self.received)
         self.publisher.publish(msg)
@@ -63,10 +63,11 @@ class EstimatorLink:
 
 
 def stamp_ns(msg):
-    import abs_graph
-    return abs_graph.stamp_to_ns(msg.header.stamp)
+    from abs_graph import stamps
+    return stamps.stamp_to_ns(msg.header.stamp)
 
 
+@pytest.mark.graph
 def test_one_estimate_per_sample_with_its_stamp_equal_to_the_offline_core(ros_graph):
     link = EstimatorLink(ros_graph)
     samples = dry_samples()
@@ -82,6 +83,7 @@ def test_one_estimate_per_sample_with_its_stamp_equal_to_the_offline_core(ros_gr
     assert ros_graph.stop(link.process) == 0
 
 
+@pytest.mark.graph
 def test_nan_input_is_answered_with_the_held_estimate_not_valid(ros_graph):
     link = EstimatorLink(ros_graph)
     samples = dry_samples()
@@ -107,6 +109,7 @@ def test_nan_input_is_answered_with_the_held_estimate_not_valid(ros_graph):
         link.process.stdout().count("rejected wheel_state") == 1, "logged once"
 
 
+@pytest.mark.graph
 def test_duplicate_stamp_is_dropped_and_a_backwards_stamp_resets(ros_graph):
     link = EstimatorLink(ros_graph)
     samples = dry_samples()[:120]
@@ -127,6 +130,7 @@ def test_duplicate_stamp_is_dropped_and_a_backwards_stamp_resets(ros_graph):
     assert ros_graph.stop(link.process) == 0
 
 
+@pytest.mark.graph
 def test_bytes_that_do_not_decode_are_dropped_and_logged_once(ros_graph):
     # The nodes take raw bytes (abs_graph.wire); a publisher writing a wrong layout is the only
     # source of such bytes.  They get no answer, the node stays up and answers the next sample.
@@ -144,6 +148,7 @@ def test_bytes_that_do_not_decode_are_dropped_and_logged_once(ros_graph):
     assert "WheelState" in logs
 
 
+@pytest.mark.graph
 def test_exits_0_on_run_status(ros_graph):
     from abs_msgs.msg import RunStatus
     link = EstimatorLink(ros_graph)
@@ -157,6 +162,7 @@ def test_exits_0_on_run_status(ros_graph):
     assert "run ended" in link.process.stdout() + link.process.stderr()
 
 
+@pytest.mark.graph
 @pytest.mark.parametrize("override", ["theta_min:=20.0", "adaptation_gain:=-1.0",
                                       "brake_gain_nm_per_bar:=0.0"])
 def test_a_bad_parameter_stops_the_node_with_exit_2(ros_graph, override):
@@ -166,6 +172,7 @@ def test_a_bad_parameter_stops_the_node_with_exit_2(ros_graph, override):
     assert override.split(":=")[0] in process.stderr()
 
 
+@pytest.mark.unit
 def test_parameters_cover_every_observer_field_and_the_yaml_holds_the_defaults():
     from dataclasses import fields
 

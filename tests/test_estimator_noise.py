@@ -14,6 +14,8 @@ import pytest
 from abs_estimator.accuracy import MIN_SPEED_M_S, offline_run, with_omega_noise
 from abs_plant.road import load_scenario
 
+pytestmark = pytest.mark.unit
+
 NOISE_STD_RAD_S = 0.05
 TOLERANCE = 0.10
 

@@ -12,8 +12,11 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+import pytest
 
 from abs_estimator.accuracy import REPORT_CASE, offline_run
+
+pytestmark = pytest.mark.unit
 
 THETA = 0.425
 

@@ -1,17 +1,20 @@
 """The figure command writes the report's Figs. 1, 2 and 4 as PNG."""
 
-import os
 import subprocess
 import sys
 from pathlib import Path
+
+import pytest
+
+pytestmark = pytest.mark.graph
 
 REPO = Path(__file__).resolve().parents[1]
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
 
 def _figures(*args):
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(REPO / "abs_plant"), str(REPO / "abs_mapping")]))
-    return subprocess.run([sys.executable, "-m", "abs_mapping.figures", *args], cwd=REPO, env=env,
+    """The figure command in a fresh process, with this process's environment (env.sh's)."""
+    return subprocess.run([sys.executable, "-m", "abs_mapping.figures", *args], cwd=REPO,
                           capture_output=True, text=True, timeout=240)
 
 

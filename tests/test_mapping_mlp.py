@@ -6,6 +6,8 @@ import pytest
 from abs_mapping.mlp import (Adam, NetworkWeights, TwoInputEvaluator, backward, fit_least_squares,
                              forward, initial_weights)
 
+pytestmark = pytest.mark.unit
+
 
 def _loss(net, inputs, targets):
     return 0.5 * np.sum((forward(net, inputs)[-1] - targets) ** 2)

@@ -5,7 +5,7 @@ import math
 import pytest
 import yaml
 
-from ros_harness import REPO
+from support.ros_harness import REPO
 
 from abs_mapping.mapping_net import SlipMap, shipped_weights_path
 from abs_mapping.slip_reference import ReferenceSettings
@@ -27,7 +27,9 @@ class Probe:
     """Publishers of the node's inputs and a collector of its slip references."""
 
     def __init__(self, graph):
-        from abs_graph import RUN_STATUS, ROAD_ESTIMATE, SLIP_REFERENCE, WHEEL_STATE
+        from abs_graph import topology
+        RUN_STATUS, ROAD_ESTIMATE = topology.RUN_STATUS.name, topology.ROAD_ESTIMATE.name
+        SLIP_REFERENCE, WHEEL_STATE = topology.SLIP_REFERENCE.name, topology.WHEEL_STATE.name
         from abs_msgs.msg import RoadEstimate, RunStatus, SlipReference, WheelState
         self.graph = graph
         self.types = (WheelState, RoadEstimate, RunStatus)
@@ -42,7 +44,7 @@ class Probe:
         self.graph.wait_for_publishers(self.subscription, 1, timeout=30)
 
     def send_wheel(self, stamp_ns, omega):
-        from abs_graph import ns_to_stamp
+        from abs_graph.stamps import ns_to_stamp
         msg = self.types[0]()
         msg.header.stamp = ns_to_stamp(stamp_ns)
         msg.omega = omega
@@ -50,7 +52,7 @@ class Probe:
         self.wheel.publish(msg)
 
     def send_estimate(self, stamp_ns, theta, valid=True):
-        from abs_graph import ns_to_stamp
+        from abs_graph.stamps import ns_to_stamp
         msg = self.types[1]()
         msg.header.stamp = ns_to_stamp(stamp_ns)
         msg.theta_hat = theta
@@ -62,7 +64,7 @@ class Probe:
         self.graph.spin_until(lambda: len(self.received) >= count, timeout=30, what=what)
 
     def references(self):
-        from abs_graph import stamp_to_ns
+        from abs_graph.stamps import stamp_to_ns
         return [(stamp_to_ns(m.header.stamp), m.slip_ratio) for m in self.received]
 
 
@@ -73,6 +75,7 @@ def _start(graph, *extra):
     return node, probe
 
 
+@pytest.mark.graph
 def test_one_reference_per_estimate_paired_by_stamp_in_either_order(ros_graph):
     node, probe = _start(ros_graph)
     # Lockstep order (wheel_state first), then the estimate first, then a missing wheel_state.
@@ -96,6 +99,7 @@ def test_one_reference_per_estimate_paired_by_stamp_in_either_order(ros_graph):
     assert ros_graph.stop(node) == 0
 
 
+@pytest.mark.graph
 def test_fallback_while_invalid_and_for_nan_inputs(ros_graph):
     node, probe = _start(ros_graph, "-p", "fallback_slip_ratio:=0.05",
                          "-p", "conservative_reference:=false")
@@ -112,6 +116,7 @@ def test_fallback_while_invalid_and_for_nan_inputs(ros_graph):
     assert "non-finite input" in node.stderr() + node.stdout()
 
 
+@pytest.mark.graph
 def test_run_status_ends_the_node_with_exit_code_0(ros_graph):
     node, probe = _start(ros_graph)
     node.expected_exit = True
@@ -127,12 +132,14 @@ def _refused(ros_graph, *args):
     return node.stderr()
 
 
+@pytest.mark.graph
 def test_missing_weights_file_refuses_to_start_with_the_retrain_hint(ros_graph, tmp_path):
     missing = tmp_path / "missing.npz"
     message = _refused(ros_graph, "-p", f"weights_file:={missing}")
     assert "not found" in message and f"train_mapping --out {missing}" in message
 
 
+@pytest.mark.graph
 def test_corrupt_weights_file_refuses_to_start_with_the_retrain_hint(ros_graph, tmp_path):
     corrupt = tmp_path / "corrupt.npz"
     corrupt.write_bytes(shipped_weights_path().read_bytes()[:3000])
@@ -140,12 +147,14 @@ def test_corrupt_weights_file_refuses_to_start_with_the_retrain_hint(ros_graph, 
     assert "corrupt" in message and f"train_mapping --out {corrupt}" in message
 
 
+@pytest.mark.graph
 def test_weights_for_another_tyre_refuse_to_start_naming_the_fix(ros_graph):
     message = _refused(ros_graph, "-p", "tire.mu_static:=1.5")
     assert "other plant parameters" in message
     assert "--param tire.mu_static=1.5" in message and "weights_file:=PATH" in message
 
 
+@pytest.mark.graph
 @pytest.mark.parametrize("override, reason", [("fallback_slip_ratio:=0.01", "outside the clip range"),
                                               ("slip_ratio_max:=1.5", "slip_ratio_max"),
                                               ("pairing_buffer_size:=0", "pairing_buffer_size")])
@@ -154,6 +163,7 @@ def test_bad_parameters_refuse_to_start(ros_graph, override, reason):
     assert "bad parameter" in message and reason in message
 
 
+@pytest.mark.unit
 def test_shipped_yaml_holds_the_node_defaults():
     from abs_mapping.mapping_node import NODE_PARAMETERS
     shipped = yaml.safe_load(CONFIG.read_text())["mapping"]["ros__parameters"]

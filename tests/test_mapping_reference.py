@@ -14,6 +14,8 @@ from abs_mapping.slip_reference import (ESTIMATE_DESCENDING, ESTIMATE_NOT_VALID,
 from abs_mapping.surface import peak_locus_samples, peak_on_locus
 from abs_plant.quarter_car import VehicleParameters
 
+pytestmark = pytest.mark.unit
+
 SLIP_MAP = SlipMap.load(shipped_weights_path(), VehicleParameters())
 MS = 1_000_000  # ns per control period
 FALLBACK = ReferenceSettings().fallback_slip_ratio
@@ -145,7 +147,7 @@ def test_optimal_slip_falls_with_theta_at_every_speed():
     assert np.all(np.diff(slip, axis=0) < 0.0)
     # The net's reference at the wheel speed of lambda*(theta_hat, v) falls with theta_hat too.
     radius = VehicleParameters().wheel_radius_m
-    mapped = SLIP_MAP.slip_ratio(np.broadcast_to(thetas, slip.shape),
+    mapped = SLIP_MAP.reference_slip_ratios(np.broadcast_to(thetas, slip.shape),
                                  (1.0 - slip) * speeds / radius)
     assert np.all(np.diff(mapped, axis=0) < 0.0)
 
@@ -272,7 +274,7 @@ def test_loop_through_the_wheel_speed_has_static_gain_below_one():
     settings = ReferenceSettings()
 
     def reference(slip):
-        mapped = SLIP_MAP.slip_ratio(samples.theta, (1.0 - slip) * samples.vehicle_speed_m_s / radius)
+        mapped = SLIP_MAP.reference_slip_ratios(samples.theta, (1.0 - slip) * samples.vehicle_speed_m_s / radius)
         return np.clip(mapped, settings.slip_ratio_min, settings.slip_ratio_max)
 
     target = np.minimum(samples.slip_ratio, settings.slip_ratio_max)

@@ -8,6 +8,8 @@ from abs_mapping.surface import (STEADY_STATE_MU, SurfaceDomain, mu_at_wheel_spe
                                  wheel_speed_range)
 from abs_plant.quarter_car import VehicleParameters
 
+pytestmark = pytest.mark.unit
+
 PARAMS = VehicleParameters()
 DOMAIN = SurfaceDomain()
 

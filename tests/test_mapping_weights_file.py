@@ -9,6 +9,8 @@ from abs_mapping.mapping_net import (WEIGHTS_FILE_FORMAT, SlipMap, WeightsFileEr
                                      plant_parameters_hash, shipped_weights_path)
 from abs_plant.quarter_car import VehicleParameters
 
+pytestmark = pytest.mark.unit
+
 PARAMS = VehicleParameters()
 
 
@@ -47,7 +49,7 @@ def test_save_and_load_round_trip(tmp_path):
     copy = SlipMap.load(copy_path, PARAMS)
     thetas = np.geomspace(0.3, 12.0, 9)[:, None]
     omegas = np.linspace(0.0, 180.0, 11)[None, :]
-    np.testing.assert_array_equal(copy.slip_ratio(thetas, omegas), shipped.slip_ratio(thetas, omegas))
+    np.testing.assert_array_equal(copy.reference_slip_ratios(thetas, omegas), shipped.reference_slip_ratios(thetas, omegas))
     assert copy.metadata == shipped.metadata
     for key in ("domain", "normalisation", "final_loss_normalised_mse", "training_config",
                 "training_config_hash", "plant_parameters_hash", "layer_sizes"):

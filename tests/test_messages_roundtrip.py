@@ -5,7 +5,9 @@ abs_msgs): a dropped, renamed, retyped or reordered field, or a new message type
 entry here, fails the test.
 """
 
-from ros_harness import HELPERS, INSTALL
+import pytest
+
+from support.ros_harness import HELPERS, INSTALL
 
 HEADER = 'std_msgs/Header'
 EXPECTED_FIELDS = {
@@ -63,9 +65,10 @@ def _filled(msg_type, msg_index: int):
     return msg
 
 
+@pytest.mark.unit
 def test_interface_matches_the_contract():
     """Field names, types and order of every message, the message set, the RunStatus enum."""
-    import abs_graph
+    from abs_graph import topology
     from abs_msgs import msg as abs_msg
 
     installed = sorted(p.stem for p in (INSTALL / 'abs_msgs/share/abs_msgs/msg').glob('*.msg'))
@@ -76,10 +79,11 @@ def test_interface_matches_the_contract():
     assert (abs_msg.RunStatus.REASON_STOPPED, abs_msg.RunStatus.REASON_TIME_LIMIT,
             abs_msg.RunStatus.REASON_ERROR) == (0, 1, 2)
     for name, topic in EXPECTED_TOPICS.items():
-        assert getattr(abs_graph, topic.upper()) == topic
-    assert abs_graph.CLOCK == '/clock'
+        assert getattr(topology, topic.upper()).name == topic
+    assert topology.CLOCK.name == '/clock'
 
 
+@pytest.mark.graph
 def test_every_message_round_trips_through_another_process(ros_graph):
     from abs_msgs import msg as abs_msg
 

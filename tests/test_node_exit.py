@@ -12,7 +12,11 @@ import os
 import signal
 import time
 
-from ros_harness import HELPERS, REPO
+import pytest
+
+from support.ros_harness import HELPERS, REPO
+
+pytestmark = pytest.mark.graph
 
 ESTIMATOR = ("abs_estimator", "estimator_node")
 CONFIG = REPO / "abs_estimator" / "config" / "estimator.yaml"
@@ -60,9 +64,9 @@ class FrozenSubscriberGraph:
 
     def publish_wheel_state(self) -> None:
         """One wheel_state, stamped with the next period."""
-        import abs_graph
+        from abs_graph import stamps
         msg = self.wheel_type()
-        msg.header.stamp = abs_graph.ns_to_stamp(self.sent * PERIOD_NS)
+        msg.header.stamp = stamps.ns_to_stamp(self.sent * PERIOD_NS)
         msg.omega, msg.brake_pressure, msg.vehicle_speed = 30.0, 10.0, -1.0
         self.wheel_pub.publish(msg)
         self.sent += 1

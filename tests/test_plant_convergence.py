@@ -3,10 +3,12 @@ distance by < 0.05 % on dry and on ice, under a fixed-pressure and a slip-tracki
 
 import pytest
 
-from abs_plant.metrics import stop_metrics
+from abs_stack.runs.stops import stop_metrics
 from abs_plant.oracle import FullStateSlipTracker
 from abs_plant.road import load_scenario
 from abs_plant.simulation import simulate
+
+pytestmark = pytest.mark.unit
 
 
 def pressure_ramp_then_hold(target_bar: float, rate_bar_s: float = 2000.0,

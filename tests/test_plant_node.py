@@ -10,17 +10,17 @@ import sys
 import pytest
 import yaml
 
-from ros_harness import REPO
+from support.ros_harness import HELPERS, REPO
 
 PLANT = ("abs_plant", "plant_node")
 CONFIG = REPO / "abs_plant" / "config" / "plant.yaml"
-SCRIPTED_CONTROLLER = REPO / "tests" / "helpers" / "scripted_controller.py"
+SCRIPTED_CONTROLLER = HELPERS / "scripted_controller.py"
 PERIOD_NS = 1_000_000
 
 
 def stamp_ns(msg):
-    import abs_graph
-    return abs_graph.stamp_to_ns(msg.header.stamp)
+    from abs_graph import stamps
+    return stamps.stamp_to_ns(msg.header.stamp)
 
 
 def plant_args(*params):
@@ -32,10 +32,10 @@ def plant_args(*params):
 
 def run_with_scripted_controller(graph):
     """Run dry to the stop against the scripted controller; returns (states, status, exit code)."""
-    import abs_graph
+    from abs_graph.qos import recorder_qos
     from abs_msgs.msg import PlantState, RunStatus
     # Keep-all, like the recorder: the probe spins slower than the graph steps.
-    _, states = graph.collect(PlantState, "plant_state", abs_graph.recorder_qos())
+    _, states = graph.collect(PlantState, "plant_state", recorder_qos())
     _, statuses = graph.collect(RunStatus, "run_status")
     graph.start(SCRIPTED_CONTROLLER).expected_exit = True  # it exits on run_status
     plant = graph.start(PLANT, plant_args("expected_wheel_state_subscribers:=1",
@@ -56,6 +56,7 @@ def run_with_scripted_controller(graph):
     return unique, statuses[0], code
 
 
+@pytest.mark.slow
 def test_lockstep_is_identical_twice_once_with_the_machine_loaded(ros_graph):
     from abs_msgs.msg import RunStatus
     first, status, code = run_with_scripted_controller(ros_graph)
@@ -79,13 +80,13 @@ class ProbeController:
     """The test answers the plant itself: one probe publisher and the received samples."""
 
     def __init__(self, graph, *params):
-        import abs_graph
+        from abs_graph.qos import recorder_qos
         from abs_msgs.msg import BrakeCommand, PlantState, RunStatus, WheelState
         self.graph = graph
         self.command_type = BrakeCommand
         self.publisher = graph.publisher(BrakeCommand, "brake_command")
-        _, self.wheel = graph.collect(WheelState, "wheel_state", abs_graph.recorder_qos())
-        _, self.truth = graph.collect(PlantState, "plant_state", abs_graph.recorder_qos())
+        _, self.wheel = graph.collect(WheelState, "wheel_state", recorder_qos())
+        _, self.truth = graph.collect(PlantState, "plant_state", recorder_qos())
         _, self.status = graph.collect(RunStatus, "run_status")
         self.plant = graph.start(PLANT, plant_args("expected_wheel_state_subscribers:=1",
                                                    "expected_plant_state_subscribers:=1", *params))
@@ -96,13 +97,14 @@ class ProbeController:
                               what=lambda: f"{count} wheel_state samples (have {len(self.wheel)})")
 
     def answer(self, stamp, pressure_rate):
-        import abs_graph
+        from abs_graph import stamps
         command = self.command_type()
-        command.header.stamp = abs_graph.ns_to_stamp(stamp)
+        command.header.stamp = stamps.ns_to_stamp(stamp)
         command.pressure_rate = pressure_rate
         self.publisher.publish(command)
 
 
+@pytest.mark.graph
 def test_bad_and_wrong_stamp_commands_are_never_integrated(ros_graph):
     probe = ProbeController(ros_graph)
     # A command for another stamp is ignored whatever its value: not counted as rejected too.
@@ -134,6 +136,7 @@ def test_bad_and_wrong_stamp_commands_are_never_integrated(ros_graph):
     assert "clipped" in log and "ignored a brake_command stamped 5000000" in log
 
 
+@pytest.mark.graph
 def test_silent_controller_gets_resends_then_the_run_ends_naming_the_topic(ros_graph):
     from abs_msgs.msg import RunStatus
     probe = ProbeController(ros_graph, "command_timeout_s:=0.2", "command_resends:=2",
@@ -148,6 +151,7 @@ def test_silent_controller_gets_resends_then_the_run_ends_naming_the_topic(ros_g
     assert [stamp_ns(m) for m in probe.wheel] == [0, 0, 0]
 
 
+@pytest.mark.graph
 def test_free_running_steps_on_its_own_holding_the_last_command(ros_graph):
     from abs_msgs.msg import RunStatus
     probe = ProbeController(ros_graph, "mode:=free_running", "real_time_factor:=2.0",
@@ -163,6 +167,7 @@ def test_free_running_steps_on_its_own_holding_the_last_command(ros_graph):
     assert probe.truth[-1].brake_pressure > 0.0
 
 
+@pytest.mark.graph
 @pytest.mark.parametrize("scenario, expected", [
     ("gravel", ["unknown scenario 'gravel'", "dry", "wet", "snow", "ice", "dry_to_ice",
                 "ice_to_dry"]),
@@ -175,6 +180,7 @@ def test_unknown_scenario_exits_2_listing_the_shipped_ones(ros_graph, scenario, 
         assert text in plant.stderr()
 
 
+@pytest.mark.graph
 def test_malformed_scenario_file_exits_2_naming_the_field(ros_graph, tmp_path):
     bad = tmp_path / "bad.yaml"
     bad.write_text("road:\n  - {from_x: 0.0, theta: -1.0}\n")
@@ -184,6 +190,7 @@ def test_malformed_scenario_file_exits_2_naming_the_field(ros_graph, tmp_path):
     assert "'road[0].theta'" in plant.stderr()
 
 
+@pytest.mark.graph
 def test_out_of_range_parameter_is_refused_with_its_name(ros_graph):
     plant = ros_graph.start(PLANT, plant_args("substeps:=0"))
     plant.expected_exit = True
@@ -191,6 +198,7 @@ def test_out_of_range_parameter_is_refused_with_its_name(ros_graph):
     assert "substeps" in plant.stderr()
 
 
+@pytest.mark.unit
 def test_shipped_yaml_holds_every_declared_default():
     from abs_plant.plant_node import RUN_PARAMETERS
     from abs_plant.quarter_car import VEHICLE_PARAMETERS

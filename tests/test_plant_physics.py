@@ -6,12 +6,14 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from abs_plant.metrics import _stop_profile, ideal_stop, stop_metrics
+from abs_stack.runs.stops import _stop_profile, ideal_stop, stop_metrics
 from abs_plant.oracle import FullStateSlipTracker, OptimalSlipTable, constant_pressure_rate
 from abs_plant.quarter_car import QuarterCar, VehicleParameters, free_rolling_state
 from abs_plant.road import RoadSegment, Scenario, load_scenario, shipped_scenario_names
 from abs_plant.simulation import simulate
 from abs_plant.tire import optimal_slip, steady_state_mu_lumped
+
+pytestmark = pytest.mark.unit
 
 PARAMS = VehicleParameters()
 G_EFF = PARAMS.normal_force_n / PARAMS.mass_kg

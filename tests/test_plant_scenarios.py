@@ -4,6 +4,8 @@ import pytest
 
 from abs_plant.road import ScenarioError, load_scenario, parse_scenario, shipped_scenario_names
 
+pytestmark = pytest.mark.unit
+
 SHIPPED = ["dry", "dry_to_ice", "ice", "ice_to_dry", "snow", "wet"]
 
 

@@ -1,11 +1,14 @@
 """Sensor models of wheel_state: ideal by default, seeded noise, toothed-wheel quantisation."""
 
 import numpy as np
+import pytest
 
 from abs_plant.road import SensorModel, load_scenario, parse_scenario
 from abs_plant.oracle import FullStateSlipTracker
 from abs_plant.sensors import WheelSensor
 from abs_plant.simulation import simulate
+
+pytestmark = pytest.mark.unit
 
 
 def test_default_sensors_are_ideal():

@@ -4,9 +4,6 @@ and what a process gets when it may not have it."""
 from __future__ import annotations
 
 import argparse
-import ctypes
-import os
-import resource
 import subprocess
 import sys
 
@@ -14,35 +11,17 @@ import pytest
 
 from abs_stack.realtime import (DEFAULT_PRIORITY, describe, fifo_in_child, parse_priority,
                                 policy_of, priority_argument, recorder_priority, request_fifo)
-from ros_harness import REPO
-
-PR_CAPBSET_DROP, CAP_SYS_NICE = 24, 23
+from support.realtime_permission import fifo_permitted, without_realtime_permission
 
 
-def without_realtime_permission() -> None:
-    """preexec_fn: no CAP_SYS_NICE after exec (dropped from the bounding set, where this runs
-    as root; without CAP_SETPCAP the call fails and nothing needs dropping) and RLIMIT_RTPRIO 0:
-    SCHED_FIFO is refused to the child and to everything it starts."""
-    ctypes.CDLL(None, use_errno=True).prctl(PR_CAPBSET_DROP, CAP_SYS_NICE, 0, 0, 0)
-    resource.setrlimit(resource.RLIMIT_RTPRIO, (0, 0))
-
-
-def fifo_permitted() -> bool:
-    """Whether this machine lets a child of this process have SCHED_FIFO (root, CAP_SYS_NICE
-    or RLIMIT_RTPRIO): asked of a short-lived child, as run_stack asks of its nodes."""
-    with subprocess.Popen(["sleep", "10"]) as child:
-        try:
-            return request_fifo(DEFAULT_PRIORITY, child.pid) == ""
-        finally:
-            child.kill()
-
-
+@pytest.mark.unit
 @pytest.mark.parametrize("text, value", [("off", None), (" OFF ", None), ("1", 1), ("10", 10),
                                          ("99", 99)])
 def test_priority_values(text, value):
     assert parse_priority(text) == value
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize("text, message", [("0", "outside [1, 99]"), ("100", "outside [1, 99]"),
                                            ("-3", "outside"), ("ten", "neither"), ("", "neither")])
 def test_bad_priorities_are_refused_naming_the_range(text, message):
@@ -52,11 +31,13 @@ def test_bad_priorities_are_refused_naming_the_range(text, message):
         priority_argument(text)
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize("nodes, recorder", [(10, 9), (99, 98), (2, 1), (1, None), (None, None)])
 def test_the_recorder_runs_one_below_the_nodes(nodes, recorder):
     assert recorder_priority(nodes) == recorder
 
 
+@pytest.mark.graph
 def test_a_child_started_with_the_request_runs_under_sched_fifo_where_permitted():
     expected = f"SCHED_FIFO {DEFAULT_PRIORITY}" if fifo_permitted() else "SCHED_OTHER"
     with subprocess.Popen(["sleep", "10"], preexec_fn=fifo_in_child(DEFAULT_PRIORITY)) as child:
@@ -73,23 +54,24 @@ def test_a_child_started_with_the_request_runs_under_sched_fifo_where_permitted(
             child.kill()
 
 
+@pytest.mark.graph
 def test_without_permission_the_request_says_why_and_the_process_keeps_its_policy():
     code = ("from abs_stack.realtime import request_fifo, policy_of; "
             "print(repr(request_fifo(10)), policy_of())")
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
-        [str(REPO / "scripts"), os.environ.get("PYTHONPATH", "")]))
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                            env=env, preexec_fn=without_realtime_permission, check=True)
+                            preexec_fn=without_realtime_permission, check=True)
     assert result.stdout.split(maxsplit=2) == ["'Operation", "not", "permitted' SCHED_OTHER\n"]
     assert request_fifo(None) == ""
 
 
+@pytest.mark.graph
 def test_a_process_that_is_gone_has_no_policy():
     child = subprocess.Popen(["true"])
     child.wait()
     assert policy_of(child.pid) == ""
 
 
+@pytest.mark.unit
 def test_descriptions_name_the_nodes_that_missed_it():
     fifo = f"SCHED_FIFO {DEFAULT_PRIORITY}"
     assert describe(DEFAULT_PRIORITY, {"plant": fifo, "mapping": fifo}) == f"nodes at {fifo}"

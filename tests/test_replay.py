@@ -1,4 +1,4 @@
-"""Replay and re-simulation of recorded bags (scripts/replay.sh, scripts/abs_stack/replay.py).
+"""Replay and re-simulation of recorded bags (scripts/replay.sh, the abs_stack.replay package).
 
 Replay: every message of the chosen topics arrives with its recorded stamp, in order; --rate
 scales the wall duration; --start-offset drops the first seconds; --loop makes the stamps go
@@ -24,7 +24,7 @@ from pathlib import Path
 
 import pytest
 
-from ros_harness import REPO, DomainLease, ros_env
+from support.ros_harness import REPO, DomainLease, ros_env
 
 REPLAY = REPO / "scripts" / "replay.sh"
 RUN_STACK = REPO / "scripts" / "run_stack.sh"
@@ -85,8 +85,8 @@ def braking_rows(duration_s: float):
 
 
 def stamp_ns(message) -> int:
-    import abs_graph
-    return abs_graph.stamp_to_ns(message.header.stamp if hasattr(message, "header")
+    from abs_graph import stamps
+    return stamps.stamp_to_ns(message.header.stamp if hasattr(message, "header")
                                  else message.clock)
 
 
@@ -112,25 +112,26 @@ def run_replay_cli(*args, timeout: float = 60.0) -> subprocess.CompletedProcess:
 
 def collect_with_arrival(graph, msg_type, topic: str) -> list:
     """(wall arrival s, message) of every message on ``topic`` (keep-all, like the recorder)."""
-    import abs_graph
+    from abs_graph.qos import recorder_qos
     received = []
     graph.node.create_subscription(msg_type, topic,
                                    lambda m: received.append((time.monotonic(), m)),
-                                   abs_graph.recorder_qos())
+                                   recorder_qos())
     return received
 
 
 # --- replay --------------------------------------------------------------------------------------
+@pytest.mark.graph
 def test_replay_publishes_every_message_of_the_chosen_topics_with_its_stamp_in_order(
         ros_graph, tmp_path):
-    import abs_graph
+    from abs_graph.qos import recorder_qos
     from abs_msgs.msg import BrakeCommand, WheelState
     from rosgraph_msgs.msg import Clock
     rows = braking_rows(0.3)
     bag = wheel_state_bag(tmp_path / "bag", rows)
-    _, wheel = ros_graph.collect(WheelState, "wheel_state", abs_graph.recorder_qos())
-    _, clock = ros_graph.collect(Clock, "/clock", abs_graph.recorder_qos())
-    _, commands = ros_graph.collect(BrakeCommand, "brake_command", abs_graph.recorder_qos())
+    _, wheel = ros_graph.collect(WheelState, "wheel_state", recorder_qos())
+    _, clock = ros_graph.collect(Clock, "/clock", recorder_qos())
+    _, commands = ros_graph.collect(BrakeCommand, "brake_command", recorder_qos())
     replay = start_replay(ros_graph, bag, "--topics", "wheel_state", "/clock",
                           "--wait-for-subscribers", "1")
     assert wait_for_exit(ros_graph, replay) == 0
@@ -142,6 +143,7 @@ def test_replay_publishes_every_message_of_the_chosen_topics_with_its_stamp_in_o
     assert f"published {2 * len(rows)} messages" in replay.stdout()
 
 
+@pytest.mark.graph
 def test_rate_scales_the_wall_duration(ros_graph, tmp_path):
     from abs_msgs.msg import WheelState
     rows = braking_rows(0.3)  # 0.3 s of sim time
@@ -160,12 +162,13 @@ def test_rate_scales_the_wall_duration(ros_graph, tmp_path):
     assert spans[4.0] < 0.3  # 0.075 s ideally
 
 
+@pytest.mark.graph
 def test_start_offset_drops_the_earlier_messages(ros_graph, tmp_path):
-    import abs_graph
+    from abs_graph.qos import recorder_qos
     from abs_msgs.msg import WheelState
     rows = braking_rows(0.3)
     bag = wheel_state_bag(tmp_path / "bag", rows)
-    _, wheel = ros_graph.collect(WheelState, "wheel_state", abs_graph.recorder_qos())
+    _, wheel = ros_graph.collect(WheelState, "wheel_state", recorder_qos())
     replay = start_replay(ros_graph, bag, "--start-offset", "0.1", "--topics", "wheel_state",
                           "--wait-for-subscribers", "1")
     assert wait_for_exit(ros_graph, replay) == 0
@@ -175,13 +178,14 @@ def test_start_offset_drops_the_earlier_messages(ros_graph, tmp_path):
     assert len(expected) == 201
 
 
+@pytest.mark.graph
 def test_loop_goes_back_in_time_and_the_estimator_answers_the_repeat_exactly_as_the_first_pass(
         ros_graph, tmp_path):
-    import abs_graph
+    from abs_graph.qos import recorder_qos
     from abs_msgs.msg import RoadEstimate
     rows = braking_rows(0.2)
     bag = wheel_state_bag(tmp_path / "bag", rows)
-    _, estimates = ros_graph.collect(RoadEstimate, "road_estimate", abs_graph.recorder_qos())
+    _, estimates = ros_graph.collect(RoadEstimate, "road_estimate", recorder_qos())
     estimator = ros_graph.start(ESTIMATOR, ["--ros-args", "--params-file", ESTIMATOR_YAML,
                                             "-p", "expected_subscribers:=1"])
     ros_graph.wait_for_endpoint("wheel_state", "estimator", timeout=30.0)
@@ -224,6 +228,7 @@ def text_file(tmp_path: Path) -> Path:
     return path
 
 
+@pytest.mark.graph
 @pytest.mark.parametrize("make_path, reason", [
     (lambda tmp: tmp / "no_such_bag", "no such file or directory"),
     (directory_without_metadata, "without metadata.yaml"),
@@ -240,6 +245,7 @@ def test_a_path_that_is_not_a_readable_bag_exits_2_naming_it(tmp_path, make_path
     assert not (tmp_path / "resim").exists()  # nothing started, nothing written
 
 
+@pytest.mark.graph
 @pytest.mark.parametrize("options, message", [
     (["--rate", "0"], "--rate: must be a finite number > 0"),
     (["--rate", "nan"], "--rate: must be a finite number > 0"),
@@ -260,6 +266,7 @@ def test_bad_options_exit_2_naming_the_option(tmp_path, options, message):
 
 
 # --- re-simulation -------------------------------------------------------------------------------
+@pytest.mark.graph
 @pytest.mark.parametrize("case, message", [
     ("out_below_a_file", "is not writable"),
     ("out_not_empty", "exists and is not an empty folder"),
@@ -293,8 +300,9 @@ def road_estimate(stamp, theta_hat, speed_hat, valid):
         header=header(stamp), theta_hat=theta_hat, vehicle_speed_hat=speed_hat, valid=valid)
 
 
+@pytest.mark.unit
 def test_compare_reports_the_largest_difference_per_field_and_the_missing_stamps():
-    from abs_stack.replay import compare_messages
+    from abs_stack.replay.compare import compare_messages
     nan = float("nan")
     original = {s: road_estimate(s, *values) for s, values in {
         0: (1.0, 30.0, False), 1: (0.9, 29.0, True), 2: (0.8, nan, True), 3: (0.7, 27.0, True),
@@ -310,8 +318,9 @@ def test_compare_reports_the_largest_difference_per_field_and_the_missing_stamps
         "theta_hat": None, "vehicle_speed_hat": None}
 
 
+@pytest.mark.unit
 def test_gaps_in_the_fed_wheel_state_are_found():
-    from abs_stack.replay import Sample, feed_gaps
+    from abs_stack.replay.resim import Sample, feed_gaps
     stamps = [0, 1, 2, 5, 6, 9, 0, 1]  # two lost runs, then a looped recording going back
     samples = [Sample(k * PERIOD_NS, b"", None) for k in stamps]
     assert feed_gaps(samples) == [(2 * PERIOD_NS, 5 * PERIOD_NS), (6 * PERIOD_NS, 9 * PERIOD_NS)]
@@ -382,6 +391,7 @@ def bag_counts(bag: Path) -> dict[str, int]:
         return {c.topic: c.msgcount for c in reader.connections}
 
 
+@pytest.mark.slow
 def test_resim_of_a_full_stack_run_reproduces_every_output_exactly(ros_graph, full_stack_run,
                                                                    tmp_path):
     out = tmp_path / "resim"
@@ -404,6 +414,7 @@ def test_resim_of_a_full_stack_run_reproduces_every_output_exactly(ros_graph, fu
     assert all(gone(pid) for pid in started_pids(replay).values())
 
 
+@pytest.mark.slow
 def test_resim_with_a_changed_parameter_reports_the_difference(ros_graph, full_stack_run,
                                                                tmp_path):
     slower = tmp_path / "slower_estimator.yaml"
@@ -425,6 +436,7 @@ def wait_for_lockstep(graph, replay):
     return started_pids(replay)
 
 
+@pytest.mark.graph
 def test_resim_with_a_node_killed_mid_run_exits_1_naming_it(ros_graph, long_feed, tmp_path):
     out = tmp_path / "resim"
     replay = start_replay(ros_graph, long_feed, "--resim", "--out", out)
@@ -439,6 +451,7 @@ def test_resim_with_a_node_killed_mid_run_exits_1_naming_it(ros_graph, long_feed
     assert (out / "bag" / "metadata.yaml").is_file()  # the bag of the part that ran is closed
 
 
+@pytest.mark.graph
 def test_resim_with_a_node_that_cannot_start_exits_1_naming_it(ros_graph, long_feed, tmp_path):
     broken = tmp_path / "broken_mapping.yaml"
     broken.write_text(f"mapping:\n  ros__parameters:\n    weights_file: {tmp_path / 'none.npz'}\n")
@@ -451,6 +464,7 @@ def test_resim_with_a_node_that_cannot_start_exits_1_naming_it(ros_graph, long_f
     assert all(gone(pid) for pid in started_pids(replay).values())
 
 
+@pytest.mark.graph
 def test_resim_with_a_silent_node_exits_1_naming_the_silent_topic(ros_graph, long_feed,
                                                                   tmp_path):
     replay = start_replay(ros_graph, long_feed, "--resim", "--out", tmp_path / "resim",
@@ -464,6 +478,7 @@ def test_resim_with_a_silent_node_exits_1_naming_the_silent_topic(ros_graph, lon
     assert all(gone(pid) for pid in pids.values())
 
 
+@pytest.mark.graph
 def test_ctrl_c_stops_the_resim_and_every_node_it_started(ros_graph, long_feed, tmp_path):
     from abs_msgs.msg import BrakeCommand
     out = tmp_path / "resim"
@@ -480,6 +495,7 @@ def test_ctrl_c_stops_the_resim_and_every_node_it_started(ros_graph, long_feed, 
     assert 0 < counts["/brake_command"] < 20_000
 
 
+@pytest.mark.graph
 def test_a_resim_killed_outright_leaves_no_node_behind(ros_graph, long_feed, tmp_path):
     replay = start_replay(ros_graph, long_feed, "--resim", "--out", tmp_path / "resim")
     pids = wait_for_lockstep(ros_graph, replay)

@@ -8,8 +8,10 @@ import sys
 
 import pytest
 
-from ros_harness import REPO
-from test_realtime import fifo_permitted, without_realtime_permission
+from support.realtime_permission import fifo_permitted, without_realtime_permission
+from support.ros_harness import REPO
+
+pytestmark = pytest.mark.graph
 
 
 @pytest.mark.parametrize("options, style", [((), "typed messages"), (("--raw",), "raw bytes")])

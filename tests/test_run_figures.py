@@ -1,9 +1,8 @@
-"""Run figures (scripts/abs_stack/run_figures.py): every PNG written, curves from the bag, and
+"""Run figures (abs_stack.run_figures): every PNG written, curves from the bag, and
 'no data' rather than a crash for empty topics."""
 
 from __future__ import annotations
 
-import os
 import re
 import subprocess
 import sys
@@ -14,8 +13,8 @@ import numpy as np
 import pytest
 
 from abs_stack.run_figures import draw_run_figures
-from abs_stack.summary import read_run
-from test_run_summary import synthetic_run, write_bag_without_estimator, write_synthetic_bag
+from abs_stack.bag_reader import read_run
+from support.synthetic_bags import synthetic_run, write_bag_without_estimator, write_synthetic_bag
 
 REPO = Path(__file__).resolve().parents[1]
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -50,12 +49,14 @@ def _legend(axis) -> list[str]:
     return [text.get_text() for text in axis.get_legend().get_texts()]
 
 
+@pytest.mark.slow  # 2.5-4.4 s: every figure of a full run
 def test_full_run_figures(tmp_path):
     run = read_run(write_synthetic_bag(tmp_path / "bag"))
     paths = draw_run_figures(run, tmp_path / "plots", scenario_name="synthetic")
     _assert_pngs(paths, tmp_path / "plots")
 
 
+@pytest.mark.unit
 def test_curves_titles_and_units(tmp_path, kept_figures):
     arrays = synthetic_run()
     run = read_run(write_synthetic_bag(tmp_path / "bag", arrays))
@@ -88,6 +89,7 @@ def test_curves_titles_and_units(tmp_path, kept_figures):
     np.testing.assert_array_equal(scatter.get_offsets()[:, 0], arrays["plant_state.slip_ratio"])
 
 
+@pytest.mark.unit
 def test_a_bag_without_estimator(tmp_path, kept_figures):
     run = read_run(write_bag_without_estimator(tmp_path / "bag"))
     paths = draw_run_figures(run, tmp_path / "plots", scenario_name="wet")
@@ -100,6 +102,7 @@ def test_a_bag_without_estimator(tmp_path, kept_figures):
         assert "no data" not in _texts(figure)
 
 
+@pytest.mark.unit
 def test_missing_topics_say_no_data(tmp_path, kept_figures):
     run = read_run(write_synthetic_bag(tmp_path / "bag", topics=("clock", "wheel_state")))
     paths = draw_run_figures(run, tmp_path / "plots")
@@ -117,13 +120,12 @@ def test_missing_topics_say_no_data(tmp_path, kept_figures):
 
 
 def _cli(*args):
-    env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join(
-        [str(REPO / "scripts"), str(REPO / "abs_plant"), env.get("PYTHONPATH", "")])
+    """The figures command in a fresh process, with this process's environment (env.sh's)."""
     return subprocess.run([sys.executable, "-m", "abs_stack.run_figures", *map(str, args)],
-                          cwd=REPO, env=env, capture_output=True, text=True, timeout=120)
+                          cwd=REPO, capture_output=True, text=True, timeout=120)
 
 
+@pytest.mark.graph
 def test_cli_writes_the_figures(tmp_path):
     bag = write_bag_without_estimator(tmp_path / "bag")
     result = _cli(bag, "--out", tmp_path / "plots", "--scenario", "wet")
@@ -132,6 +134,7 @@ def test_cli_writes_the_figures(tmp_path):
     assert all((tmp_path / "plots" / name).stat().st_size > 10_000 for name in NAMES)
 
 
+@pytest.mark.graph
 def test_cli_bad_bag_exits_2(tmp_path):
     result = _cli(tmp_path / "none", "--out", tmp_path / "plots")
     assert result.returncode == 2 and f"{tmp_path / 'none'}: no such bag" in result.stderr

@@ -17,8 +17,8 @@ import pytest
 
 from abs_stack.cpu_latency import cpuidle_driver
 from abs_stack.realtime import DEFAULT_PRIORITY
-from ros_harness import REPO
-from test_realtime import fifo_permitted, without_realtime_permission
+from support.realtime_permission import fifo_permitted, without_realtime_permission
+from support.ros_harness import REPO
 
 RUN_STACK = REPO / "scripts" / "run_stack.sh"
 PER_STEP_TOPICS = ["/clock", "/wheel_state", "/plant_state", "/road_estimate",
@@ -70,6 +70,7 @@ def dry_run(tmp_path_factory):
     return out, result
 
 
+@pytest.mark.slow
 def test_dry_run_writes_bag_summary_plots_and_logs(dry_run):
     out, result = dry_run
     assert {p.name for p in out.iterdir()} >= {"bag", "summary.json", "plots", "logs",
@@ -107,6 +108,7 @@ def test_dry_run_writes_bag_summary_plots_and_logs(dry_run):
     assert "dry" in result.stdout and "steps/s" in result.stdout
 
 
+@pytest.mark.slow
 def test_bag_is_rosbag2_mcap_readable_without_type_registration(dry_run):
     import yaml
     from mcap.reader import make_reader
@@ -136,6 +138,7 @@ def test_bag_is_rosbag2_mcap_readable_without_type_registration(dry_run):
     assert {topic: len(values) for topic, values in messages.items()} == counts
 
 
+@pytest.mark.slow
 def test_two_runs_give_identical_decoded_messages(dry_run, tmp_path):
     out, _ = dry_run
     second = tmp_path / "again"
@@ -160,7 +163,7 @@ def wait_for_clock_start(out: Path, timeout: float = 60.0) -> None:
 
 def node_pid(out: Path, node: str, stack: subprocess.Popen) -> int:
     """PID of a node of this run: a child of run_stack whose command line names it."""
-    marker = {"recorder": "abs_stack.recorder"}.get(node, f"{node}_node")
+    marker = {"recorder": "lib/abs_stack/recorder"}.get(node, f"{node}_node")
     for entry in Path("/proc").iterdir():
         if not entry.name.isdigit():
             continue
@@ -196,6 +199,7 @@ def segments_in_use() -> set[str]:
     return used
 
 
+@pytest.mark.graph
 @pytest.mark.parametrize("node", NODES)
 def test_killing_a_node_fails_the_run_naming_it_and_keeps_the_bag(node, tmp_path):
     out = tmp_path / "run"
@@ -228,6 +232,7 @@ def test_killing_a_node_fails_the_run_naming_it_and_keeps_the_bag(node, tmp_path
         assert "rebuilt" in stderr
 
 
+@pytest.mark.graph
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_interrupt_stops_everything_and_finalises_the_bag(sig, tmp_path):
     before = fastdds_segments()
@@ -251,6 +256,7 @@ def test_interrupt_stops_everything_and_finalises_the_bag(sig, tmp_path):
     assert not (fastdds_segments() - before - segments_in_use())
 
 
+@pytest.mark.graph
 def test_unknown_scenario_exits_2_listing_the_shipped_ones(tmp_path):
     result = run_stack(tmp_path / "run", "gravel")
     assert result.returncode == 2
@@ -259,6 +265,7 @@ def test_unknown_scenario_exits_2_listing_the_shipped_ones(tmp_path):
     assert not (tmp_path / "run").exists()
 
 
+@pytest.mark.graph
 def test_malformed_scenario_file_exits_2_naming_the_field(tmp_path):
     bad = tmp_path / "bad.yaml"
     bad.write_text("road:\n  - {from_x: 0.0, theta: 1.0}\n  - {from_x: 0.0, theta: 2.0}\n")
@@ -267,6 +274,7 @@ def test_malformed_scenario_file_exits_2_naming_the_field(tmp_path):
     assert "'road[1].from_x'" in result.stderr
 
 
+@pytest.mark.graph
 def test_unwritable_out_is_refused_before_any_node_starts(tmp_path):
     locked = tmp_path / "locked"
     locked.mkdir()
@@ -286,6 +294,7 @@ def test_unwritable_out_is_refused_before_any_node_starts(tmp_path):
     assert "logs" not in result.stderr
 
 
+@pytest.mark.graph
 def test_bad_cpu_wakeup_latency_exits_2_before_any_node_starts(tmp_path):
     result = run_stack(tmp_path / "run", "dry", "--cpu-wakeup-latency-us", "-5")
     assert result.returncode == 2
@@ -293,6 +302,7 @@ def test_bad_cpu_wakeup_latency_exits_2_before_any_node_starts(tmp_path):
     assert not (tmp_path / "run").exists()
 
 
+@pytest.mark.graph
 def test_bad_realtime_priority_exits_2_before_any_node_starts(tmp_path):
     result = run_stack(tmp_path / "run", "dry", "--realtime-priority", "0")
     assert result.returncode == 2
@@ -300,6 +310,7 @@ def test_bad_realtime_priority_exits_2_before_any_node_starts(tmp_path):
     assert not (tmp_path / "run").exists()
 
 
+@pytest.mark.graph
 def test_without_realtime_permission_the_run_goes_on_and_says_so(tmp_path):
     params = tmp_path / "params.yaml"
     params.write_text("plant:\n  ros__parameters:\n    time_limit_s: 0.3\n")
@@ -316,6 +327,7 @@ def test_without_realtime_permission_the_run_goes_on_and_says_so(tmp_path):
             and "CAP_SYS_NICE" in result.stdout)
 
 
+@pytest.mark.slow
 def test_busy_cpus_do_not_make_the_recorder_lose_messages(tmp_path):
     """Two busy loops take the CPU the nodes leave.  At the normal policy the recorder then lost
     messages of every run (4 of 4, 9-795 per topic); one priority below the nodes it keeps up.
@@ -338,6 +350,7 @@ def test_busy_cpus_do_not_make_the_recorder_lose_messages(tmp_path):
         assert short == [] and summary["topic_counts"]["/run_status"] == 1
 
 
+@pytest.mark.graph
 def test_malformed_parameter_file_exits_2_naming_it(tmp_path):
     bad = tmp_path / "params.yaml"
     bad.write_text("controller: {ros__parameters: [1, 2\n")
@@ -346,6 +359,7 @@ def test_malformed_parameter_file_exits_2_naming_it(tmp_path):
     assert str(bad) in result.stderr and "malformed YAML" in result.stderr
 
 
+@pytest.mark.graph
 def test_parameter_file_overrides_reach_the_nodes(tmp_path):
     params = tmp_path / "params.yaml"
     params.write_text("controller:\n  ros__parameters:\n    controller_type: pid\n"

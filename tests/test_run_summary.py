@@ -1,14 +1,15 @@
-"""Run summary (scripts/abs_stack/summary.py): a bag read into arrays and the run's metrics.
+"""Run summary: a bag read into arrays (abs_stack.bag_reader), the run's metrics
+(abs_stack.runs.metrics) and the summary line and file (abs_stack.summary).
 
-The bags are synthetic: a made-up trajectory written with rosbags the way the recorder writes
-(rosbag2 v9, MCAP, zstd chunks), so every metric has an answer known from the construction.
+The bags are synthetic (tests/support/synthetic_bags.py): a made-up trajectory written with
+rosbags the way the recorder writes (rosbag2 v9, MCAP, zstd chunks), so every metric has an
+answer known from the construction.
 """
 
 from __future__ import annotations
 
 import json
 import math
-import os
 import re
 import shutil
 import subprocess
@@ -17,138 +18,19 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
 
-from abs_plant.metrics import ideal_stop
 from abs_plant.road import RoadSegment, Scenario
-from abs_stack.bag_types import graph_typestore
-from abs_stack.summary import (BagError, PER_STEP_SERIES, RUN_STATUS, read_run, summarize,
-                               summary_line, write_summary)
+from abs_stack.bag_reader import BagError, read_run
+from abs_stack.runs.data import PER_STEP_SERIES
+from abs_stack.runs.metrics import summarize
+from abs_stack.runs.stops import ideal_stop
+from abs_stack.summary import summary_line, write_summary
+from support.synthetic_bags import (LAST_FAST_K, LOCKED_K, PERIOD_NS, ROAD_CHANGE_K, SCENARIO,
+                                    SLIP_REFERENCE, SLIP_RIPPLE, STEPS, V0_M_S, run_messages,
+                                    synthetic_run, write_bag, write_bag_without_estimator,
+                                    write_synthetic_bag)
 
 REPO = Path(__file__).resolve().parents[1]
-PERIOD_NS = 1_000_000
-WHEEL_RADIUS_M = 0.25
-
-# The synthetic run: v = 20 - 8 t (m/s), x = 20 t - 4 t^2, samples k = 0 .. 2438 (1 ms).  v <= 0.5
-# first at k = 2438 (v = 0.496); v > 3 m/s for k <= 2124; x >= 10 m (road change) from k = 564.
-V0_M_S, DECELERATION_M_S2 = 20.0, 8.0
-STEPS = 2439
-LAST_FAST_K = 2124
-ROAD_CHANGE_K = 564
-SCENARIO = Scenario(name="synthetic", road=(RoadSegment(0.0, 0.425), RoadSegment(10.0, 8.0)),
-                    initial_speed_m_s=V0_M_S)
-SLIP_REFERENCE = 0.1
-SLIP_RIPPLE = 0.02      # lambda = lambda_d +- this, alternating, where nothing else is set
-LOCKED_K = range(1000, 1200)  # lambda = 1 (a locked wheel at v > 3 m/s: 0.2 s)
-
-
-def synthetic_run() -> dict[str, np.ndarray]:
-    """Arrays of one made-up braking run, one entry per sample k; tests edit them before
-    writing.  Keys name the message fields: topic.field."""
-    k = np.arange(STEPS)
-    t = k * 1e-3
-    v = V0_M_S - DECELERATION_M_S2 * t
-    x = V0_M_S * t - 0.5 * DECELERATION_M_S2 * t ** 2
-    slip = SLIP_REFERENCE + np.where(k % 2 == 0, SLIP_RIPPLE, -SLIP_RIPPLE)
-    slip[k < 200] = 0.5                   # the first 0.2 s of braking: not judged
-    slip[list(LOCKED_K)] = 1.0
-    slip[k > LAST_FAST_K] = 1.0           # locked below 3 m/s: neither locked time nor RMS
-    theta = np.where(x < 10.0, 0.425, 8.0)
-    assert np.flatnonzero(theta == 8.0)[0] == ROAD_CHANGE_K
-    theta_hat = np.empty(STEPS)
-    theta_hat[:100] = 0.425 * 1.5
-    theta_hat[100:ROAD_CHANGE_K] = 0.425 * 1.03   # inside the 5 % band ...
-    theta_hat[150] = 0.425 * 1.06                 # ... but for one sample: settled from k = 151
-    theta_hat[ROAD_CHANGE_K:ROAD_CHANGE_K + 300] = 0.425   # still the dry value on ice
-    theta_hat[ROAD_CHANGE_K + 300:] = 8.0 * 0.97           # settled 0.3 s after the change
-    theta_hat[k > LAST_FAST_K] = 1.0                        # off, but below 3 m/s: not judged
-    pressure = np.minimum(2.0 * k, 150.0)
-    return {
-        "stamp_ns": k * PERIOD_NS,
-        "plant_state.vehicle_speed": v,
-        "plant_state.omega": (1.0 - slip) * v / WHEEL_RADIUS_M,
-        "plant_state.slip_ratio": slip,
-        "plant_state.bristle_deflection": -1e-3 * slip,
-        "plant_state.brake_pressure": pressure,
-        "plant_state.theta": theta,
-        "plant_state.friction_coefficient": 0.8 * np.sin(np.pi * np.minimum(slip, 0.5)),
-        "plant_state.distance": x,
-        "wheel_state.omega": (1.0 - slip) * v / WHEEL_RADIUS_M,
-        "wheel_state.brake_pressure": pressure,
-        "wheel_state.vehicle_speed": v,
-        "road_estimate.theta_hat": theta_hat,
-        "road_estimate.vehicle_speed_hat": v + 0.1,
-        "road_estimate.valid": k >= 100,
-        "slip_reference.slip_ratio": np.full(STEPS, SLIP_REFERENCE),
-        "brake_command.pressure_rate": np.where(pressure < 150.0, 2000.0, 0.0),
-    }
-
-
-def _stamp(typestore, ns: int):
-    return typestore.types["builtin_interfaces/msg/Time"](sec=ns // 10**9, nanosec=ns % 10**9)
-
-
-def _header(typestore, ns: int):
-    return typestore.types["std_msgs/msg/Header"](stamp=_stamp(typestore, ns), frame_id="")
-
-
-def write_bag(path: Path, messages: dict[str, tuple[str, list[tuple[int, object]]]]) -> Path:
-    """A rosbag2 v9 MCAP bag (zstd chunks) of ``{topic: (ros_type, [(log_time_ns, message)])}``."""
-    typestore = graph_typestore()
-    writer = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
-    writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
-    writer.open()
-    for topic, (ros_type, items) in messages.items():
-        connection = writer.add_connection(topic, ros_type, typestore=typestore)
-        for log_time_ns, message in items:
-            writer.write(connection, log_time_ns, typestore.serialize_cdr(message, ros_type))
-    writer.close()
-    return path
-
-
-def run_messages(arrays: dict[str, np.ndarray], namespace: str = "",
-                 topics: tuple[str, ...] = tuple(PER_STEP_SERIES) + (RUN_STATUS[0],)):
-    """Messages of ``arrays`` (see :func:`synthetic_run`) for :func:`write_bag`: one per sample on
-    every per-step topic in ``topics`` (log time = stamp), and a run_status after the last."""
-    typestore = graph_typestore()
-    stamps = [int(ns) for ns in arrays["stamp_ns"]]
-    messages = {}
-    for name in topics:
-        if name == RUN_STATUS[0]:
-            continue
-        ros_type = PER_STEP_SERIES[name][0]
-        message_class = typestore.types[ros_type]
-        topic = "/clock" if name == "clock" else f"{namespace}/{name}"
-        columns = {key.split(".")[1]: values for key, values in arrays.items()
-                   if key.startswith(name + ".")}
-        items = []
-        for index, ns in enumerate(stamps):
-            values = {field: column[index].item() for field, column in columns.items()}
-            message = (message_class(clock=_stamp(typestore, ns)) if name == "clock" else
-                       message_class(header=_header(typestore, ns), **values))
-            items.append((ns, message))
-        messages[topic] = (ros_type, items)
-    if RUN_STATUS[0] in topics:
-        status = typestore.types[RUN_STATUS[1]](
-            header=_header(typestore, stamps[-1]), steps=len(stamps),
-            reason=0, detail="stopped", sim_time=stamps[-1] * 1e-9)
-        messages[f"{namespace}/run_status"] = (RUN_STATUS[1], [(stamps[-1], status)])
-    return messages
-
-
-def write_synthetic_bag(path: Path, arrays: dict[str, np.ndarray] | None = None, **options) -> Path:
-    """The synthetic run (or ``arrays``) as a bag at ``path``."""
-    return write_bag(path, run_messages(synthetic_run() if arrays is None else arrays, **options))
-
-
-def write_bag_without_estimator(path: Path) -> Path:
-    """The synthetic run as recorded with no estimator running: the recorder has road_estimate
-    and slip_reference (it subscribes to every graph topic) but no message on them, because the
-    mapping had no theta_hat to map."""
-    messages = run_messages(synthetic_run())
-    for topic in ("/road_estimate", "/slip_reference"):
-        messages[topic] = (messages[topic][0], [])
-    return write_bag(path, messages)
 
 
 @pytest.fixture(scope="module")
@@ -161,6 +43,7 @@ def synthetic_summary(synthetic_bag):
     return summarize(read_run(synthetic_bag), SCENARIO, wall_s=2.0)
 
 
+@pytest.mark.unit
 def test_read_run_gives_the_arrays_written(synthetic_bag):
     arrays = synthetic_run()
     run = read_run(synthetic_bag)
@@ -177,6 +60,7 @@ def test_read_run_gives_the_arrays_written(synthetic_bag):
     assert run.topics["wheel_state"] == "/wheel_state"
 
 
+@pytest.mark.unit
 def test_stop_time_distance_and_locked_time(synthetic_summary):
     stop_s = 2.438  # first sample with 20 - 8 t <= 0.5
     assert synthetic_summary["stop_time_s"] == pytest.approx(stop_s, abs=1e-12)
@@ -190,6 +74,7 @@ def test_stop_time_distance_and_locked_time(synthetic_summary):
         synthetic_summary["stop_distance_m"] / ideal.stop_distance_m, rel=1e-12)
 
 
+@pytest.mark.unit
 def test_slip_rms_skips_the_first_0_2_s_and_slow_samples(synthetic_summary):
     # Judged: k = 200 .. 2124 (1925 samples): 200 locked (error 0.9), the rest +-0.02.
     judged = LAST_FAST_K - 200 + 1
@@ -200,6 +85,7 @@ def test_slip_rms_skips_the_first_0_2_s_and_slow_samples(synthetic_summary):
     assert synthetic_summary["slip_rms_error"] == pytest.approx(expected, rel=1e-9)
 
 
+@pytest.mark.unit
 def test_braking_onset_is_the_first_positive_command_or_pressure(tmp_path):
     arrays = synthetic_run()
     k = np.arange(STEPS)
@@ -213,6 +99,7 @@ def test_braking_onset_is_the_first_positive_command_or_pressure(tmp_path):
     assert summary["slip_rms_error"] == pytest.approx(np.sqrt(np.mean(judged ** 2)), rel=1e-12)
 
 
+@pytest.mark.unit
 def test_theta_hat_settling_per_road_segment(synthetic_summary):
     assert synthetic_summary["theta_hat_settling_s"] == pytest.approx([0.151, 0.300], abs=1e-12)
     first, second = synthetic_summary["road_segments"]
@@ -223,6 +110,7 @@ def test_theta_hat_settling_per_road_segment(synthetic_summary):
     assert synthetic_summary["theta_hat_final_valid"] is True
 
 
+@pytest.mark.unit
 def test_theta_hat_that_leaves_the_band_at_the_end_never_settled(tmp_path):
     arrays = synthetic_run()
     arrays["road_estimate.theta_hat"][LAST_FAST_K] = 8.0 * 1.2  # the last judged sample
@@ -230,6 +118,7 @@ def test_theta_hat_that_leaves_the_band_at_the_end_never_settled(tmp_path):
     assert summary["theta_hat_settling_s"] == [pytest.approx(0.151, abs=1e-12), None]
 
 
+@pytest.mark.unit
 def test_steps_counts_and_speed(synthetic_summary):
     assert synthetic_summary["steps"] == STEPS
     assert synthetic_summary["end_reason"] == "stopped"
@@ -240,6 +129,7 @@ def test_steps_counts_and_speed(synthetic_summary):
     assert synthetic_summary["topics_not_matching_steps"] == []
 
 
+@pytest.mark.unit
 def test_a_lost_message_shows_in_the_counts_and_pairing_skips_it(tmp_path):
     messages = run_messages(synthetic_run())
     ros_type, items = messages["/slip_reference"]
@@ -250,6 +140,7 @@ def test_a_lost_message_shows_in_the_counts_and_pairing_skips_it(tmp_path):
     assert summary["slip_rms_samples"] == LAST_FAST_K - 200  # one judged sample fewer
 
 
+@pytest.mark.unit
 def test_summary_line(synthetic_summary):
     ideal = synthetic_summary["ideal_stop_distance_m"]
     ratio = synthetic_summary["stop_distance_m"] / ideal
@@ -259,6 +150,7 @@ def test_summary_line(synthetic_summary):
         "2439 steps, 1220 steps/s")
 
 
+@pytest.mark.unit
 def test_write_summary_sorted_keys_and_nan_as_null(tmp_path, synthetic_summary):
     summary = dict(synthetic_summary, wall_s=float("nan"), steps_per_s=float("inf"))
     path = write_summary(tmp_path, summary)
@@ -275,6 +167,7 @@ def test_write_summary_sorted_keys_and_nan_as_null(tmp_path, synthetic_summary):
         assert key in loaded
 
 
+@pytest.mark.unit
 def test_missing_topics_give_empty_arrays_and_null_metrics(tmp_path):
     arrays = synthetic_run()
     k = np.arange(STEPS)
@@ -298,6 +191,7 @@ def test_missing_topics_give_empty_arrays_and_null_metrics(tmp_path):
     assert "steps/s" not in summary_line(summary) and "slip RMS n/a" in summary_line(summary)
 
 
+@pytest.mark.unit
 def test_a_bag_without_plant_state_has_no_stop_metrics(tmp_path):
     bag = write_synthetic_bag(tmp_path / "bag", topics=("wheel_state", "road_estimate"))
     summary = summarize(read_run(bag), SCENARIO)
@@ -307,6 +201,7 @@ def test_a_bag_without_plant_state_has_no_stop_metrics(tmp_path):
     assert "n/a" in summary_line(summary)
 
 
+@pytest.mark.unit
 def test_a_bag_without_estimator(tmp_path):
     run = read_run(write_bag_without_estimator(tmp_path / "bag"))
     assert len(run.road_estimate) == 0 and len(run.slip_reference) == 0
@@ -319,12 +214,14 @@ def test_a_bag_without_estimator(tmp_path):
     assert summary["ideal_stop_distance_m"] == ideal_stop(SCENARIO).stop_distance_m
 
 
+@pytest.mark.unit
 def test_topics_under_a_namespace(tmp_path):
     run = read_run(write_synthetic_bag(tmp_path / "bag", namespace="/car1"))
     assert run.topics["wheel_state"] == "/car1/wheel_state" and run.topics["clock"] == "/clock"
     assert len(run.wheel_state) == STEPS and run.run_end.steps == STEPS
 
 
+@pytest.mark.unit
 def test_two_namespaces_need_the_namespace_argument(tmp_path):
     arrays = synthetic_run()
     other = dict(arrays, **{"plant_state.vehicle_speed": arrays["plant_state.vehicle_speed"] + 1})
@@ -339,6 +236,7 @@ def test_two_namespaces_need_the_namespace_argument(tmp_path):
     assert len(run.clock) == STEPS
 
 
+@pytest.mark.unit
 def test_a_re_sent_sample_is_read_once(tmp_path):
     """The plant re-sends the sample it waits on after command_timeout_s (the same message): a
     CI run whose mapping was killed had one, and its summary failed on the repeated stamp."""
@@ -353,6 +251,7 @@ def test_a_re_sent_sample_is_read_once(tmp_path):
     assert run.topic_counts["/wheel_state"] == STEPS + 2
 
 
+@pytest.mark.unit
 def test_a_repeated_stamp_with_other_values_is_an_error(tmp_path):
     messages = run_messages(synthetic_run(), topics=("wheel_state",))
     ros_type, items = messages["/wheel_state"]
@@ -367,6 +266,7 @@ def test_a_repeated_stamp_with_other_values_is_an_error(tmp_path):
         read_run(bag)
 
 
+@pytest.mark.unit
 def test_stamps_going_backwards_are_an_error(tmp_path):
     # A looped replay recorded with receive times as log times: the stamps restart at 0.
     messages = run_messages(synthetic_run(), topics=("plant_state",))
@@ -379,6 +279,7 @@ def test_stamps_going_backwards_are_an_error(tmp_path):
         read_run(bag)
 
 
+@pytest.mark.unit
 def test_a_graph_topic_of_the_wrong_type_is_an_error(tmp_path):
     messages = run_messages(synthetic_run(), topics=("slip_reference",))
     messages["/wheel_state"] = messages.pop("/slip_reference")
@@ -386,11 +287,13 @@ def test_a_graph_topic_of_the_wrong_type_is_an_error(tmp_path):
         read_run(write_bag(tmp_path / "bag", messages))
 
 
+@pytest.mark.unit
 def test_missing_bag_path(tmp_path):
     with pytest.raises(BagError, match=re.escape(f"{tmp_path / 'none'}: no such bag directory")):
         read_run(tmp_path / "none")
 
 
+@pytest.mark.unit
 def test_a_file_is_not_a_bag(tmp_path):
     path = tmp_path / "notes.txt"
     path.write_text("not a bag")
@@ -398,6 +301,7 @@ def test_a_file_is_not_a_bag(tmp_path):
         read_run(path)
 
 
+@pytest.mark.unit
 def test_a_directory_without_metadata_is_not_a_bag(tmp_path, synthetic_bag):
     bag = tmp_path / "bag"
     shutil.copytree(synthetic_bag, bag)
@@ -407,6 +311,7 @@ def test_a_directory_without_metadata_is_not_a_bag(tmp_path, synthetic_bag):
         read_run(bag)
 
 
+@pytest.mark.unit
 def test_a_truncated_mcap_is_an_error(tmp_path, synthetic_bag):
     bag = tmp_path / "bag"
     shutil.copytree(synthetic_bag, bag)
@@ -417,6 +322,7 @@ def test_a_truncated_mcap_is_an_error(tmp_path, synthetic_bag):
         read_run(bag)
 
 
+@pytest.mark.unit
 def test_a_scenario_that_is_not_the_recorded_one_is_refused(synthetic_bag):
     run = read_run(synthetic_bag)
     dry = Scenario(name="dry", road=(RoadSegment(0.0, 0.425),), initial_speed_m_s=V0_M_S)
@@ -427,24 +333,32 @@ def test_a_scenario_that_is_not_the_recorded_one_is_refused(synthetic_bag):
         summarize(run, faster)
 
 
-def test_topic_table_matches_the_recorder():
-    from abs_stack.recorder import GRAPH_TOPICS, PER_STEP_TOPICS
-    assert [topic.rpartition("/")[2] for topic in PER_STEP_TOPICS] == list(PER_STEP_SERIES)
-    for topic, ros_type in GRAPH_TOPICS.items():
-        name = topic.rpartition("/")[2]
-        if name in PER_STEP_SERIES:
-            assert PER_STEP_SERIES[name][0] == ros_type
-    assert GRAPH_TOPICS[RUN_STATUS[0]] == RUN_STATUS[1]
+@pytest.mark.unit
+def test_series_follow_the_graph_description_and_the_messages():
+    """One series per per-step topic of abs_graph.topology, each field a field of its message."""
+    import importlib
+
+    from abs_graph import topology
+    from abs_stack.recorder import PER_STEP_TOPICS
+    from abs_stack.runs.data import MESSAGE_FIELDS
+    assert list(PER_STEP_SERIES) == [t.leaf for t in topology.per_step_topics()]
+    assert PER_STEP_TOPICS == tuple(t.name for t in topology.per_step_topics())
+    for topic in topology.per_step_topics():
+        package, _, name = topic.ros_type.split("/")
+        message = getattr(importlib.import_module(f"{package}.msg"), name)
+        assert PER_STEP_SERIES[topic.leaf][0] == topic.ros_type
+        fields = message.get_fields_and_field_types()
+        for _, message_field, _ in MESSAGE_FIELDS[topic.leaf]:
+            assert message_field in fields, (topic.name, message_field)
 
 
 def _cli(*args):
-    env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join(
-        [str(REPO / "scripts"), str(REPO / "abs_plant"), env.get("PYTHONPATH", "")])
+    """The summary command in a fresh process, with this process's environment (env.sh's)."""
     return subprocess.run([sys.executable, "-m", "abs_stack.summary", *map(str, args)], cwd=REPO,
-                          env=env, capture_output=True, text=True, timeout=120)
+                          capture_output=True, text=True, timeout=120)
 
 
+@pytest.mark.graph
 def test_cli_prints_the_line_and_writes_json(tmp_path, synthetic_bag, synthetic_summary):
     scenario_file = tmp_path / "synthetic.yaml"
     scenario_file.write_text("name: synthetic\nv0: 20.0\nroad:\n  - {from_x: 0.0, theta: 0.425}\n"
@@ -456,6 +370,7 @@ def test_cli_prints_the_line_and_writes_json(tmp_path, synthetic_bag, synthetic_
     assert json.loads(out.read_text())["slip_rms_error"] == synthetic_summary["slip_rms_error"]
 
 
+@pytest.mark.graph
 def test_cli_bad_bag_and_bad_scenario_exit_2(tmp_path, synthetic_bag):
     result = _cli(tmp_path / "none", "--scenario", "dry")
     assert result.returncode == 2 and f"{tmp_path / 'none'}: no such bag" in result.stderr

@@ -12,7 +12,9 @@ from pathlib import Path
 
 import pytest
 
-from ros_harness import REPO
+from support.ros_harness import REPO
+
+pytestmark = pytest.mark.graph
 
 SETUP = REPO / 'scripts' / 'setup.sh'
 # What setup.sh --check-tools runs besides the tools it checks.

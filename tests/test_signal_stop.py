@@ -36,6 +36,7 @@ class BurstingEvent(StopFlag):
         self.depth -= 1
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
 def test_the_first_signal_sets_the_event_and_is_recorded(signum):
     with SignalStop() as stop:
@@ -47,6 +48,7 @@ def test_the_first_signal_sets_the_event_and_is_recorded(signum):
         assert stop.signum == signum
 
 
+@pytest.mark.unit
 def test_a_later_signal_changes_nothing():
     with SignalStop() as stop:
         os.kill(os.getpid(), signal.SIGTERM)
@@ -56,6 +58,7 @@ def test_a_later_signal_changes_nothing():
         assert stop.signum == signal.SIGTERM
 
 
+@pytest.mark.unit
 def test_a_signal_inside_the_first_handler_does_not_reenter_it():
     with SignalStop() as stop:
         stop.event.close()
@@ -82,6 +85,7 @@ WAITING_MAIN_THREAD = textwrap.dedent("""
 """)
 
 
+@pytest.mark.graph
 @pytest.mark.parametrize("timeout", [0, 0.001])
 def test_a_signal_during_a_wait_on_the_flag_is_acted_on(timeout):
     child = subprocess.run([sys.executable, "-c", WAITING_MAIN_THREAD.format(timeout=timeout)],
@@ -89,6 +93,7 @@ def test_a_signal_during_a_wait_on_the_flag_is_acted_on(timeout):
     assert (child.returncode, child.stdout.strip()) == (0, str(int(signal.SIGTERM))), child.stderr
 
 
+@pytest.mark.unit
 def test_the_flag_wakes_a_waiter_in_another_thread_and_stays_set():
     flag = StopFlag()
     try:
@@ -103,6 +108,7 @@ def test_the_flag_wakes_a_waiter_in_another_thread_and_stays_set():
         flag.close()
 
 
+@pytest.mark.unit
 def test_the_previous_handlers_come_back_on_exit():
     def mine(*_):
         pass

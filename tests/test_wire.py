@@ -9,24 +9,26 @@ import pytest
 from hypothesis import given, settings, strategies as st
 from rclpy.serialization import deserialize_message, serialize_message
 
-import abs_graph
+from abs_graph import stamps
 from abs_graph.wire import MessageCodec, WireFormatError, codec_for, stamp_ns
 from abs_msgs.msg import BrakeCommand, PlantState, RoadEstimate, RunStatus, SlipReference, \
     WheelState
 from rosgraph_msgs.msg import Clock
 
+pytestmark = pytest.mark.unit
+
 PER_STEP_TYPES = [WheelState, RoadEstimate, SlipReference, BrakeCommand, PlantState, Clock]
-STAMPS_NS = st.integers(abs_graph.STAMP_NS_MIN, abs_graph.STAMP_NS_MAX)
+STAMPS_NS = st.integers(stamps.STAMP_NS_MIN, stamps.STAMP_NS_MAX)
 ANY_FLOAT = st.floats(allow_nan=True, allow_infinity=True)
 
 
 def typed(msg_class, stamp_ns: int, values: tuple, frame_id: str = ""):
     msg = msg_class()
     if hasattr(msg, "header"):
-        msg.header.stamp = abs_graph.ns_to_stamp(stamp_ns)
+        msg.header.stamp = stamps.ns_to_stamp(stamp_ns)
         msg.header.frame_id = frame_id
     else:
-        msg.clock = abs_graph.ns_to_stamp(stamp_ns)
+        msg.clock = stamps.ns_to_stamp(stamp_ns)
     for name, value in zip(codec_for(msg_class).field_names, values):
         setattr(msg, name, value)
     return msg
@@ -62,7 +64,7 @@ def test_encode_is_rclpys_serialisation_but_for_the_padding(msg_class):
         reference[padding] = encoded[padding]
         assert encoded == bytes(reference)
         back = deserialize_message(encoded, msg_class)
-        assert abs_graph.stamp_to_ns(back.header.stamp if hasattr(back, "header")
+        assert stamps.stamp_to_ns(back.header.stamp if hasattr(back, "header")
                                      else back.clock) == stamp_ns
         assert all(same(getattr(back, name), value)
                    for name, value in zip(codec_for(msg_class).field_names, values))
@@ -99,7 +101,7 @@ def test_decode_reads_big_endian_cdr():
 def test_stamp_ns_reads_any_header_first_message(stamp, frame_id):
     # The recorder's log time: also the types the codec refuses (strings, integers after it).
     status = RunStatus(detail="x" * 7, steps=3)
-    status.header.stamp, status.header.frame_id = abs_graph.ns_to_stamp(stamp), frame_id
+    status.header.stamp, status.header.frame_id = stamps.ns_to_stamp(stamp), frame_id
     assert stamp_ns(serialize_message(status)) == stamp
     assert stamp_ns(serialize_message(typed(Clock, stamp, ()))) == stamp
 
@@ -137,7 +139,7 @@ def test_encode_refuses_wrong_values_and_stamps():
     with pytest.raises(TypeError):
         codec.encode(0.5, 1.0, 2.0, 3.0)  # a float stamp: stamps are integer ns
     with pytest.raises(ValueError, match="outside the range"):
-        codec.encode(abs_graph.STAMP_NS_MAX + 1, 1.0, 2.0, 3.0)
+        codec.encode(stamps.STAMP_NS_MAX + 1, 1.0, 2.0, 3.0)
     with pytest.raises(TypeError, match="WheelState"):
         codec.encode(0, 1.0, "2", 3.0)
     assert math.isnan(codec.decode(codec.encode(0, math.nan, 0.0, 0.0)).omega)

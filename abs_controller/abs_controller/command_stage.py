@@ -1,7 +1,7 @@
 """What the controller node decides, without ROS: pairing by stamp, waiting, fallbacks, counts.
 
 The node answers every ``wheel_state`` stamped t_k with exactly one ``brake_command`` stamped t_k
-(DESIGN.md section 6).  The command needs the ``slip_reference`` of the same stamp; in the
+(docs/design.md §6).  The command needs the ``slip_reference`` of the same stamp; in the
 graph it comes after the wheel_state (plant -> estimator -> mapping -> controller), so:
 
 * lockstep (default): a wheel_state whose reference has not arrived waits, at most
@@ -30,12 +30,13 @@ Every kind of event is counted always and reported once as a notice (for the nod
 from __future__ import annotations
 
 import math
-from collections import Counter, OrderedDict
+from collections import OrderedDict
 from dataclasses import dataclass
 
-from abs_controller.slip_control import SlipController, slip_ratio
-
-_NS_PER_S = 1_000_000_000
+from abs_graph.kinematics import slip_ratio
+from abs_graph.notices import NoticeCounter
+from abs_graph.timebase import NS_PER_S
+from abs_controller.slip_control import SlipController
 
 # How a command's reference was chosen (keys of BrakeCommandStage.counts).
 PAIRED = "reference_paired"
@@ -117,10 +118,9 @@ class BrakeCommandStage:
         self.controller = controller
         self.wheel_radius_m = wheel_radius_m
         self.settings = settings or PairingSettings()
-        self.counts = Counter()
+        #: Every event counted by kind (also the reference sources), each kind noticed once.
+        self.notices = NoticeCounter()
         self.commands = 0
-        self._noticed: set[str] = set()
-        self._notices: list[str] = []
         self._waiting: OrderedDict[int, _Waiting] = OrderedDict()
         self._references: OrderedDict[int, float] = OrderedDict()
         self._last_wheel_stamp: int | None = None
@@ -129,16 +129,17 @@ class BrakeCommandStage:
         self._reference_reset_since_wheel_state = False
 
     # --- notices -------------------------------------------------------------------------------
+    @property
+    def counts(self):
+        """Occurrences by kind (a ``collections.Counter``): notices and reference sources."""
+        return self.notices.counts
+
     def _notice(self, kind: str, text: str) -> None:
-        self.counts[kind] += 1
-        if kind not in self._noticed:
-            self._noticed.add(kind)
-            self._notices.append(text + " (logged once; every occurrence is counted)")
+        self.notices.notice(kind, text)
 
     def take_notices(self) -> list[str]:
         """Notices of kinds seen for the first time since the last call."""
-        notices, self._notices = self._notices, []
-        return notices
+        return self.notices.take()
 
     # --- inputs --------------------------------------------------------------------------------
     def on_wheel_state(self, stamp_ns: int, omega_rad_s: float, brake_pressure_bar: float,
@@ -240,10 +241,12 @@ class BrakeCommandStage:
         stamp_ns, sample = self._waiting.popitem(last=False)
         reference, source = self._reference_for(stamp_ns)
         self.counts[source] += 1
+        # A division, not timebase.interval_s (its ``* 1e-9`` can differ in the last bit).
         dt_s = 0.0 if self._last_answered_stamp is None else \
-            (stamp_ns - self._last_answered_stamp) / _NS_PER_S
+            (stamp_ns - self._last_answered_stamp) / NS_PER_S
         self._last_answered_stamp = stamp_ns
-        slip = slip_ratio(sample.omega_rad_s, sample.vehicle_speed_m_s, self.wheel_radius_m)
+        # NaN where slip is undefined (standstill, bad input): the guard rejects that sample.
+        slip = slip_ratio(sample.vehicle_speed_m_s, sample.omega_rad_s, self.wheel_radius_m)
         command = self.controller.step(slip, reference, sample.vehicle_speed_m_s, dt_s,
                                        sample.brake_pressure_bar)
         self.commands += 1
@@ -257,7 +260,7 @@ class BrakeCommandStage:
             reference, source = self._references[stamp_ns], PAIRED
         else:
             earlier = [s for s in self._references if s < stamp_ns]
-            max_age_ns = round(self.settings.reference_max_age_s * _NS_PER_S)
+            max_age_ns = round(self.settings.reference_max_age_s * NS_PER_S)
             if earlier and stamp_ns - earlier[-1] <= max_age_ns:
                 reference, source = self._references[earlier[-1]], LATEST
             else:
@@ -266,7 +269,7 @@ class BrakeCommandStage:
                                  f"{stamp_ns} ns: fallback slip")
                 else:
                     self._notice("reference_stale", f"latest slip_reference is "
-                                 f"{(stamp_ns - earlier[-1]) / _NS_PER_S:.3f} s older than the "
+                                 f"{(stamp_ns - earlier[-1]) / NS_PER_S:.3f} s older than the "
                                  f"wheel_state {stamp_ns} ns: fallback slip")
                 reference, source = None, FALLBACK
         # Keep the latest reference before this stamp (the next sample's LATEST) and all from

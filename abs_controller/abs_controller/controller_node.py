@@ -1,4 +1,5 @@
-"""ROS 2 shell of the slip controller: ``controller`` (plain) and its managed (lifecycle) variant.
+"""ROS 2 shell of the slip controller: the ``controller`` node (the managed variant, sharing this
+shell, is :mod:`abs_controller.lifecycle_controller_node`).
 
 Subscribes ``wheel_state`` and ``slip_reference``, publishes one ``brake_command`` per
 wheel_state with its stamp (the pairing, waiting and fallbacks are in
@@ -8,14 +9,7 @@ and exits 0 when the plant's ``run_status`` arrives (or on Ctrl-C / SIGTERM, thr
 ``abs_graph.spin.run_node``).  The inputs are subscribed once ``brake_command`` has
 ``expected_subscribers`` matched readers and ``/diagnostics`` has
 ``expected_diagnostics_subscribers`` (``abs_graph.gating``).  Topic names are relative
-(remappable, namespaced), QoS is ``abs_graph.graph_qos()``.  Interface: README.md.
-
-* ``main``: a plain node that is running as soon as it starts.
-* ``lifecycle_main``: an ``rclpy.lifecycle.LifecycleNode``; ``on_configure`` reads the
-  parameters and creates the stage, publishers and subscriptions, ``on_activate`` starts
-  answering, ``on_deactivate`` stops (wheel states arriving while inactive are not answered),
-  ``on_cleanup`` destroys them.  With ``autostart`` (default true) it configures and activates
-  itself at start; otherwise drive it through its ``<node>/change_state`` service.
+(remappable, namespaced), QoS is ``graph_qos()``.  Interface: README.md.
 
 Exit codes: 0 after run_status or a signal, 2 for a bad parameter.
 """
@@ -28,14 +22,16 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
-from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.node import Node
 from rclpy.task import Future
 
-import abs_graph
+from abs_graph import stamps, topology
+
+from abs_graph.qos import graph_qos
 from abs_graph.gating import EXPECTED_SUBSCRIBERS_DESCRIPTION, subscribe_when_matched
 from abs_graph.parameters import declare_parameters
 from abs_graph.spin import EXIT_OK, run_node
+from abs_graph.timebase import interval_s
 from abs_graph.wire import codec_for, subscribe_samples
 from abs_msgs.msg import BrakeCommand, RunStatus, SlipReference, WheelState
 from abs_controller.baselines import DEFAULT_HYSTERESIS_SLIP, PidGains
@@ -45,7 +41,7 @@ from abs_controller.laws import CONTROLLER_TYPES, build_command_stage
 from abs_controller.slip_control import ActuatorLimits, GuardSettings, VehicleConstants
 
 NODE_NAME = "controller"
-DIAGNOSTICS_TOPIC = "/diagnostics"
+DIAGNOSTICS_TOPIC = topology.DIAGNOSTICS.name
 #: Resolution of the lockstep wait (wall time), s.
 WAIT_TIMER_PERIOD_S = 0.005
 
@@ -120,12 +116,6 @@ PARAMETERS = [
      "constant, s", (0.0, 1.0)),
 ]
 
-LIFECYCLE_PARAMETERS = [
-    ("autostart", True, "configure and activate at start (there is no lifecycle CLI here; "
-     "false waits for transitions on the <node>/change_state service)", None),
-]
-
-
 # Counters whose growth during a diagnostics window makes the status WARN.
 _WARN_COUNTERS = ("reference_fallback", "late_references", "invalid_references",
                   "duplicate_wheel_states", "duplicate_slip_references", "stamp_resets",
@@ -193,7 +183,7 @@ class ControllerShell:
             stamp_ns = self.stage.last_answered_stamp_ns or 0
         start_stamp, start_values = self._window_start or (stamp_ns, values)
         commands = values["commands"] - start_values["commands"]
-        sim_span_s = (stamp_ns - start_stamp) * 1e-9
+        sim_span_s = interval_s(stamp_ns, start_stamp)
         grown = [name for name in _WARN_COUNTERS if values[name] > start_values[name]]
         status = DiagnosticStatus()
         status.name = f"{self.node.get_name()}: slip control"
@@ -207,7 +197,7 @@ class ControllerShell:
         }
         status.values = [KeyValue(key=key, value=_format(value)) for key, value in pairs.items()]
         array = DiagnosticArray()
-        array.header.stamp = abs_graph.ns_to_stamp(stamp_ns)
+        array.header.stamp = stamps.ns_to_stamp(stamp_ns)
         array.status = [status]
         self.diagnostics_pub.publish(array)
         self._window_start = (stamp_ns, values)
@@ -221,7 +211,7 @@ def _format(value) -> str:
     return str(value)
 
 
-def _wall_clock() -> Clock:
+def wall_clock() -> Clock:
     # The lockstep wait is wall time whatever use_sim_time says (sim time stops with the plant).
     return Clock(clock_type=ClockType.STEADY_TIME)
 
@@ -233,19 +223,19 @@ class ControllerNode(Node):
         super().__init__(NODE_NAME)
         values = declare_parameters(self, PARAMETERS)
         stage = build_command_stage(values)
-        qos = abs_graph.graph_qos()
+        qos = graph_qos()
         self.done = Future()
         self.shell = ControllerShell(
-            self, stage, self.create_publisher(BrakeCommand, abs_graph.BRAKE_COMMAND, qos),
+            self, stage, self.create_publisher(BrakeCommand, topology.BRAKE_COMMAND.name, qos),
             self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, qos),
             values["diagnostics_period_s"], values["controller_type"])
-        self.create_subscription(RunStatus, abs_graph.RUN_STATUS, self.on_run_status, qos)
-        self.create_timer(WAIT_TIMER_PERIOD_S, self.shell.on_wait_timer, clock=_wall_clock())
+        self.create_subscription(RunStatus, topology.RUN_STATUS.name, self.on_run_status, qos)
+        self.create_timer(WAIT_TIMER_PERIOD_S, self.shell.on_wait_timer, clock=wall_clock())
 
         def subscribe_inputs():
-            subscribe_samples(self, WheelState, abs_graph.WHEEL_STATE, self.shell.on_wheel_state,
+            subscribe_samples(self, WheelState, topology.WHEEL_STATE.name, self.shell.on_wheel_state,
                               qos)
-            subscribe_samples(self, SlipReference, abs_graph.SLIP_REFERENCE,
+            subscribe_samples(self, SlipReference, topology.SLIP_REFERENCE.name,
                               self.shell.on_slip_reference, qos)
 
         # No first command (or /diagnostics) lost to discovery: the inputs come once both
@@ -266,122 +256,9 @@ class ControllerNode(Node):
             self.done.set_result(EXIT_OK)
 
 
-class LifecycleControllerNode(LifecycleNode):
-    """The managed variant; see the module docstring for its transitions."""
-
-    def __init__(self):
-        super().__init__(NODE_NAME)
-        self.values = declare_parameters(self, PARAMETERS + LIFECYCLE_PARAMETERS)
-        self.done = Future()
-        self.shell: ControllerShell | None = None
-        self.active = False
-        self._entities: list = []
-        # run_status ends the process in any state, so it is not a managed entity.
-        self.create_subscription(RunStatus, abs_graph.RUN_STATUS, self.on_run_status,
-                                 abs_graph.graph_qos())
-        # Reject bad parameters at start, not only at configure time.
-        build_command_stage(self.values)
-
-    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
-        try:
-            stage = build_command_stage(self.values)
-        except ValueError as error:
-            self.get_logger().error(f"configure failed: {error}")
-            return TransitionCallbackReturn.FAILURE
-        qos = abs_graph.graph_qos()
-        command_pub = self.create_lifecycle_publisher(BrakeCommand, abs_graph.BRAKE_COMMAND, qos)
-        diagnostics_pub = self.create_lifecycle_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, qos)
-        self.shell = ControllerShell(self, stage, command_pub, diagnostics_pub,
-                                     self.values["diagnostics_period_s"],
-                                     self.values["controller_type"])
-        shell = self.shell
-        self._entities = [
-            ("publisher", command_pub), ("publisher", diagnostics_pub),
-            ("timer", self.create_timer(WAIT_TIMER_PERIOD_S,
-                                        self._when_active(shell.on_wait_timer),
-                                        clock=_wall_clock())),
-        ]
-
-        def subscribe_inputs():
-            if self.shell is not shell:
-                return  # cleaned up (or configured again) before the output was matched
-            self._entities += [
-                ("subscription", subscribe_samples(
-                    self, WheelState, abs_graph.WHEEL_STATE,
-                    self._when_active(shell.on_wheel_state), qos)),
-                ("subscription", subscribe_samples(
-                    self, SlipReference, abs_graph.SLIP_REFERENCE,
-                    self._when_active(shell.on_slip_reference), qos)),
-            ]
-
-        subscribe_when_matched(
-            self, [(command_pub, self.values["expected_subscribers"]),
-                   (diagnostics_pub, self.values["expected_diagnostics_subscribers"])],
-            subscribe_inputs)
-        self.get_logger().info(f"configured: {self.values['controller_type']} slip controller")
-        return TransitionCallbackReturn.SUCCESS
-
-    def _when_active(self, callback):
-        def guarded(*args):
-            if self.active:
-                callback(*args)
-        return guarded
-
-    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
-        result = super().on_activate(state)  # enables the lifecycle publishers
-        self.active = result == TransitionCallbackReturn.SUCCESS
-        self.get_logger().info("activated")
-        return result
-
-    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
-        self.active = False
-        self.get_logger().info("deactivated: wheel states are not answered until activated")
-        return super().on_deactivate(state)
-
-    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
-        self._destroy_entities()
-        self.get_logger().info("cleaned up")
-        return TransitionCallbackReturn.SUCCESS
-
-    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
-        self.active = False
-        self._destroy_entities()
-        return TransitionCallbackReturn.SUCCESS
-
-    def _destroy_entities(self) -> None:
-        for kind, entity in self._entities:
-            if kind == "publisher":
-                self.destroy_lifecycle_publisher(entity)
-            elif kind == "subscription":
-                self.destroy_subscription(entity)
-            else:
-                self.destroy_timer(entity)
-        self._entities = []
-        self.shell = None
-
-    def on_run_status(self, msg: RunStatus) -> None:
-        if self.shell is not None and self.active:
-            self.shell.publish_diagnostics()
-        self.get_logger().info(f"run_status received ({msg.detail}): exiting")
-        if not self.done.done():
-            self.done.set_result(EXIT_OK)
-
-
-def _autostarted(node: LifecycleControllerNode) -> LifecycleControllerNode:
-    if node.values["autostart"]:
-        node.trigger_configure()
-        node.trigger_activate()
-    return node
-
-
 def main(args=None) -> int:
     """Console script ``controller_node``."""
     return run_node(ControllerNode, args, name=NODE_NAME)
-
-
-def lifecycle_main(args=None) -> int:
-    """Console script ``lifecycle_controller_node``."""
-    return run_node(lambda: _autostarted(LifecycleControllerNode()), args, name=NODE_NAME)
 
 
 if __name__ == "__main__":

@@ -1,4 +1,4 @@
-"""Observer-based direct adaptive fuzzy-neural slip controller (DAFC), DESIGN.md section 5.
+"""Observer-based direct adaptive fuzzy-neural slip controller (DAFC), docs/design.md §5.
 
 The slip obeys lambda_ddot = f + b(v)*u + d with b(v) = R*K_b/(I*v) > 0 and u = dP/dt.  With
 the tracking error e = lambda_d - lambda and e = [e, e_dot], the ideal law (report eq. 19)
@@ -50,7 +50,7 @@ from abs_controller.slip_control import ActuatorLimits, VehicleConstants, limit_
 
 @dataclass(frozen=True)
 class DafcGains:
-    """Gains of the DAFC; the defaults are the package defaults (README "Gains").
+    """Gains of the DAFC; the defaults are the package defaults (docs/design.md §5).
 
     Everything is in slip-acceleration units (1/s^2 for a wanted lambda_ddot), so the same gains
     serve any vehicle once its R, K_b and I set b(v).
@@ -171,7 +171,7 @@ def _norm(vector: np.ndarray) -> float:
 
 
 def project_onto_ball(theta: np.ndarray, theta_rate: np.ndarray, bound: float) -> np.ndarray:
-    """Projection of eq. (23) with the corrected condition (DESIGN.md section 5).
+    """Projection of eq. (23) with the corrected condition (docs/design.md §5).
 
     Returns theta_rate unchanged inside the ball ||theta|| < bound, and on its boundary whenever
     theta . theta_rate <= 0 (the rate does not grow the norm); otherwise the radial component,

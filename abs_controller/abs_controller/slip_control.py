@@ -5,7 +5,7 @@ No ROS import and no import of the plant: a stack that publishes the wheel speed
 speed and a slip reference can use these objects unchanged.
 
 Units: slip ratio lambda is dimensionless, speeds m/s, times s, pressure bar, the command
-u = dP/dt in bar/s.  The slip dynamics the laws are written for (DESIGN.md section 5) are
+u = dP/dt in bar/s.  The slip dynamics the laws are written for (docs/design.md §5) are
 
     lambda_ddot = f + b(v)*u + d,        b(v) = R*K_b/(I*v) > 0   (1/(bar*s)),
 
@@ -31,7 +31,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Protocol
 
-#: Pinned vehicle of DESIGN.md section 2 (the defaults of every node parameter below).
+#: Pinned vehicle of docs/design.md §2 (the defaults of every node parameter below).
 DEFAULT_WHEEL_RADIUS_M = 0.25
 DEFAULT_BRAKE_GAIN_NM_PER_BAR = 25.0
 DEFAULT_WHEEL_INERTIA_KG_M2 = 12.891
@@ -83,14 +83,6 @@ class ActuatorLimits:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"{name} must be finite and > 0, got {value}")
-
-
-def slip_ratio(omega_rad_s: float, vehicle_speed_m_s: float, wheel_radius_m: float) -> float:
-    """lambda = (v - R*omega)/v; NaN where it is undefined (v <= 0 or a non-finite input)."""
-    if not (math.isfinite(omega_rad_s) and math.isfinite(vehicle_speed_m_s)) \
-            or vehicle_speed_m_s <= 0.0:
-        return math.nan
-    return (vehicle_speed_m_s - wheel_radius_m * omega_rad_s) / vehicle_speed_m_s
 
 
 def limit_pressure_rate(pressure_rate_bar_s: float, limits: ActuatorLimits,

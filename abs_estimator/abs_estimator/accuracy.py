@@ -1,13 +1,13 @@
-"""Offline accuracy of the theta observer on the plant model (the README table; the tests and
-the plot script use the same functions).
+"""Offline accuracy of the theta observer on the plant model (docs/design.md §4; the tests and
+the theta figure use the same functions).
 
 A run: the pinned plant on a scenario, the slip held at the true lambda*(theta, v) by the
 full-state oracle (:class:`abs_plant.oracle.FullStateSlipTracker`), and the observer fed the
 measured omega and brake pressure of every sample.  The oracle does not read the estimate, so
 running the observer after the plant gives exactly what it gives in lockstep.
 
-Run ``python3 -m abs_estimator.accuracy`` (from the repo root with ``PYTHONPATH=abs_plant:
-abs_estimator``, or in the built workspace) to print the tables of the README.
+Run ``python -m abs_estimator.accuracy`` after ``. scripts/env.sh`` to print the accuracy
+tables (docs/design.md §4).
 """
 
 from __future__ import annotations

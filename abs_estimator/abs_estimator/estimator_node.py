@@ -1,4 +1,4 @@
-"""ROS 2 shell of the theta observer (DESIGN.md §4, §6): ``wheel_state`` -> ``road_estimate``.
+"""ROS 2 shell of the theta observer (docs/design.md §4, §6): ``wheel_state`` -> ``road_estimate``.
 
 Every ``wheel_state`` sample gets exactly one ``road_estimate`` with its stamp; the observer
 (:class:`abs_estimator.observer.ThetaObserver`) sees only omega and the brake pressure, with dt
@@ -15,10 +15,14 @@ import sys
 from rclpy.node import Node
 from rclpy.task import Future
 
-import abs_graph
+from abs_graph import topology
+from abs_graph.notices import NoticeCounter
+
+from abs_graph.qos import graph_qos
 from abs_graph.parameters import declare_parameters
 from abs_graph.gating import EXPECTED_SUBSCRIBERS_DESCRIPTION, subscribe_when_matched
 from abs_graph.spin import EXIT_OK, run_node
+from abs_graph.timebase import interval_s
 from abs_graph.wire import codec_for, subscribe_samples
 from abs_msgs.msg import RoadEstimate, RunStatus, WheelState
 from abs_estimator.observer import ObserverParameters, build_observer
@@ -38,7 +42,7 @@ OBSERVER_VEHICLE_FIELDS = (
     "tire.mu_static", "tire.stribeck_speed_m_s", "tire.kappa_per_m")
 VEHICLE_PARAMETERS = [row for row in PLANT_VEHICLE_PARAMETERS if row[0] in OBSERVER_VEHICLE_FIELDS]
 
-#: (name, description, range) of every ObserverParameters field (README §9 explains them).
+#: (name, description, range) of every ObserverParameters field (docs/design.md §4 explains them).
 OBSERVER_PARAMETERS = [
     ("period_s", "nominal sample period T_s, s", (1e-5, 0.1)),
     ("substeps", "integration sub-steps per T_s", (1, 1000)),
@@ -51,7 +55,7 @@ OBSERVER_PARAMETERS = [
     ("normalise_adaptation", "divide the gain by the excitation (the sensitivity of omega_dot "
      "to theta); false = the report's plain gradient law", None),
     ("sensitivity_floor_rad_s2", "regularisation of the normalisation, rad/s^2", (1e-6, 1e3)),
-    ("momentum_injection", "k1, output injection into eta_hat, N*m*s/rad (keep 0, README §3)",
+    ("momentum_injection", "k1, output injection into eta_hat, N*m*s/rad (keep 0, docs/design.md §4)",
      (-1e6, 1e6)),
     ("wheel_speed_injection_per_s", "output-injection bandwidth b on omega_hat, 1/s (k2 = "
      "I*(b - sigma0/sigma1))", (0.0, 1e5)),
@@ -97,14 +101,14 @@ class EstimatorNode(Node):
         self.duplicates = 0
         self.backwards = 0
         self.published = 0
-        self._warned: set[str] = set()
+        self.notices = NoticeCounter()
 
-        qos = abs_graph.graph_qos()
-        self.estimate_pub = self.create_publisher(RoadEstimate, abs_graph.ROAD_ESTIMATE, qos)
-        self.create_subscription(RunStatus, abs_graph.RUN_STATUS, self.on_run_status, qos)
+        qos = graph_qos()
+        self.estimate_pub = self.create_publisher(RoadEstimate, topology.ROAD_ESTIMATE.name, qos)
+        self.create_subscription(RunStatus, topology.RUN_STATUS.name, self.on_run_status, qos)
         subscribe_when_matched(self, [(self.estimate_pub, values["expected_subscribers"])],
                                lambda: subscribe_samples(
-                                   self, WheelState, abs_graph.WHEEL_STATE, self.on_wheel_state,
+                                   self, WheelState, topology.WHEEL_STATE.name, self.on_wheel_state,
                                    qos))
         params, vehicle = self.observer.params, self.observer.vehicle
         self.get_logger().info(
@@ -114,9 +118,10 @@ class EstimatorNode(Node):
             f"{vehicle.brake_gain_nm_per_bar:g} N*m/bar")
 
     def warn_once(self, key: str, text: str) -> None:
-        if key not in self._warned:
-            self._warned.add(key)
-            self.get_logger().warning(text + " (further ones are only counted)")
+        """Count a ``key`` event; log ``text`` the first time (NoticeCounter's rule)."""
+        self.notices.notice(key, text)
+        for notice in self.notices.take():
+            self.get_logger().warning(notice)
 
     def on_wheel_state(self, msg) -> None:
         """A decoded wheel_state (``stamp_ns``, ``omega`` rad/s, ``brake_pressure`` bar, ...)."""
@@ -131,7 +136,7 @@ class EstimatorNode(Node):
                            f"to {stamp_ns} ns: observer reset (a looped replay?)")
             self.observer.reset()
             self.last_stamp_ns = None
-        dt_s = 0.0 if self.last_stamp_ns is None else (stamp_ns - self.last_stamp_ns) * 1e-9
+        dt_s = interval_s(stamp_ns, self.last_stamp_ns)
         self.last_stamp_ns = stamp_ns
         estimate = self.observer.step(msg.omega, msg.brake_pressure, dt_s)
         if not estimate.accepted:

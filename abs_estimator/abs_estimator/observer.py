@@ -1,4 +1,4 @@
-"""Nonlinear road-parameter observer (report eqs. (13)-(17), fixed as in abs_estimator/README.md).
+"""Nonlinear road-parameter observer (report eqs. (13)-(17), fixed as in docs/design.md §4).
 
 The observer sees only the measured wheel speed omega and the brake pressure P (brake torque
 K_b*P, torque input u_r = -K_b*P); it never reads the vehicle speed.  It runs a copy of the
@@ -16,7 +16,7 @@ quarter-car dynamics in the report's coordinates
     v_hat   = (eta - I*omega)/(R*m)
 
 and adapts theta_hat with the gradient law theta_hat_dot = gamma*phi*e, projected onto
-[theta_min, theta_max] (the sign follows from the Lyapunov function of the README).  With
+[theta_min, theta_max] (the sign follows from the Lyapunov function, docs/design.md §4).  With
 ``normalise_adaptation`` the gain is divided by the current excitation (the quasi-steady
 sensitivity of omega_dot to theta, which changes ~10^4-fold between dry and ice), so the
 adaptation loop has the same bandwidth on every road.
@@ -33,6 +33,7 @@ No ROS import: the node, the offline tests and replays run this same code.
 from __future__ import annotations
 
 import math
+from collections import namedtuple
 from dataclasses import dataclass, fields, replace
 
 import numpy as np
@@ -43,7 +44,7 @@ from abs_plant.tire import bristle_decay_rate, bristle_step, compiled, stribeck_
 
 @dataclass(frozen=True)
 class ObserverParameters:
-    """Tuning of the theta observer (defaults: the values measured in the README).
+    """Tuning of the theta observer (defaults: docs/design.md §4).
 
     Attributes:
         period_s: nominal sample period T_s, s.
@@ -58,10 +59,10 @@ class ObserverParameters:
         normalise_adaptation: divide the gain by the current excitation (see module docstring).
         sensitivity_floor_rad_s2: regularisation of the normalisation, rad/s^2 per unit theta.
         momentum_injection: k1, injection of e into eta_dot, N*m*s/rad (0: eta is integrated
-            exactly from the known input; see README on why injecting there is harmful).
+            exactly from the known input; see docs/design.md §4 on why injecting there is harmful).
         wheel_speed_injection_per_s: bandwidth b of the output injection as it acts on
             omega_hat, 1/s.  It fixes k2 = I*(b - sigma0/sigma1): eq. (14) already injects
-            I*sigma0/sigma1 (181.5 1/s) through chi, and k2 moves that to b (see README).
+            I*sigma0/sigma1 (181.5 1/s) through chi, and k2 moves that to b (docs/design.md §4).
         bristle_injection: k3 <= 0, injection of e into z_dot, m/rad (<= 0: since omega_hat
             falls as z_hat grows, only that sign damps the output error).
         alpha_scale: 1/(2*(lambda_min(Q) - epsilon)) of the alpha(.) injection of eq. (15),
@@ -188,25 +189,33 @@ class ThetaObserver:
         self.params = params or ObserverParameters()
         v = self.vehicle
         if v.wheel_viscous_damping_nms != 0.0:
-            # eta_dot = u_r holds only without wheel damping (DESIGN §4): refuse, do not mislead.
+            # eta_dot = u_r holds only without wheel damping (docs/design.md §4): refuse, do not mislead.
             raise ValueError("the observer's coordinates assume wheel_viscous_damping_nms = 0")
         self._r_m = v.mass_kg * v.wheel_radius_m
         self._z_to_chi = v.wheel_radius_m * v.normal_force_n * v.tire.sigma1_s_per_m
         p, tire = self.params, v.tire
         radius, fz = v.wheel_radius_m, v.normal_force_n
-        # Everything _propagate_interval needs, in its order.  The products are grouped as its
+        # Everything _propagate_interval needs, by name.  The products are grouped as its
         # formulas group them, so the results are bit-identical to evaluating them in place.
-        self._constants = np.array([
-            radius, v.wheel_inertia_kg_m2, self._z_to_chi, self._r_m, -v.brake_gain_nm_per_bar,
-            -radius * fz * tire.sigma0_per_m, radius * fz * tire.sigma2_s_per_m,
-            v.wheel_inertia_kg_m2 * p.wheel_speed_injection_per_s, radius * fz * tire.sigma0_per_m,
-            p.sensitivity_floor_rad_s2 ** 2,
-            tire.sigma0_per_m, tire.mu_coulomb, tire.mu_static, tire.stribeck_speed_m_s,
-            tire.kappa_per_m,
-            p.theta_min, p.theta_max, p.adaptation_gain, float(p.normalise_adaptation),
-            p.momentum_injection, p.bristle_injection, -p.relative_speed_min_m_s,
-            p.vehicle_speed_min_m_s, p.wheel_speed_min_rad_s, p.alpha_scale,
-            p.residual_time_constant_s])
+        self._constants = IntervalConstants(
+            radius=float(radius), inertia=float(v.wheel_inertia_kg_m2),
+            z_to_chi=float(self._z_to_chi), r_m=float(self._r_m),
+            neg_kb=float(-v.brake_gain_nm_per_bar),
+            neg_radius_fz_sigma0=float(-radius * fz * tire.sigma0_per_m),
+            radius_fz_sigma2=float(radius * fz * tire.sigma2_s_per_m),
+            inertia_injection=float(v.wheel_inertia_kg_m2 * p.wheel_speed_injection_per_s),
+            sensitivity_gain=float(radius * fz * tire.sigma0_per_m),
+            floor_sq=float(p.sensitivity_floor_rad_s2 ** 2),
+            sigma0=float(tire.sigma0_per_m), mu_c=float(tire.mu_coulomb),
+            mu_s=float(tire.mu_static), v_s=float(tire.stribeck_speed_m_s),
+            kappa=float(tire.kappa_per_m),
+            theta_min=float(p.theta_min), theta_max=float(p.theta_max),
+            gain=float(p.adaptation_gain), normalise=bool(p.normalise_adaptation),
+            k1=float(p.momentum_injection), k3=float(p.bristle_injection),
+            neg_v_r_min=float(-p.relative_speed_min_m_s),
+            speed_min=float(p.vehicle_speed_min_m_s), omega_min=float(p.wheel_speed_min_rad_s),
+            alpha_scale=float(p.alpha_scale),
+            residual_time_constant_s=float(p.residual_time_constant_s))
         # Load the compiled interval now (the first load in a process starts LLVM, about 0.5 s):
         # in the first sample it would stall the lockstep.  One sub-step of length 0 from rest.
         _propagate_interval(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1, False,
@@ -340,6 +349,17 @@ class ThetaObserver:
         return out
 
 
+#: The constants of :func:`_propagate_interval`, by name (a namedtuple is a heterogeneous tuple
+#: with attribute access in numba's nopython mode): the kernel reads every field by its name,
+#: so the order of the fields lives here only.  Every field is a float but ``normalise`` (bool).
+IntervalConstants = namedtuple("IntervalConstants", [
+    "radius", "inertia", "z_to_chi", "r_m", "neg_kb", "neg_radius_fz_sigma0", "radius_fz_sigma2",
+    "inertia_injection", "sensitivity_gain", "floor_sq",
+    "sigma0", "mu_c", "mu_s", "v_s", "kappa",
+    "theta_min", "theta_max", "gain", "normalise", "k1", "k3",
+    "neg_v_r_min", "speed_min", "omega_min", "alpha_scale", "residual_time_constant_s"])
+
+
 @compiled
 def _propagate_interval(eta, chi, z, theta, mean_square, omega0, pressure0, omega_end,
                         pressure_end, dt, substeps, adapt, constants):
@@ -348,18 +368,20 @@ def _propagate_interval(eta, chi, z, theta, mean_square, omega0, pressure0, omeg
     From the state (eta, chi N*m*s, z m, theta_hat) and the residual's mean square (rad^2/s^2)
     at the previous sample (omega0 rad/s, P0 bar) to the sample (omega_end, pressure_end)
     dt s later, in ``substeps`` sub-steps; theta_hat adapts only if ``adapt``.  constants:
-    ThetaObserver._constants.  Returns (eta, chi, z, theta_hat, mean_square, excited: whether
-    the adaptation ran in any sub-step).
+    ThetaObserver._constants, an :class:`IntervalConstants` (read by name).  Returns (eta, chi,
+    z, theta_hat, mean_square, excited: whether the adaptation ran in any sub-step).
     """
-    radius, inertia, z_to_chi, r_m = constants[0], constants[1], constants[2], constants[3]
-    neg_kb, neg_radius_fz_sigma0, radius_fz_sigma2 = constants[4], constants[5], constants[6]
-    inertia_injection, sensitivity_gain, floor_sq = constants[7], constants[8], constants[9]
-    sigma0, mu_c, mu_s, v_s, kappa = (constants[10], constants[11], constants[12],
-                                      constants[13], constants[14])
-    theta_min, theta_max, gain = constants[15], constants[16], constants[17]
-    normalise, k1, k3 = constants[18] != 0.0, constants[19], constants[20]
-    neg_v_r_min, speed_min, omega_min = constants[21], constants[22], constants[23]
-    alpha_scale, residual_time_constant_s = constants[24], constants[25]
+    c = constants
+    radius, inertia, z_to_chi, r_m = c.radius, c.inertia, c.z_to_chi, c.r_m
+    neg_kb, neg_radius_fz_sigma0, radius_fz_sigma2 = (c.neg_kb, c.neg_radius_fz_sigma0,
+                                                      c.radius_fz_sigma2)
+    inertia_injection, sensitivity_gain, floor_sq = (c.inertia_injection, c.sensitivity_gain,
+                                                     c.floor_sq)
+    sigma0, mu_c, mu_s, v_s, kappa = c.sigma0, c.mu_c, c.mu_s, c.v_s, c.kappa
+    theta_min, theta_max, gain = c.theta_min, c.theta_max, c.gain
+    normalise, k1, k3 = c.normalise, c.k1, c.k3
+    neg_v_r_min, speed_min, omega_min = c.neg_v_r_min, c.speed_min, c.omega_min
+    alpha_scale, residual_time_constant_s = c.alpha_scale, c.residual_time_constant_s
     alpha_on = alpha_scale != 0.0
     h = dt / substeps
     decay_tau = math.exp(-h / residual_time_constant_s)

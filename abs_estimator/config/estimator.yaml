@@ -1,5 +1,5 @@
 # Parameters of the estimator node (abs_estimator/estimator_node.py) with their defaults.
-# Descriptions, units and ranges: the node's parameter descriptors and abs_estimator/README.md §9.
+# Descriptions, units and ranges: the node's parameter descriptors and docs/design.md §4.
 # The vehicle parameters carry the plant's names, so a shared '/**:' file can set both.
 estimator:
   ros__parameters:
@@ -29,7 +29,7 @@ estimator:
     max_bridge_s: 0.5
     omega_limit_rad_s: 1000.0
     pressure_limit_bar: 1000.0
-    # vehicle model inside the observer (the pinned defaults of DESIGN.md §2)
+    # vehicle model inside the observer (the pinned defaults of docs/design.md §2)
     mass_kg: 275.0
     wheel_radius_m: 0.25
     wheel_inertia_kg_m2: 12.891

@@ -102,8 +102,8 @@ def surface_figure(params: VehicleParameters, slip_map: SlipMap, theta_count: in
     log_theta = np.log10(samples.theta).reshape(shape)
     omega = samples.omega_rad_s.reshape(shape)
     exact = samples.slip_ratio.reshape(shape)
-    learnt = slip_map.slip_ratio(samples.theta, samples.omega_rad_s).reshape(shape)
-    # The DESIGN §3 table points (theta, v) placed at their locus wheel speeds, for checking.
+    learnt = slip_map.reference_slip_ratios(samples.theta, samples.omega_rad_s).reshape(shape)
+    # The docs/design.md §3 table points (theta, v) placed at their locus wheel speeds, for checking.
     table_thetas, table_speeds = np.meshgrid([0.425, 1.0, 1.667, 4.0, 8.0], [33.33, 15.0, 5.0])
     table_slip, _, table_omega = peak_on_locus(table_thetas, table_speeds, params)
     figure = plt.figure(figsize=(19, 6.5))
@@ -115,7 +115,7 @@ def surface_figure(params: VehicleParameters, slip_map: SlipMap, theta_count: in
         axes.plot_surface(log_theta, omega, surface, cmap="viridis", vmin=0.0, vmax=1.0,
                           rstride=1, cstride=1, linewidth=0, antialiased=True, alpha=0.9)
         axes.scatter(np.log10(table_thetas), table_omega, table_slip, color="red", s=14,
-                     depthshade=False, label="DESIGN §3 table (v = 33.33, 15, 5 m/s)")
+                     depthshade=False, label="docs/design.md §3 table (v = 33.33, 15, 5 m/s)")
         axes.set_xticks(np.log10(tick_thetas), [f"{t:g}" for t in tick_thetas])
         axes.set_xlabel("road θ")
         axes.set_ylabel("wheel speed ω (rad/s)")

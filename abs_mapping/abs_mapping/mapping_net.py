@@ -1,4 +1,4 @@
-"""The trained mapping lambda_d = M(theta, omega): normalisation, clamping, weights file (DESIGN §3).
+"""The trained mapping lambda_d = M(theta, omega): normalisation, clamping, weights file (docs/design.md §3).
 
 A :class:`SlipMap` is the trained network plus everything needed to use it outside training:
 
@@ -133,7 +133,7 @@ class SlipMap:
         high = np.interp(position, grid, self.edge_omega_high_rad_s)
         return theta, np.clip(omega_b.ravel(), low, high)
 
-    def slip_ratio(self, theta, omega_rad_s) -> np.ndarray:
+    def reference_slip_ratios(self, theta, omega_rad_s) -> np.ndarray:
         """lambda_d for arrays of theta and omega (clamped into the domain), shape broadcast."""
         shape = np.broadcast_shapes(np.shape(theta), np.shape(omega_rad_s))
         theta_c, omega_c = self.clamp(theta, omega_rad_s)

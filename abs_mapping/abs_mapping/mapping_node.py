@@ -1,4 +1,4 @@
-"""ROS 2 shell of the mapping net: road_estimate + wheel_state -> slip_reference (DESIGN.md §6).
+"""ROS 2 shell of the mapping net: road_estimate + wheel_state -> slip_reference (docs/design.md §6).
 
 Subscribes ``road_estimate`` (theta_hat, valid) and ``wheel_state`` (omega) and publishes exactly
 one ``slip_reference`` per road_estimate, stamped like it, computed from the wheel_state with the
@@ -20,7 +20,9 @@ import sys
 from rclpy.node import Node
 from rclpy.task import Future
 
-import abs_graph
+from abs_graph import topology
+
+from abs_graph.qos import graph_qos
 from abs_graph.gating import EXPECTED_SUBSCRIBERS_DESCRIPTION, subscribe_when_matched
 from abs_graph.parameters import declare_parameters
 from abs_graph.spin import EXIT_OK, run_node
@@ -79,13 +81,13 @@ class MappingNode(Node):
         weights_path = values["weights_file"] or shipped_weights_path()
         self.done = Future()
 
-        qos = abs_graph.graph_qos()
-        self.reference_pub = self.create_publisher(SlipReference, abs_graph.SLIP_REFERENCE, qos)
-        self.create_subscription(RunStatus, abs_graph.RUN_STATUS, self.on_run_status, qos)
+        qos = graph_qos()
+        self.reference_pub = self.create_publisher(SlipReference, topology.SLIP_REFERENCE.name, qos)
+        self.create_subscription(RunStatus, topology.RUN_STATUS.name, self.on_run_status, qos)
 
         def subscribe_inputs():
-            subscribe_samples(self, WheelState, abs_graph.WHEEL_STATE, self.on_wheel_state, qos)
-            subscribe_samples(self, RoadEstimate, abs_graph.ROAD_ESTIMATE, self.on_road_estimate,
+            subscribe_samples(self, WheelState, topology.WHEEL_STATE.name, self.on_wheel_state, qos)
+            subscribe_samples(self, RoadEstimate, topology.ROAD_ESTIMATE.name, self.on_road_estimate,
                               qos)
 
         subscribe_when_matched(self, [(self.reference_pub, values["expected_subscribers"])],

@@ -2,7 +2,7 @@
 
 The mapping node answers every ``road_estimate`` (theta_hat, valid) stamped t_k with exactly one
 ``slip_reference`` stamped t_k, computed from the wheel speed omega of the ``wheel_state`` with the
-same stamp (DESIGN.md §6).  In the lockstep the wheel_state of a stamp arrives before its
+same stamp (docs/design.md §6).  In the lockstep the wheel_state of a stamp arrives before its
 road_estimate (the estimator answers it), but either order is handled by two small bounded
 buffers keyed by the integer-nanosecond stamp:
 
@@ -37,9 +37,10 @@ Every kind of event is reported once as a notice (for the node's log) and counte
 from __future__ import annotations
 
 import math
-from collections import Counter, OrderedDict
+from collections import OrderedDict
 from dataclasses import dataclass
 
+from abs_graph.notices import NoticeCounter
 from abs_mapping.mapping_net import SlipMap, shipped_weights_path
 from abs_plant.quarter_car import VehicleParameters
 
@@ -70,7 +71,7 @@ class ReferenceSettings:
         slip_ratio_min, slip_ratio_max: clip range of the published reference.  The lowest
             lambda* of the domain is 0.054 (theta = 12 at 45 m/s); 0.9 keeps the reference off
             the locked edge where the dry road's peak moves below ~3.3 m/s (an ABS never aims
-            for a locked wheel, DESIGN §3), and it bounds the static gain of the loop
+            for a locked wheel, docs/design.md §3), and it bounds the static gain of the loop
             lambda -> omega -> lambda_d at fixed v by 0.83 (it tends to 1 where lambda* -> 1).
         buffer_size: stamps each pairing buffer holds (the lockstep needs 1).
         conservative_reference: while the estimate is not valid, publish the larger of the
@@ -118,9 +119,8 @@ class SlipReferenceStage:
     def __init__(self, slip_map: SlipMap, settings: ReferenceSettings):
         self.slip_map = slip_map
         self.settings = settings
-        self.counts = Counter()
-        self._noticed = set()
-        self._notices = []
+        #: Every event counted by kind (also the reasons of the references), each kind noticed once.
+        self.notices = NoticeCounter()
         self._reset_state()
 
     def _reset_state(self):
@@ -134,15 +134,17 @@ class SlipReferenceStage:
         self._phase_rose = False
 
     # --- notices -------------------------------------------------------------------------------
+    @property
+    def counts(self):
+        """Occurrences by kind (a ``collections.Counter``): notices and reference reasons."""
+        return self.notices.counts
+
     def _notice(self, kind: str, text: str):
-        self.counts[kind] += 1
-        if kind not in self._noticed:
-            self._noticed.add(kind)
-            self._notices.append(text + " (logged once; counted in every occurrence)")
+        self.notices.notice(kind, text)
 
     def take_notices(self) -> list[str]:
-        notices, self._notices = self._notices, []
-        return notices
+        """Notices of kinds seen for the first time since the last call."""
+        return self.notices.take()
 
     # --- inputs --------------------------------------------------------------------------------
     def on_wheel_state(self, stamp_ns: int, omega_rad_s: float) -> list[SlipReferenceOutput]:

@@ -1,4 +1,4 @@
-"""Steady-state mu-lambda curves and the optimal-slip surface lambda*(theta, omega) (DESIGN.md §3).
+"""Steady-state mu-lambda curves and the optimal-slip surface lambda*(theta, omega) (docs/design.md §3).
 
 The report (its Figs. 1, 2 and 4) takes the peak of each steady-state mu-lambda curve and maps the
 road parameter theta and the wheel speed omega to a reference slip.  "The peak at fixed omega" is

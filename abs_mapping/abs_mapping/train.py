@@ -1,6 +1,6 @@
 """Train the mapping net on the plant's optimal-slip surface; the ``train_mapping`` command.
 
-The training set is the peak locus of the lumped steady state (the plant's own model, DESIGN §3)
+The training set is the peak locus of the lumped steady state (the plant's own model, docs/design.md §3)
 sampled on a grid log-spaced in theta and in v (abs_mapping.surface.peak_locus_samples): exact
 (theta, omega) -> lambda* pairs.  A 2 -> 16 -> 16 -> 1 tanh net is fitted by full-batch Adam on
 the mean squared slip error.  Everything is seeded, so retraining on the same machine gives the
@@ -48,10 +48,10 @@ TRAINING_CODE_VERSION = 1
 
 #: Retraining must reproduce the shipped slip references to this.  They agree bit for bit on one
 #: machine, not across CPUs: the surface's golden-section search branches on mu's last bits and
-#: Adam amplifies that over 16000 steps.  Measured (2026-12-17) against the file trained on a
-#: Xeon: an AMD EPYC 4.3e-6, OpenBLAS's SandyBridge kernels 5.9e-6.  The configuration hash
-#: catches every change of TrainingConfig; this catches the code drifting under it, which moves
-#: the references far more (1000 Adam steps fewer: 2.1e-4, another seed: 1.3e-3).
+#: Adam amplifies that over 16000 steps (another CPU or BLAS kernel differs by a few 1e-6).  The
+#: configuration hash catches every change of TrainingConfig; this catches the code drifting
+#: under it, which moves the references far more (1000 Adam steps fewer: 2.1e-4, another seed:
+#: 1.3e-3).
 REPRODUCTION_TOLERANCE_SLIP = 2e-5
 
 
@@ -111,7 +111,7 @@ def train_slip_map(params: VehicleParameters, config: TrainingConfig) -> SlipMap
     targets = ((samples.slip_ratio - slip_map.slip_centre) / slip_map.slip_half_range)[:, None]
     losses = fit_least_squares(net, inputs, targets, config.iterations,
                                config.peak_learning_rate, config.final_learning_rate)
-    residual = slip_map.slip_ratio(samples.theta, samples.omega_rad_s) - samples.slip_ratio
+    residual = slip_map.reference_slip_ratios(samples.theta, samples.omega_rad_s) - samples.slip_ratio
     slip_map.metadata = {
         "description": "lambda_d = M(theta, omega): optimal slip on the peak locus of the "
                        "lumped LuGre steady state (abs_mapping.surface)",
@@ -136,7 +136,7 @@ def reproduction_error(shipped: SlipMap, retrained: SlipMap) -> float:
     domain = retrained.domain
     thetas = np.geomspace(domain.theta_min, domain.theta_max, 57)[:, None]
     omegas = np.linspace(0.0, retrained.omega_top_rad_s, 83)[None, :]
-    slips = np.abs(shipped.slip_ratio(thetas, omegas) - retrained.slip_ratio(thetas, omegas))
+    slips = np.abs(shipped.reference_slip_ratios(thetas, omegas) - retrained.reference_slip_ratios(thetas, omegas))
     return float(np.max(slips))
 
 

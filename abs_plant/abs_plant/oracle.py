@@ -16,7 +16,8 @@ from functools import lru_cache
 
 import numpy as np
 
-from abs_plant.quarter_car import PlantState, VehicleParameters, slip_ratio
+from abs_graph.kinematics import slip_ratio
+from abs_plant.quarter_car import PlantState, VehicleParameters
 from abs_plant.road import Scenario
 from abs_plant.sensors import WheelMeasurement
 from abs_plant.tire import LuGreParameters, optimal_slip
@@ -88,7 +89,7 @@ class FullStateSlipTracker:
     def __call__(self, time_s: float, measured: WheelMeasurement, state: PlantState) -> float:
         p = self.params
         v = max(state.vehicle_speed_m_s, 0.1)
-        slip = slip_ratio(v, state.omega_rad_s, p.wheel_radius_m)
+        slip = slip_ratio(v, state.omega_rad_s, p.wheel_radius_m, standstill=0.0)
         force = state.friction_force_n
         wanted_slip_rate = -self.slip_bandwidth_per_s * (slip - self.slip_target(state))
         # Solve lambda_dot = wanted for P (see the module docstring).

@@ -1,4 +1,4 @@
-"""ROS 2 shell of the quarter-car plant: the sim clock master of the graph (DESIGN.md §6).
+"""ROS 2 shell of the quarter-car plant: the sim clock master of the graph (docs/design.md §6).
 
 Publishes ``/clock``, ``wheel_state`` and ``plant_state`` stamped t_k = k*T_s (exact integer
 nanoseconds) and subscribes ``brake_command``.
@@ -18,13 +18,18 @@ from __future__ import annotations
 
 import math
 import sys
+import json
 import time
+from pathlib import Path
 
 from rclpy.node import Node
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
 
-import abs_graph
+from abs_graph import stamps, topology
+from abs_graph.notices import NoticeCounter
+
+from abs_graph.qos import graph_qos
 from abs_graph.parameters import declare_parameters
 from abs_graph.spin import EXIT_OK, run_node
 from abs_graph.wire import codec_for, subscribe_samples
@@ -59,6 +64,8 @@ RUN_PARAMETERS = [
     ("expected_run_status_subscribers", 0, "matched run_status subscribers to wait for",
      (0, 100)),
     ("expected_command_publishers", 1, "matched brake_command publishers to wait for", (0, 100)),
+    ("timing_file", "", "JSON file the plant writes at the end of a run: steps and stepping "
+     "wall time, s (kept out of the bag, whose values hold no wall time); empty: none", None),
 ]
 
 EXIT_RUN_ERROR = 1
@@ -77,18 +84,19 @@ class PlantNode(Node):
         self.exit_code = EXIT_OK
         self.done = Future()
         self.mode = values["mode"]
+        self.timing_file = values["timing_file"]
         if self.mode not in ("lockstep", "free_running"):
             raise ValueError(f"parameter 'mode' must be lockstep or free_running, got {self.mode!r}")
         self.scenario = load_scenario(values["scenario"])
         self.run = build_plant_run(self.scenario, values)
         self.values = values
 
-        qos = abs_graph.graph_qos()
-        self.clock_pub = self.create_publisher(Clock, abs_graph.CLOCK, qos)
-        self.wheel_pub = self.create_publisher(WheelState, abs_graph.WHEEL_STATE, qos)
-        self.truth_pub = self.create_publisher(PlantState, abs_graph.PLANT_STATE, qos)
-        self.status_pub = self.create_publisher(RunStatus, abs_graph.RUN_STATUS, qos)
-        self.command_sub = subscribe_samples(self, BrakeCommand, abs_graph.BRAKE_COMMAND,
+        qos = graph_qos()
+        self.clock_pub = self.create_publisher(Clock, topology.CLOCK.name, qos)
+        self.wheel_pub = self.create_publisher(WheelState, topology.WHEEL_STATE.name, qos)
+        self.truth_pub = self.create_publisher(PlantState, topology.PLANT_STATE.name, qos)
+        self.status_pub = self.create_publisher(RunStatus, topology.RUN_STATUS.name, qos)
+        self.command_sub = subscribe_samples(self, BrakeCommand, topology.BRAKE_COMMAND.name,
                                              self.on_command, qos)
 
         self.sample = None            # the sample published last, awaiting its command
@@ -97,7 +105,7 @@ class PlantNode(Node):
         self.rejected_commands = 0
         self.clipped_commands = 0
         self.wrong_stamp_commands = 0
-        self._warned: set[str] = set()
+        self.notices = NoticeCounter()
         self.resends = 0
         self.last_progress = time.monotonic()
         self.start_deadline = time.monotonic() + values["start_timeout_s"]
@@ -113,15 +121,15 @@ class PlantNode(Node):
     def missing_matches(self) -> list[str]:
         v = self.values
         wanted = [
-            (abs_graph.WHEEL_STATE + " subscribers", self.wheel_pub.get_subscription_count(),
+            (topology.WHEEL_STATE.name + " subscribers", self.wheel_pub.get_subscription_count(),
              v["expected_wheel_state_subscribers"]),
-            (abs_graph.PLANT_STATE + " subscribers", self.truth_pub.get_subscription_count(),
+            (topology.PLANT_STATE.name + " subscribers", self.truth_pub.get_subscription_count(),
              v["expected_plant_state_subscribers"]),
-            (abs_graph.CLOCK + " subscribers", self.clock_pub.get_subscription_count(),
+            (topology.CLOCK.name + " subscribers", self.clock_pub.get_subscription_count(),
              v["expected_clock_subscribers"]),
-            (abs_graph.RUN_STATUS + " subscribers", self.status_pub.get_subscription_count(),
+            (topology.RUN_STATUS.name + " subscribers", self.status_pub.get_subscription_count(),
              v["expected_run_status_subscribers"]),
-            (abs_graph.BRAKE_COMMAND + " publishers", self.command_sub.get_publisher_count(),
+            (topology.BRAKE_COMMAND.name + " publishers", self.command_sub.get_publisher_count(),
              v["expected_command_publishers"]),
         ]
         return [f"{what}: {have}/{need}" for what, have, need in wanted if have < need]
@@ -177,18 +185,19 @@ class PlantNode(Node):
         if not math.isfinite(pressure_rate_bar_s):
             self.rejected_commands += 1
             self.warn_once("nonfinite", f"rejected non-finite pressure_rate {pressure_rate_bar_s} "
-                           "(holding the pressure; further rejections are only counted)")
+                           "(holding the pressure)")
             return 0.0
         if abs(pressure_rate_bar_s) > limit:
             self.clipped_commands += 1
             self.warn_once("clipped", f"pressure_rate {pressure_rate_bar_s} bar/s is beyond "
-                           f"+-{limit} bar/s: clipped (further ones are only counted)")
+                           f"+-{limit} bar/s: clipped")
         return pressure_rate_bar_s
 
     def warn_once(self, key: str, text: str):
-        if key not in self._warned:
-            self._warned.add(key)
-            self.get_logger().warning(text)
+        """Count a ``key`` event; log ``text`` the first time (NoticeCounter's rule)."""
+        self.notices.notice(key, text)
+        for notice in self.notices.take():
+            self.get_logger().warning(notice)
 
     def on_command(self, command):
         """A decoded brake_command (``stamp_ns``, ``pressure_rate`` bar/s)."""
@@ -201,7 +210,7 @@ class PlantNode(Node):
             self.wrong_stamp_commands += 1
             waiting_for = None if self.sample is None else self.sample.time_ns
             self.warn_once("stamp", f"ignored a brake_command stamped {command.stamp_ns} ns "
-                           f"while waiting for {waiting_for} ns (further ones are only counted)")
+                           f"while waiting for {waiting_for} ns")
             return
         self.apply(self.checked_command(command.pressure_rate))
 
@@ -231,8 +240,8 @@ class PlantNode(Node):
             self.last_progress = time.monotonic()
             return
         self.finish(RunStatus.REASON_ERROR,
-                    f"no {abs_graph.BRAKE_COMMAND} for t = {self.sample.time_ns} ns after "
-                    f"{self.resends} re-sends (matched {abs_graph.BRAKE_COMMAND} publishers: "
+                    f"no {topology.BRAKE_COMMAND.name} for t = {self.sample.time_ns} ns after "
+                    f"{self.resends} re-sends (matched {topology.BRAKE_COMMAND.name} publishers: "
                     f"{self.command_sub.get_publisher_count()})", EXIT_RUN_ERROR)
 
     # -- end --------------------------------------------------------------------------------
@@ -243,7 +252,7 @@ class PlantNode(Node):
         status = RunStatus()
         steps = 0 if self.sample is None else self.sample.step_index + 1
         sim_time_ns = 0 if self.sample is None else self.sample.time_ns
-        status.header.stamp = abs_graph.ns_to_stamp(sim_time_ns)
+        status.header.stamp = stamps.ns_to_stamp(sim_time_ns)
         status.steps = steps
         status.reason = reason
         status.detail = detail
@@ -255,8 +264,15 @@ class PlantNode(Node):
             f"rejected commands {self.rejected_commands}, clipped {self.clipped_commands}, "
             f"wrong stamp {self.wrong_stamp_commands}; stepping wall time {wall_s:.3f} s "
             f"({steps / wall_s if wall_s > 0 else 0.0:.0f} steps/s)")
+        if self.timing_file:
+            write_timing(self.timing_file, steps, wall_s)
         self.exit_code = exit_code
         self.done.set_result(exit_code)
+
+
+def write_timing(path: str, steps: int, stepping_wall_s: float) -> None:
+    """The run's wall-clock figures, for run_stack's summary: ``{"steps", "stepping_wall_s"}``."""
+    Path(path).write_text(json.dumps({"steps": steps, "stepping_wall_s": stepping_wall_s}) + "\n")
 
 
 def main(args=None) -> int:

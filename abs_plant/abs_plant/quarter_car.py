@@ -1,4 +1,4 @@
-"""Quarter-vehicle braking plant with lumped LuGre friction (DESIGN.md §2).
+"""Quarter-vehicle braking plant with lumped LuGre friction (docs/design.md §2).
 
     m*v_dot     = F
     I*omega_dot = -R*F - K_b*P - delta_w*omega      (omega >= 0: the brake holds a stopped wheel)
@@ -19,6 +19,7 @@ No ROS import: the node, the one-process loop, the estimator and the mapping sha
 from __future__ import annotations
 
 import math
+from collections import namedtuple
 from dataclasses import dataclass, field, asdict, replace
 
 import numpy as np
@@ -31,7 +32,7 @@ GRAVITY_M_S2 = 9.8
 
 @dataclass(frozen=True)
 class VehicleParameters:
-    """Pinned quarter-vehicle parameters of DESIGN.md §2 (Table 1 of the report plus limits).
+    """Pinned quarter-vehicle parameters of docs/design.md §2 (Table 1 of the report plus limits).
 
     Attributes:
         mass_kg: quarter-vehicle mass m, kg.
@@ -126,13 +127,6 @@ def free_rolling_state(vehicle_speed_m_s: float, params: VehicleParameters) -> P
                       omega_rad_s=vehicle_speed_m_s / params.wheel_radius_m)
 
 
-def slip_ratio(vehicle_speed_m_s: float, omega_rad_s: float, wheel_radius_m: float) -> float:
-    """lambda = (v - R*omega)/v for v > 0; 0 at standstill (slip is undefined there)."""
-    if vehicle_speed_m_s <= 0.0:
-        return 0.0
-    return (vehicle_speed_m_s - wheel_radius_m * omega_rad_s) / vehicle_speed_m_s
-
-
 def clip_pressure_rate(pressure_rate_bar_s: float, params: VehicleParameters) -> float:
     """Clip a commanded pressure rate u to [-U_max, U_max], bar/s."""
     limit = params.pressure_rate_max_bar_s
@@ -152,12 +146,7 @@ class QuarterCar:
             raise ValueError(f"substeps must be >= 1, got {substeps}")
         self.params = params
         self.substeps = int(substeps)
-        p, tire = params, params.tire
-        self._constants = np.array([
-            p.mass_kg, p.wheel_radius_m, p.wheel_inertia_kg_m2, p.normal_force_n,
-            p.brake_gain_nm_per_bar, p.wheel_viscous_damping_nms, p.pressure_max_bar,
-            tire.sigma0_per_m, tire.sigma1_s_per_m, tire.sigma2_s_per_m, tire.mu_coulomb,
-            tire.mu_static, tire.stribeck_speed_m_s, tire.kappa_per_m])
+        self._constants = plant_constants(params)
         # Load the compiled sub-steps now, for the argument types step() passes (a Scenario's
         # read-only road arrays): the first load in a process starts LLVM, about 0.5 s, which
         # in the first control period would stall a run on the clock.
@@ -194,6 +183,31 @@ class QuarterCar:
 _WARM_UP_ROAD = np.zeros(1)
 _WARM_UP_ROAD.flags.writeable = False
 
+#: The constants of :func:`_integrate_period`, by name (a namedtuple is a heterogeneous tuple
+#: with attribute access in numba's nopython mode): the kernel reads every field by its name, so
+#: the order of the fields lives here only.  Every field is a float (the kernel's one signature).
+PlantConstants = namedtuple("PlantConstants", [
+    "mass_kg", "wheel_radius_m", "wheel_inertia_kg_m2", "normal_force_n",
+    "brake_gain_nm_per_bar", "wheel_viscous_damping_nms", "pressure_max_bar",
+    "sigma0_per_m", "sigma1_s_per_m", "sigma2_s_per_m", "mu_coulomb", "mu_static",
+    "stribeck_speed_m_s", "kappa_per_m"])
+
+
+def plant_constants(params: VehicleParameters) -> PlantConstants:
+    """The :class:`PlantConstants` of ``params`` (as floats: QuarterCar builds them once)."""
+    tire = params.tire
+    return PlantConstants(
+        mass_kg=float(params.mass_kg), wheel_radius_m=float(params.wheel_radius_m),
+        wheel_inertia_kg_m2=float(params.wheel_inertia_kg_m2),
+        normal_force_n=float(params.normal_force_n),
+        brake_gain_nm_per_bar=float(params.brake_gain_nm_per_bar),
+        wheel_viscous_damping_nms=float(params.wheel_viscous_damping_nms),
+        pressure_max_bar=float(params.pressure_max_bar),
+        sigma0_per_m=float(tire.sigma0_per_m), sigma1_s_per_m=float(tire.sigma1_s_per_m),
+        sigma2_s_per_m=float(tire.sigma2_s_per_m), mu_coulomb=float(tire.mu_coulomb),
+        mu_static=float(tire.mu_static), stribeck_speed_m_s=float(tire.stribeck_speed_m_s),
+        kappa_per_m=float(tire.kappa_per_m))
+
 
 @compiled
 def _integrate_period(v, omega, z, pressure, x, force, u, h, substeps, road_starts_m,
@@ -202,12 +216,14 @@ def _integrate_period(v, omega, z, pressure, x, force, u, h, substeps, road_star
     x m, F N) after ``substeps`` sub-steps of h s at pressure rate u bar/s (already clipped).
 
     road_starts_m, road_thetas: the road's breakpoints (sorted) and their theta; constants:
-    QuarterCar._constants (m, R, I, F_z, K_b, delta_w, P_max, then the LuGre parameters).
+    QuarterCar._constants, a :class:`PlantConstants` (m, R, I, F_z, K_b, delta_w, P_max, then
+    the LuGre parameters), read by name.
     """
-    m, radius, inertia, fz = constants[0], constants[1], constants[2], constants[3]
-    kb, damping, p_max = constants[4], constants[5], constants[6]
-    sigma0, sigma1, sigma2 = constants[7], constants[8], constants[9]
-    mu_c, mu_s, v_s, kappa = constants[10], constants[11], constants[12], constants[13]
+    c = constants
+    m, radius, inertia, fz = c.mass_kg, c.wheel_radius_m, c.wheel_inertia_kg_m2, c.normal_force_n
+    kb, damping, p_max = c.brake_gain_nm_per_bar, c.wheel_viscous_damping_nms, c.pressure_max_bar
+    sigma0, sigma1, sigma2 = c.sigma0_per_m, c.sigma1_s_per_m, c.sigma2_s_per_m
+    mu_c, mu_s, v_s, kappa = c.mu_coulomb, c.mu_static, c.stribeck_speed_m_s, c.kappa_per_m
     uniform = road_starts_m.shape[0] == 1
     for _ in range(substeps):
         if uniform:

@@ -1,6 +1,6 @@
 """Braking scenarios: the road parameter theta as a function of travelled distance, v0, sensors.
 
-A scenario is a YAML file (DESIGN.md §2)::
+A scenario is a YAML file (docs/design.md §2)::
 
     name: dry_to_ice
     v0: 33.33                 # m/s, optional (default: the pinned 33.33)
@@ -110,6 +110,11 @@ def shipped_scenario_names() -> list[str]:
     return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".yaml"))
 
 
+def shipped_scenario_text(name: str) -> str:
+    """The YAML text of the shipped scenario ``name`` (one of :func:`shipped_scenario_names`)."""
+    return (resources.files("abs_plant") / "scenarios" / f"{name}.yaml").read_text()
+
+
 def load_scenario(name_or_path: str | Path) -> Scenario:
     """Load a shipped scenario by name, or a scenario file by path.
 
@@ -125,8 +130,7 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
             raise ScenarioError(
                 f"unknown scenario '{text_name}'; shipped scenarios: {', '.join(names)} "
                 "(or give a path to a scenario .yaml file)")
-        source = resources.files("abs_plant") / "scenarios" / f"{text_name}.yaml"
-        return parse_scenario(source.read_text(), origin=text_name)
+        return parse_scenario(shipped_scenario_text(text_name), origin=text_name)
     path = Path(text_name)
     try:
         text = path.read_text()

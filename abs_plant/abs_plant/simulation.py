@@ -13,8 +13,9 @@ from typing import Callable
 
 import numpy as np
 
+from abs_graph.kinematics import slip_ratio
 from abs_plant.quarter_car import (PlantState, QuarterCar, VehicleParameters, clip_pressure_rate,
-                                   free_rolling_state, slip_ratio)
+                                   free_rolling_state)
 from abs_plant.road import Scenario
 from abs_plant.sensors import WheelMeasurement, WheelSensor
 
@@ -130,8 +131,9 @@ class PlantRun:
             measurement=self.sensor.measure(state.omega_rad_s, state.brake_pressure_bar,
                                             state.vehicle_speed_m_s),
             state=state,
+            # The ground truth reports 0 at standstill (the controller's NaN is for its input).
             slip_ratio=slip_ratio(state.vehicle_speed_m_s, state.omega_rad_s,
-                                  self.params.wheel_radius_m),
+                                  self.params.wheel_radius_m, standstill=0.0),
             theta=self.scenario.theta_at(state.distance_m),
             friction_coefficient=self.car.friction_coefficient(state), end_reason=end_reason)
 

@@ -1,4 +1,4 @@
-"""LuGre tyre/road friction with a road parameter theta (DESIGN.md §2 and §3).
+"""LuGre tyre/road friction with a road parameter theta (docs/design.md §2 and §3).
 
 Sign convention of Canudas-de-Wit: relative velocity ``v_r = R*omega - v`` is negative while
 braking, and so is the friction force ``F``.  The friction coefficient reported everywhere is
@@ -18,7 +18,7 @@ from numba import njit
 
 @dataclass(frozen=True)
 class LuGreParameters:
-    """Normalised lumped LuGre parameters (the pinned defaults of DESIGN.md §2).
+    """Normalised lumped LuGre parameters (the pinned defaults of docs/design.md §2).
 
     Attributes:
         sigma0_per_m: rubber longitudinal lumped stiffness sigma0, 1/m.
@@ -75,7 +75,7 @@ def stribeck(relative_velocity_m_s, tire: LuGreParameters):
 def bristle_decay_rate(relative_velocity_m_s: float, omega_rad_s: float, theta: float,
                        wheel_radius_m: float, sigma0_per_m: float, kappa_per_m: float,
                        level: float) -> float:
-    """Rate a (1/s) of the bristle equation z_dot = v_r - a*z (DESIGN §2), a compiled kernel.
+    """Rate a (1/s) of the bristle equation z_dot = v_r - a*z (docs/design.md §2), a compiled kernel.
 
     a = theta*sigma0*|v_r|/g(v_r) + kappa*R*|omega|, with ``level`` = g(v_r) (the
     observer needs it for its regressor too).  For fixed v_r and omega the bristle equation is
@@ -133,7 +133,7 @@ def steady_state_mu_distributed(slip_ratio, vehicle_speed_m_s, theta, tire: LuGr
     """Steady-state mu(lambda, v) of the distributed LuGre model, uniform load over the patch.
 
     With g_theta = g(lambda*v)/theta and zeta = g_theta*(1-lambda)/(sigma0*L*lambda):
-    mu = g_theta*[1 + zeta*(exp(-1/zeta) - 1)] + sigma2*lambda*v   (DESIGN §3).
+    mu = g_theta*[1 + zeta*(exp(-1/zeta) - 1)] + sigma2*lambda*v   (docs/design.md §3).
     At lambda = 1 (locked wheel, zeta = 0) this is g_theta + sigma2*v.
     """
     lam = np.asarray(slip_ratio, dtype=float)
@@ -157,7 +157,7 @@ def optimal_slip(theta, vehicle_speed_m_s, tire: LuGreParameters, model: str = "
     """Interior (first) peak of the steady-state mu(lambda, v) at fixed vehicle speed.
 
     The viscous term makes mu bimodal on slippery roads at speed (the locked end can be slightly
-    higher than the interior peak, DESIGN §3); an ABS aims for the first peak, so this brackets
+    higher than the interior peak, docs/design.md §3); an ABS aims for the first peak, so this brackets
     the first local maximum on a grid and refines it with a bounded golden-section search.  Where
     mu rises all the way to lambda = 1 (dry road below ~3 m/s) the peak is the edge lambda = 1.
 

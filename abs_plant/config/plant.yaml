@@ -1,5 +1,5 @@
 # Defaults of the plant node (abs_plant/plant_node.py); every benchmark uses exactly these
-# (DESIGN.md section 2). Units are in each parameter's descriptor and below.
+# (docs/design.md §2). Units are in each parameter's descriptor and below.
 plant:
   ros__parameters:
     # shipped scenario name (dry, wet, snow, ice, dry_to_ice, ice_to_dry) or path to a scenario .yaml file
@@ -32,6 +32,8 @@ plant:
     expected_run_status_subscribers: 0
     # matched brake_command publishers to wait for
     expected_command_publishers: 1
+    # JSON file the plant writes at the end of a run: steps and stepping wall time, s (kept out of the bag, whose values hold no wall time); empty: none
+    timing_file: ""
     # quarter-vehicle mass m, kg
     mass_kg: 275.0
     # rolling radius R, m

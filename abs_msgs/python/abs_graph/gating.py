@@ -1,4 +1,4 @@
-"""Start-up gating of a node's inputs on its output being matched (DESIGN.md §6).
+"""Start-up gating of a node's inputs on its output being matched (docs/design.md §6).
 
 A reliable, volatile writer only delivers to readers it has already matched, and matching is
 asynchronous.  So a node subscribes to its inputs only once its output publisher has matched the

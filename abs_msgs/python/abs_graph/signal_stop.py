@@ -16,8 +16,8 @@ class StopFlag:
     A Python signal handler runs in the main thread, between two bytecodes of whatever that thread
     is doing.  If it is inside ``Event.wait`` -- whose Condition holds a non-reentrant lock around
     its timed wait, the main thread's supervision loops spend their time there -- the handler's
-    ``Event.set`` blocks on that lock forever.  run_stack.sh hung so once, ignoring a SIGTERM
-    while its nodes ran on (CI, 2026-12-17).  Here ``set`` writes one byte to a pipe and ``wait``
+    ``Event.set`` blocks on that lock forever, and the process ignores the signal.  Here ``set``
+    writes one byte to a pipe and ``wait``
     selects on its read end: neither takes a lock, and a wait in any thread wakes up at once.
     """
 
@@ -53,8 +53,8 @@ class SignalStop:
     ``signum`` stays the first.  Signals come in bursts: a process started under a parent-death
     signal (setpriv --pdeathsig) gets one each time a thread of its dying parent exits, because
     the kernel reparents it to the parent's next live thread and signals it again.  (With a
-    threading.Event, a handler nested in the first one's ``set`` blocked on its lock and left a
-    resim node behind, CI 2026-12-14; the StopFlag takes no lock at all.)
+    threading.Event, a handler nested in the first one's ``set`` would block on its lock; the
+    StopFlag takes no lock at all.)
     """
 
     def __init__(self) -> None:

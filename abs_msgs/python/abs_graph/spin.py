@@ -16,12 +16,11 @@ that check it.
 When the node ends by itself (not by a signal), ``run_node`` waits (bounded) until every
 reliable subscriber has acknowledged every message the node published: a node that exits on
 ``run_status`` right after its last publish would otherwise take that message with it from a
-subscriber that lags -- the recorder lost the last ``slip_reference`` and ``brake_command`` of a
-run that way.
+subscriber that lags (the recorder would lose a run's last ``slip_reference`` and
+``brake_command``).
 
-Tearing down is bounded too: rclpy's ``destroy_node`` once never returned (a plant spun in
-``destroy_when_not_in_use`` at 93 % CPU for 25 minutes after its run had ended, holding the GIL),
-so a C-level watchdog (``faulthandler``) ends the process with exit code 1 and a traceback if the
+Tearing down is bounded too: rclpy's ``destroy_node`` can fail to return (spinning in
+``destroy_when_not_in_use`` while holding the GIL), so a C-level watchdog (``faulthandler``) ends the process with exit code 1 and a traceback if the
 teardown takes longer than ``TEARDOWN_TIMEOUT_S``.
 """
 

@@ -2,10 +2,9 @@
 
 Why: a typed rclpy subscription deserialises into a C struct and then builds the Python message
 (its class imported, ``__init__`` run, a Header and a Time built, every field set by name); a
-typed publish reads every field back by name.  On the development VM that round trip cost about
-80 us of CPU per hop: a four-process ring passing a WheelState ran at 1030-1100 laps/s typed and
-at 1600-1800 raw (same QoS and executor, 2026-12-14), and one lockstep step makes six such takes
-and six publishes.  So the nodes subscribe with ``raw=True`` and publish bytes, and this module
+typed publish reads every field back by name.  That round trip costs tens of microseconds of CPU
+per hop (``ring --raw`` against ``ring`` measures it; docs/performance.md), and one lockstep
+step makes six such takes and six publishes.  So the nodes subscribe with ``raw=True`` and publish bytes, and this module
 turns the bytes into a named tuple and back with one precompiled ``struct`` each way.
 
 What it covers: message types made of a ``std_msgs/Header`` (or a bare ``builtin_interfaces/Time``,
@@ -26,9 +25,10 @@ import struct
 from collections import namedtuple
 from functools import lru_cache
 
+from abs_graph.timebase import NS_PER_S
+
 __all__ = ['MessageCodec', 'WireFormatError', 'codec_for', 'stamp_ns', 'subscribe_samples']
 
-_NS_PER_S = 1_000_000_000
 _CDR_LE = b'\x00\x01\x00\x00'
 _ENCAPSULATION = {b'\x00\x00': '>', b'\x00\x01': '<'}  # CDR_BE, CDR_LE (XCDR1)
 _SCALARS = {'double': ('d', 8), 'boolean': ('?', 1)}
@@ -44,7 +44,7 @@ def stamp_ns(data: bytes) -> int:
     run_status included (what the recorder logs each message at).  The byte order is the
     encapsulation's low bit; the rest of the message is not looked at."""
     sec, nanosec = _STAMP['<' if data[1] & 0x01 else '>'].unpack_from(data, 4)
-    return sec * _NS_PER_S + nanosec
+    return sec * NS_PER_S + nanosec
 
 
 class WireFormatError(ValueError):
@@ -118,7 +118,7 @@ class MessageCodec:
         except struct.error as error:
             raise WireFormatError(f'{self.type_name}: {len(data)} bytes are too few: '
                                   f'{error}') from None
-        return self._make((sec * _NS_PER_S + nanosec,) + values)
+        return self._make((sec * NS_PER_S + nanosec,) + values)
 
     def encode(self, stamp_ns: int, *values) -> bytes:
         """Little-endian CDR of a message stamped ``stamp_ns`` (integer ns, in the range of
@@ -126,7 +126,7 @@ class MessageCodec:
         if len(values) != len(self.field_names):
             raise TypeError(f'{self.type_name}: {len(values)} values for the fields '
                             f'{", ".join(self.field_names)}')
-        sec, nanosec = divmod(operator.index(stamp_ns), _NS_PER_S)  # TypeError for a float
+        sec, nanosec = divmod(operator.index(stamp_ns), NS_PER_S)  # TypeError for a float
         if not _SEC_MIN <= sec <= _SEC_MAX:
             raise ValueError(f'{stamp_ns} ns is outside the range of builtin_interfaces/Time')
         try:

@@ -7,7 +7,9 @@ import sys
 from rclpy.node import Node
 from rclpy.task import Future
 
-import abs_graph
+from abs_graph import topology
+
+from abs_graph.qos import graph_qos
 from abs_graph.spin import run_node
 from abs_msgs.msg import BrakeCommand, RunStatus, WheelState
 
@@ -15,10 +17,10 @@ from abs_msgs.msg import BrakeCommand, RunStatus, WheelState
 class ScriptedController(Node):
     def __init__(self):
         super().__init__("controller")
-        qos = abs_graph.graph_qos()
-        self.publisher = self.create_publisher(BrakeCommand, abs_graph.BRAKE_COMMAND, qos)
-        self.create_subscription(WheelState, abs_graph.WHEEL_STATE, self.on_wheel, qos)
-        self.create_subscription(RunStatus, abs_graph.RUN_STATUS, self.on_status, qos)
+        qos = graph_qos()
+        self.publisher = self.create_publisher(BrakeCommand, topology.BRAKE_COMMAND.name, qos)
+        self.create_subscription(WheelState, topology.WHEEL_STATE.name, self.on_wheel, qos)
+        self.create_subscription(RunStatus, topology.RUN_STATUS.name, self.on_status, qos)
         self.done = Future()  # result: the exit code
 
     def on_wheel(self, msg):

@@ -4,11 +4,9 @@
 Why: one lockstep step wakes a sleeping process at each of its four hops (plant -> estimator ->
 mapping -> controller -> plant), and inside each process the DDS receive thread wakes the
 executor thread.  When the CPU the woken thread goes to is idle, an idle state's exit latency is
-paid on the critical path.  On the development VM (cpuidle driver ``haltpoll`` with
-``guest_halt_poll_ns`` = 0) an idle vCPU halts at once, and waking it costs an inter-processor
-interrupt and a VM exit.  Measured on 2026-12-14 (``bench_graph_speed.py`` measures both, medians
-of 3): the bare four-process ring ran at 1622 laps/s with halting CPUs and at 2918 with the
-request held, the graph at 998 against 1261 steps/s.
+paid on the critical path.  On a virtual machine whose cpuidle driver halts an idle vCPU at once
+(``haltpoll`` with ``guest_halt_poll_ns`` = 0), waking it costs an inter-processor interrupt and
+an exit to the hypervisor (``bench_graph_speed.py`` measures with and without the request).
 
 How: while the file is open with a 32-bit value written to it, the kernel keeps every CPU out
 of idle states whose exit latency exceeds that many microseconds (0: idle CPUs poll).  Closing
@@ -18,10 +16,9 @@ The price: idle CPUs spin for as long as the run lasts.  Opening the device need
 0600); without it the run goes on at the machine's default and says so in summary.json.
 
 The request acts through the kernel's cpuidle driver, which picks the idle state.  A machine
-without one (``/sys/devices/system/cpu/cpuidle/current_driver`` reads ``none``, as on the AMD
-EPYC VM of 2026-12-17) runs the architecture's default idle, a plain halt, whatever is
-requested: the request is held and changes nothing, which the record says (``idle_driver``) and
-``describe`` spells out.  Measured there: ring and graph ran at the same speed either way.
+without one (``/sys/devices/system/cpu/cpuidle/current_driver`` reads ``none``) runs the
+architecture's default idle, a plain halt, whatever is requested: the request is held and
+changes nothing, which the record says (``idle_driver``) and ``describe`` spells out.
 """
 
 from __future__ import annotations

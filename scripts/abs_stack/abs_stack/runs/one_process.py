@@ -1,6 +1,6 @@
 """The graph's control loop in one process, without ROS: same cores, same order, same numbers.
 
-Per sample k the lockstep graph does (DESIGN.md §6; the node callbacks named in brackets):
+Per sample k the lockstep graph does (docs/design.md §6; the node callbacks named in brackets):
 
     plant:      sample k, publish wheel_state (omega_k, P_k, v_k)          [PlantRun.sample]
     estimator:  ThetaObserver.step(omega_k, P_k, dt) with dt = (t_k - t_{k-1})*1e-9, 0 at k = 0
@@ -18,8 +18,8 @@ reproduces a ``run_stack.sh`` run's recorded values; ``tests/test_bench_one_proc
 it against a real graph run.  The wall-clock wait of the controller's lockstep pairing never
 decides anything here: every reference is there when its wheel state is answered.
 
-Results come back as :class:`abs_stack.summary.RunData`, the type ``read_run`` makes of a bag,
-so :func:`abs_stack.summary.summarize` gives the graph's metrics with the graph's definitions.
+Results come back as :class:`abs_stack.runs.data.RunData`, the type ``read_run`` makes of a
+bag, so :func:`abs_stack.runs.metrics.summarize` gives the graph's metrics with the graph's definitions.
 The baselines (locked wheel, the full-state oracle) run through
 :func:`abs_plant.simulation.simulate` and are converted the same way (:func:`trajectory_run`).
 
@@ -39,6 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
+from abs_graph.timebase import NS_PER_S, interval_s
 from abs_controller.laws import build_command_stage
 from abs_estimator.observer import build_observer
 from abs_mapping.slip_reference import build_reference_stage
@@ -46,12 +47,10 @@ from abs_plant.oracle import FullStateSlipTracker
 from abs_plant.quarter_car import VehicleParameters
 from abs_plant.road import Scenario
 from abs_plant.simulation import Trajectory, build_plant_run, simulate
-from abs_stack.run_stack import run_parameters
-from abs_stack.summary import (BrakeCommandSeries, PlantStateSeries, RoadEstimateSeries,
-                               RunData, RunEnd, Series, SlipReferenceSeries, WheelStateSeries,
-                               paired_indices)
-
-NS_PER_S = 1_000_000_000
+from abs_stack.parameter_file import run_parameters
+from abs_stack.runs.data import (BrakeCommandSeries, PlantStateSeries, RoadEstimateSeries,
+                                 RunData, RunEnd, Series, SlipReferenceSeries, WheelStateSeries,
+                                 paired_indices)
 
 
 # --- parameters ---------------------------------------------------------------------------------
@@ -157,7 +156,7 @@ def run_stack_loop(scenario: Scenario, user: dict | None = None,
                               state.brake_pressure_bar, sample.theta,
                               sample.friction_coefficient, state.distance_m))
         if fixed_slip_ratio is None:
-            dt_s = 0.0 if last_stamp_ns is None else (stamp - last_stamp_ns) * 1e-9
+            dt_s = interval_s(stamp, last_stamp_ns)
             estimate = observer.step(measured.omega_rad_s, measured.brake_pressure_bar, dt_s)
             columns.estimate.append((stamp, estimate.theta_hat, estimate.vehicle_speed_hat_m_s,
                                      estimate.valid))

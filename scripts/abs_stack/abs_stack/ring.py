@@ -26,7 +26,7 @@ import rclpy
 from rclpy.serialization import serialize_message
 from rclpy.task import Future
 
-import abs_graph
+from abs_graph.qos import graph_qos
 from abs_graph.gating import subscribe_when_matched
 from abs_graph.spin import run_node
 from abs_msgs.msg import BrakeCommand
@@ -40,7 +40,7 @@ def relay(index: int, hops: int, raw: bool) -> int:
     """Hop ``index``: answer every message of ring_<index> on ring_<index+1>."""
     def create():
         node = rclpy.create_node(f"ring_{index}")
-        qos = abs_graph.graph_qos()
+        qos = graph_qos()
         publisher = node.create_publisher(BrakeCommand, f"ring_{(index + 1) % hops}", qos)
         # Like the graph's nodes: listen only once the next hop is matched, so the lead's
         # first match means the whole ring is (no first message lost).
@@ -58,7 +58,7 @@ def lead(hops: int, laps: int, raw: bool) -> float:
 
     def create():
         node = rclpy.create_node("ring_0")
-        qos = abs_graph.graph_qos()
+        qos = graph_qos()
         publisher = node.create_publisher(BrakeCommand, "ring_1", qos)
         node.done = Future()
 

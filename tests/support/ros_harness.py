@@ -1,7 +1,8 @@
 """Test harness for graph tests: real node processes on a private DDS domain, plus a probe node.
 
 Used through the fixtures in ``tests/conftest.py`` (``ros_graph``, ``ros_domain``); see README.md
-("Tests") for an example.  What it guarantees:
+("Tests") for an example.  The node scripts it runs for tests (``echo_node.py``,
+``scripted_controller.py``) lie beside it, in ``HELPERS``.  What it guarantees:
 
 * Isolation.  Every test leases its own ``ROS_DOMAIN_ID`` in 1..101 (the range that is safe for
   Fast DDS on Linux: its UDP ports stay below the ephemeral range).  The lease is an exclusive
@@ -26,85 +27,25 @@ Used through the fixtures in ``tests/conftest.py`` (``ros_graph``, ``ros_domain`
 from __future__ import annotations
 
 import atexit
-import fcntl
-import itertools
 import os
 import shutil
 import signal
 import subprocess
 import sys
-import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Iterable, Sequence
 
-REPO = Path(__file__).resolve().parents[1]
-INSTALL = REPO / 'ros2_ws' / 'install'
-HELPERS = Path(__file__).resolve().parent / 'helpers'
+from abs_stack.domains import DomainLease, domain_ports_in_use  # noqa: F401 (re-export)
 
-DOMAIN_ID_MIN, DOMAIN_ID_MAX = 1, 101
-_DOMAIN_LOCK_DIR = Path(tempfile.gettempdir()) / 'abs_ros_domains'
-_lease_counter = itertools.count()
+REPO = Path(__file__).resolve().parents[2]  # tests/support/ros_harness.py
+INSTALL = REPO / 'ros2_ws' / 'install'
+HELPERS = Path(__file__).resolve().parent  # tests/support: the helper node scripts
 
 
 class HarnessError(AssertionError):
     """A graph condition was not met in time, or a node process died (an assertion failure)."""
-
-
-# --- domain ids --------------------------------------------------------------------------------
-class DomainLease:
-    """Exclusive use of one ROS_DOMAIN_ID on this machine while the lease is held."""
-
-    def __init__(self, domain_id: int, fd: int):
-        self.domain_id = domain_id
-        self._fd = fd
-
-    @classmethod
-    def acquire(cls) -> 'DomainLease':
-        _DOMAIN_LOCK_DIR.mkdir(parents=True, exist_ok=True)
-        span = DOMAIN_ID_MAX - DOMAIN_ID_MIN + 1
-        start = (os.getpid() * 37 + next(_lease_counter)) % span
-        for offset in range(span):
-            domain_id = DOMAIN_ID_MIN + (start + offset) % span
-            fd = os.open(_DOMAIN_LOCK_DIR / f'{domain_id}.lock', os.O_RDWR | os.O_CREAT, 0o666)
-            try:
-                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
-                os.close(fd)
-                continue
-            if domain_ports_in_use(domain_id):  # someone outside the lease scheme is on it
-                os.close(fd)
-                continue
-            return cls(domain_id, fd)
-        raise HarnessError(f'all ROS domain ids {DOMAIN_ID_MIN}..{DOMAIN_ID_MAX} are leased')
-
-    def release(self) -> None:
-        if self._fd >= 0:
-            os.close(self._fd)  # closing drops the flock
-            self._fd = -1
-
-
-def _bound_udp_ports() -> set[int]:
-    ports = set()
-    for table in ('/proc/net/udp', '/proc/net/udp6'):
-        try:
-            with open(table) as f:
-                next(f)  # header
-                for line in f:
-                    local = line.split()[1]  # hex address:hex port
-                    ports.add(int(local.rsplit(':', 1)[1], 16))
-        except (OSError, StopIteration, IndexError, ValueError):
-            continue
-    return ports
-
-
-def domain_ports_in_use(domain_id: int) -> list[int]:
-    """UDP ports of DDS domain `domain_id` bound on this machine (RTPS port mapping: every
-    participant binds 7400 + 250*domain + 10 + 2*k and +11 + 2*k), i.e. a live participant
-    of some process that does not use these leases (a stack started by hand, another tool)."""
-    base = 7400 + 250 * domain_id
-    return sorted(p for p in _bound_udp_ports() if base <= p < base + 250)
 
 
 def ros_env(domain_id: int, log_dir: Path, base: dict | None = None) -> dict:
@@ -386,12 +327,12 @@ class RosGraph:
 
     def publisher(self, msg_type, topic: str, qos=None):
         """A probe publisher (graph QoS by default)."""
-        from abs_graph import graph_qos
+        from abs_graph.qos import graph_qos
         return self.node.create_publisher(msg_type, topic, qos or graph_qos())
 
     def collect(self, msg_type, topic: str, qos=None) -> tuple[object, list]:
         """A probe subscription appending every message to a list; returns (subscription, list)."""
-        from abs_graph import graph_qos
+        from abs_graph.qos import graph_qos
         received: list = []
         sub = self.node.create_subscription(msg_type, topic, received.append, qos or graph_qos())
         return sub, received

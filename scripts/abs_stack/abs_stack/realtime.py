@@ -4,10 +4,8 @@ Why: one lockstep step wakes a sleeping process at each of its four hops (plant 
 mapping -> controller -> plant), and inside each process the DDS receive thread wakes the
 executor thread.  Under the normal policy (SCHED_OTHER) a woken thread can wait behind whatever
 else runs on the two cores: the recorder, which writes every message of the step, and the
-DDS threads of the other nodes.  Under SCHED_FIFO it runs at once, ahead of every normal thread.
-Measured on the 2-core AMD EPYC VM (2026-12-17, wet, ``run_stack.sh`` four times each way,
-alternated): 745-825 steps/s at the normal policy, 967-1211 with the four nodes at SCHED_FIFO
-10; the bare ring (``python -m abs_stack.ring``) 1249-1529 against 1318-1731 laps/s.
+DDS threads of the other nodes.  Under SCHED_FIFO it runs at once, ahead of every normal thread
+(bench_graph_speed.py measures both policies side by side; docs/performance.md).
 
 What: the node processes are started with SCHED_FIFO at ``priority`` (default 10), inherited by
 every thread they create (the DDS threads too).  10 is below the kernel's threaded interrupt
@@ -15,13 +13,9 @@ handlers (50), and the kernel's real-time throttling (``/proc/sys/kernel/sched_r
 95 % of each second by default) leaves normal threads CPU even if a node were to spin.
 
 The recorder runs one priority below the nodes (:func:`recorder_priority`): it never delays a
-node, but no normal thread delays it.  At the normal policy it lost messages whenever other work
-took the CPU the nodes left: with two busy loops running beside the graph, 5 of 8 wet runs
-lacked 10-795 messages of a per-step topic, scattered in runs of 1-12 (a reader the writers'
-transport could not deliver to in time, repaired only after the writers had dropped the
-samples), three of them their run_status too; with the recorder at SCHED_FIFO 9, 12 of 12 were
-complete (2026-12-17).  A benchmark run without busy loops once ended the same way: the
-recorder never got the last 9 steps and run_status.
+node, but no normal thread delays it.  At the normal policy it can lose messages whenever other
+work takes the CPU the nodes leave: a reader the writers' transport cannot deliver to in time is
+repaired only after the writers have dropped the samples (docs/performance.md).
 
 Setting SCHED_FIFO needs root, CAP_SYS_NICE or an RLIMIT_RTPRIO of at least the priority.
 Without, the nodes run at the normal policy; the run reads back what each process got

@@ -13,7 +13,7 @@ exit after ``run_status``, and what they publish on the way out -- the controlle
 open chunk is written out every ``flush_period_s``, so a recorder killed outright loses at most
 that much (see salvage.py).
 
-    python -m abs_stack.recorder BAG_DIR [--ros-args ...]
+    recorder BAG_DIR [--ros-args ...]     (ros2_ws/install/abs_stack/lib/abs_stack/recorder)
 """
 
 from __future__ import annotations
@@ -28,23 +28,14 @@ from rclpy.utilities import remove_ros_args
 from rclpy.task import Future
 from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
 
-import abs_graph
+from abs_graph import topology
+
+from abs_graph.qos import recorder_qos
 from abs_graph.parameters import declare_parameters
 from abs_graph import wire
 from abs_graph.spin import run_node
 from abs_stack.bag_types import graph_typestore
 
-#: Topics of the graph and their types; the per-step ones carry exactly one message per step.
-GRAPH_TOPICS = {
-    abs_graph.CLOCK: "rosgraph_msgs/msg/Clock",
-    abs_graph.WHEEL_STATE: "abs_msgs/msg/WheelState",
-    abs_graph.PLANT_STATE: "abs_msgs/msg/PlantState",
-    abs_graph.ROAD_ESTIMATE: "abs_msgs/msg/RoadEstimate",
-    abs_graph.SLIP_REFERENCE: "abs_msgs/msg/SlipReference",
-    abs_graph.BRAKE_COMMAND: "abs_msgs/msg/BrakeCommand",
-    abs_graph.RUN_STATUS: "abs_msgs/msg/RunStatus",
-    "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
-}
 RECORDER_PARAMETERS = [
     ("drain_idle_s", 2.0, "after run_status: close the bag once nothing arrived for this long "
      "even if a per-step topic is short (a node died) or a writer is still there, s",
@@ -52,8 +43,8 @@ RECORDER_PARAMETERS = [
     ("flush_period_s", 0.5, "wall time between writing out the open chunk (bounds what a killed "
      "recorder loses), s", (0.05, 60.0)),
 ]
-PER_STEP_TOPICS = (abs_graph.CLOCK, abs_graph.WHEEL_STATE, abs_graph.PLANT_STATE,
-                   abs_graph.ROAD_ESTIMATE, abs_graph.SLIP_REFERENCE, abs_graph.BRAKE_COMMAND)
+#: Per-step topics: the drain waits until each holds as many messages as the run had steps.
+PER_STEP_TOPICS = tuple(t.name for t in topology.per_step_topics())
 
 
 def message_class(ros_type: str):
@@ -63,7 +54,8 @@ def message_class(ros_type: str):
 
 
 class Recorder(Node):
-    """Writes every message of ``GRAPH_TOPICS`` to the bag at ``bag_path``."""
+    """Writes every message of the graph's recorded topics (:func:`abs_graph.topology.
+    recorded_topics`) to the bag at ``bag_path``."""
 
     def __init__(self, bag_path: str):
         super().__init__("recorder")
@@ -78,9 +70,9 @@ class Recorder(Node):
         self.expected_steps = None
         self.last_message = time.monotonic()
         typestore = graph_typestore()
-        qos = abs_graph.recorder_qos()
+        qos = recorder_qos()
         self.subscriptions_by_topic = {}
-        for topic, ros_type in GRAPH_TOPICS.items():
+        for topic, ros_type in ((t.name, t.ros_type) for t in topology.recorded_topics()):
             subscription = self.create_subscription(
                 message_class(ros_type), topic,
                 lambda data, topic=topic: self.on_message(topic, data), qos, raw=True)
@@ -104,7 +96,7 @@ class Recorder(Node):
         self.writer.write(connection, wire.stamp_ns(data), data)
         self.counts[topic] += 1
         self.last_message = time.monotonic()
-        if topic == abs_graph.RUN_STATUS and self.expected_steps is None:
+        if topic == topology.RUN_STATUS.name and self.expected_steps is None:
             self.expected_steps = self.run_status_steps(data)
             self.drain_timer = self.create_timer(0.01, self.check_drained)
         if self.expected_steps is not None:

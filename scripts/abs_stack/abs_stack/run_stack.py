@@ -9,13 +9,12 @@ scenario) and then the user's --ros-args-file on top.  The plant starts the cloc
 its readers are matched, and every other node subscribes its inputs only once its output is
 matched (abs_graph.gating), so nothing waits on a fixed sleep and no first message is lost.
 While the nodes run, run_stack asks the kernel to keep idle CPUs within 0 us of waking (a PM QoS
-request, :mod:`abs_stack.cpu_latency`; 1.26x the steps/s on the Xeon VM of 2026-12-14, no effect
-on a machine without a cpuidle driver, needs root, ``--cpu-wakeup-latency-us off`` to leave the
-machine's default); summary.json records whether it was held and the cpuidle driver.  The four
-lockstep nodes run under SCHED_FIFO at priority 10 where that is permitted
-(:mod:`abs_stack.realtime`; 1.3-1.6x the steps/s on the AMD EPYC VM of 2026-12-17), the recorder
-one priority below them (so other work cannot make it lose messages), ``--realtime-priority off``
-for none; summary.json records the policy each process got.
+request, :mod:`abs_stack.cpu_latency`; no effect on a machine without a cpuidle driver, needs
+root, ``--cpu-wakeup-latency-us off`` to leave the machine's default); summary.json records
+whether it was held and the cpuidle driver.  The four lockstep nodes run under SCHED_FIFO at
+priority 10 where that is permitted (:mod:`abs_stack.realtime`), the recorder one priority below
+them (so other work cannot make it lose messages), ``--realtime-priority off`` for none;
+summary.json records the policy each process got.  Why both: docs/performance.md.
 
 DIR (default runs/<timestamp>-<scenario>/) gets bag/ (rosbag2, MCAP), summary.json, plots/,
 logs/<node>.log, params.yaml and scenario.yaml.  Exit codes: 0 run completed; 1 a node failed
@@ -26,11 +25,9 @@ from __future__ import annotations
 
 import argparse
 import datetime
+import json
 import os
-import re
-import shutil
 import signal
-import subprocess
 import sys
 import threading
 import time
@@ -39,89 +36,28 @@ from pathlib import Path
 
 import yaml
 
+from abs_graph import topology
 from abs_graph.signal_stop import SignalStop, StopFlag
-from abs_plant.road import ScenarioError, load_scenario, shipped_scenario_names
+from abs_plant.road import ScenarioError, load_scenario, shipped_scenario_names, \
+    shipped_scenario_text
 from abs_stack.cpu_latency import DEFAULT_MAX_LATENCY_US, LatencyRequest, cpu_wakeup_latency, \
     request_argument
 from abs_stack.realtime import DEFAULT_PRIORITY, describe as describe_scheduling, fifo_in_child, \
     missed as missed_realtime, policy_of, priority_argument, recorder_priority
+from abs_stack.parameter_file import UsageError, load_user_parameters, run_parameters
+from abs_stack.processes import NodeNotInstalled, NodeProcess, clean_shared_memory, \
+    node_executable
 from abs_stack.salvage import salvage_bag
 
-REPO = Path(__file__).resolve().parents[2]
-INSTALL = REPO / "ros2_ws" / "install"
-
-#: node name -> (package, console script, shipped parameter file)
-NODES = {
-    "controller": ("abs_controller", "controller_node", "abs_controller/config/controller.yaml"),
-    "mapping": ("abs_mapping", "mapping_node", "abs_mapping/config/mapping.yaml"),
-    "estimator": ("abs_estimator", "estimator_node", "abs_estimator/config/estimator.yaml"),
-    "plant": ("abs_plant", "plant_node", "abs_plant/config/plant.yaml"),
-}
-
-#: What the run wires on top of the defaults: every output has its reader plus the recorder.
-RUN_WIRING = {
-    "plant": {"expected_wheel_state_subscribers": 4, "expected_plant_state_subscribers": 1,
-              "expected_clock_subscribers": 1, "expected_run_status_subscribers": 4,
-              "expected_command_publishers": 1},
-    "estimator": {"expected_subscribers": 2},
-    "mapping": {"expected_subscribers": 2},
-    "controller": {"expected_subscribers": 2, "expected_diagnostics_subscribers": 1},
-    "recorder": {},
-}
+#: The plant's end-of-run wall-clock figures, in the run folder (not in the bag).
+TIMING_FILE = "plant_timing.json"
 
 #: Wall time the other nodes get to exit after the plant ended the run (they exit on run_status).
 EXIT_GRACE_S = 20.0
 #: Period of supervise's checks on the processes and for a signal, wall s.
 SUPERVISE_POLL_S = 0.02
-STOP_SIGNALS = ((signal.SIGINT, 3.0), (signal.SIGTERM, 1.0), (signal.SIGKILL, 1.0))
 
 EXIT_OK, EXIT_NODE_FAILED, EXIT_BAD_INPUT = 0, 1, 2
-
-
-class UsageError(Exception):
-    """Bad input from the user: reported in one line, exit code 2."""
-
-
-@dataclass
-class NodeProcess:
-    name: str
-    argv: list[str]
-    log_path: Path
-    #: SCHED_FIFO priority to start it with (None: the normal policy).
-    realtime_priority: int | None = None
-    popen: subprocess.Popen | None = None
-    #: The scheduling policy it got ("SCHED_FIFO 10", "SCHED_OTHER"), read back after start.
-    policy: str = ""
-
-    def start(self, env: dict[str, str]) -> None:
-        with open(self.log_path, "wb") as log:
-            # Own process group: Ctrl-C in the terminal reaches only run_stack, which then stops
-            # every node in order (the recorder must close its bag last).  run_stack has no
-            # threads of its own, so a preexec_fn is safe here.
-            self.popen = subprocess.Popen(self.argv, stdin=subprocess.DEVNULL, stdout=log,
-                                          stderr=subprocess.STDOUT, env=env,
-                                          start_new_session=True,
-                                          preexec_fn=fifo_in_child(self.realtime_priority))
-        self.policy = policy_of(self.popen.pid)
-
-    def stop(self) -> None:
-        """SIGINT to the group, then SIGTERM, then SIGKILL; returns when it is gone."""
-        for sig, wait_s in STOP_SIGNALS:
-            if self.popen.poll() is not None:
-                break
-            try:
-                os.killpg(self.popen.pid, sig)
-            except ProcessLookupError:
-                break
-            try:
-                self.popen.wait(wait_s)
-            except subprocess.TimeoutExpired:
-                continue
-        try:
-            os.killpg(self.popen.pid, signal.SIGKILL)  # stragglers of the group
-        except (ProcessLookupError, PermissionError):
-            pass
-        self.popen.wait()
 
 
 @dataclass
@@ -161,7 +97,7 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
 def prepare_out_dir(out: Path | None, scenario_name: str) -> Path:
     if out is None:
         stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
-        out = REPO / "runs" / f"{stamp}-{scenario_name}"
+        out = runs_folder() / f"{stamp}-{scenario_name}"
     out = out.resolve()
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise UsageError(f"--out {out} exists and is not an empty folder")
@@ -175,67 +111,28 @@ def prepare_out_dir(out: Path | None, scenario_name: str) -> Path:
     return out
 
 
-def _merge(base: dict, extra: dict) -> dict:
-    merged = dict(base)
-    for key, value in extra.items():
-        merged[key] = _merge(merged[key], value) if isinstance(value, dict) and \
-            isinstance(merged.get(key), dict) else value
-    return merged
-
-
-def load_user_parameters(path: Path) -> dict:
-    """{node or '/**': {parameter: value}} from a ROS parameter file, validated."""
-    try:
-        data = yaml.safe_load(path.read_text())
-    except OSError as error:
-        raise UsageError(f"--ros-args-file {path}: {error.strerror}") from error
-    except yaml.YAMLError as error:
-        raise UsageError(f"--ros-args-file {path}: malformed YAML: {error}") from error
-    if not isinstance(data, dict):
-        raise UsageError(f"--ros-args-file {path}: expected a mapping of node names")
-    known = set(NODES) | {"recorder", "/**"}
-    parameters = {}
-    for node, section in data.items():
-        name = str(node).lstrip("/") if node != "/**" else node
-        if name not in known:
-            raise UsageError(f"--ros-args-file {path}: unknown node '{node}' "
-                             f"(nodes: {', '.join(sorted(known))})")
-        if not isinstance(section, dict) or not isinstance(section.get("ros__parameters"), dict):
-            raise UsageError(f"--ros-args-file {path}: '{node}' needs a ros__parameters mapping")
-        parameters[name] = section["ros__parameters"]
-    return parameters
-
-
-def run_parameters(scenario_file: Path, user: dict) -> dict:
-    """The one parameter file of the run (see the module docstring)."""
-    sections = {}
-    for node, (_, _, config) in NODES.items():
-        shipped = yaml.safe_load((REPO / config).read_text())[node]["ros__parameters"]
-        sections[node] = _merge(shipped, RUN_WIRING[node])
-    sections["recorder"] = yaml.safe_load(
-        (REPO / "scripts" / "abs_stack" / "recorder.yaml").read_text())["recorder"]["ros__parameters"]
-    sections["plant"]["scenario"] = str(scenario_file)
-    for node in sections:
-        sections[node] = _merge(sections[node], user.get("/**", {}))
-        sections[node] = _merge(sections[node], user.get(node, {}))
-    return {node: {"ros__parameters": values} for node, values in sections.items()}
+def runs_folder() -> Path:
+    """Where runs go by default: runs/ in the repository (``$ABS_REPO``, set by scripts/env.sh),
+    else in the current directory."""
+    return Path(os.environ.get("ABS_REPO", ".")) / "runs"
 
 
 def node_processes(out: Path, params_file: Path,
                    realtime_priority: int | None = DEFAULT_PRIORITY) -> list[NodeProcess]:
-    """The recorder and the four nodes; the nodes start under SCHED_FIFO at
-    ``realtime_priority`` (None: the normal policy), the recorder one below
-    (:func:`abs_stack.realtime.recorder_priority`)."""
+    """Every node of the graph in start order (:data:`abs_graph.topology.NODES`); the lockstep
+    nodes start under SCHED_FIFO at ``realtime_priority`` (None: the normal policy), the
+    recorder one below (:func:`abs_stack.realtime.recorder_priority`)."""
     ros_args = ["--ros-args", "--params-file", str(params_file)]
-    processes = [NodeProcess("recorder", [sys.executable, "-m", "abs_stack.recorder",
-                                          str(out / "bag"), *ros_args], out / "logs" / "recorder.log",
-                             recorder_priority(realtime_priority))]
-    for node, (package, script, _) in NODES.items():
-        executable = INSTALL / package / "lib" / package / script
-        if not executable.exists():
-            raise UsageError(f"{executable} is missing: run scripts/setup.sh")
-        processes.append(NodeProcess(node, [str(executable), *ros_args],
-                                     out / "logs" / f"{node}.log", realtime_priority))
+    processes = []
+    for node in topology.NODES:
+        try:
+            executable = node_executable(node)
+        except NodeNotInstalled as error:
+            raise UsageError(str(error)) from error
+        arguments = [] if node.lockstep else [str(out / "bag")]  # the recorder's bag folder
+        priority = realtime_priority if node.lockstep else recorder_priority(realtime_priority)
+        processes.append(NodeProcess(node.name, [str(executable), *arguments, *ros_args],
+                                     out / "logs" / f"{node.name}.log", fifo_in_child(priority)))
     return processes
 
 
@@ -243,7 +140,8 @@ def scheduling_record(processes: list[NodeProcess], priority: int | None) -> dic
     """summary.json's ``realtime_priority``: what was asked, what each process got, and
     whether every node got it."""
     policies = {p.name: p.policy for p in processes}
-    nodes = {name: policy for name, policy in policies.items() if name in NODES}
+    nodes = {name: policy for name, policy in policies.items()
+             if topology.NODES_BY_NAME[name].lockstep}
     return {"requested": priority, "policies": policies,
             "held": priority is not None and not missed_realtime(priority, nodes),
             "description": f"{describe_scheduling(priority, nodes)}; recorder at "
@@ -262,6 +160,7 @@ def supervise(processes: list[NodeProcess],
     env = dict(os.environ)
     for process in processes:
         process.start(env)
+        process.policy = policy_of(process.popen.pid)
     plant = by_name["plant"]
     failure = None
     plant_done_at = None
@@ -302,23 +201,20 @@ def stop_all(processes: list[NodeProcess]) -> None:
             process.stop()
 
 
-def stepping_wall_time(plant_log: Path) -> float | None:
-    match = re.search(r"stepping wall time ([0-9.]+) s", plant_log.read_text(errors="replace"))
-    return float(match.group(1)) if match else None
-
-
-def clean_shared_memory() -> None:
-    """Remove the Fast DDS shared-memory segments of processes that no longer exist (a killed
-    node leaves its segments behind); segments in use are left alone."""
-    fastdds = shutil.which("fastdds")
-    if fastdds:
-        subprocess.run([fastdds, "shm", "clean"], stdout=subprocess.DEVNULL,
-                       stderr=subprocess.DEVNULL, check=False, timeout=30)
+def stepping_wall_time(timing_file: Path) -> float | None:
+    """The plant's stepping wall time, s, from the file it writes at the end of a run (None if
+    it wrote none: it failed before, or was killed)."""
+    try:
+        return float(json.loads(timing_file.read_text())["stepping_wall_s"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
 
 
 def report(out: Path, scenario, result: RunResult, plots: bool) -> int:
     """Summary and figures from the bag (whatever it holds, also after a failure)."""
-    from abs_stack.summary import read_run, summarize, summary_line, write_summary
+    from abs_stack.bag_reader import read_run
+    from abs_stack.runs.metrics import summarize
+    from abs_stack.summary import summary_line, write_summary
     run = read_run(out / "bag")
     summary = summarize(run, scenario, result.stepping_wall_s)
     summary["exit_code"] = result.exit_code
@@ -350,11 +246,10 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_BAD_INPUT
     scenario_file = out / "scenario.yaml"
     source = Path(args.scenario) if Path(args.scenario).is_file() else None
-    scenario_file.write_text(source.read_text() if source else
-                             (REPO / "abs_plant" / "abs_plant" / "scenarios" /
-                              f"{scenario.name}.yaml").read_text())
+    scenario_file.write_text(source.read_text() if source else shipped_scenario_text(scenario.name))
     params_file = out / "params.yaml"
-    params_file.write_text(yaml.safe_dump(run_parameters(scenario_file, user), sort_keys=False))
+    params_file.write_text(yaml.safe_dump(run_parameters(scenario_file, user, out / TIMING_FILE),
+                                          sort_keys=False))
     try:
         processes = node_processes(out, params_file, args.realtime_priority)
     except UsageError as error:
@@ -374,7 +269,7 @@ def main(argv: list[str] | None = None) -> int:
         result.realtime_priority = scheduling_record(processes, args.realtime_priority)
     finally:
         clean_shared_memory()
-    result.stepping_wall_s = stepping_wall_time(out / "logs" / "plant.log")
+    result.stepping_wall_s = stepping_wall_time(out / TIMING_FILE)
     if result.failure:
         print(f"run_stack: {result.failure}; logs in {out / 'logs'}", file=sys.stderr)
     bag = out / "bag"

@@ -15,7 +15,9 @@ checks.
 import sys
 import time
 
-import abs_graph
+from abs_graph import topology
+
+from abs_graph.qos import graph_qos
 from abs_graph.signal_stop import SignalStop
 from abs_msgs import msg as abs_msg
 import rclpy
@@ -24,12 +26,12 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 TOPICS = {
-    abs_msg.WheelState: abs_graph.WHEEL_STATE,
-    abs_msg.RoadEstimate: abs_graph.ROAD_ESTIMATE,
-    abs_msg.SlipReference: abs_graph.SLIP_REFERENCE,
-    abs_msg.BrakeCommand: abs_graph.BRAKE_COMMAND,
-    abs_msg.PlantState: abs_graph.PLANT_STATE,
-    abs_msg.RunStatus: abs_graph.RUN_STATUS,
+    abs_msg.WheelState: topology.WHEEL_STATE.name,
+    abs_msg.RoadEstimate: topology.ROAD_ESTIMATE.name,
+    abs_msg.SlipReference: topology.SLIP_REFERENCE.name,
+    abs_msg.BrakeCommand: topology.BRAKE_COMMAND.name,
+    abs_msg.PlantState: topology.PLANT_STATE.name,
+    abs_msg.RunStatus: topology.RUN_STATUS.name,
 }
 
 
@@ -38,10 +40,10 @@ class Echo(Node):
         super().__init__('abs_echo')
         self._keep = []
         for msg_type, topic in TOPICS.items():
-            pub = self.create_publisher(msg_type, topic + '_echo', abs_graph.graph_qos())
+            pub = self.create_publisher(msg_type, topic + '_echo', graph_qos())
             sub = self.create_subscription(
                 msg_type, topic, lambda m, p=pub, t=topic: self._echo(p, t, m),
-                abs_graph.graph_qos())
+                graph_qos())
             self._keep.append((pub, sub))
         self.get_logger().info('echoing ' + ', '.join(TOPICS.values()))
 

@@ -1,7 +1,9 @@
 """Plot the road estimate theta_hat against the true theta for a run (PNG).
 
-    python3 scripts/plot_theta.py SCENARIO [--noise STD --seed N] [--report-case]
-                                  [--t-max S] [--out FILE.png]
+    plot_theta SCENARIO [--noise STD --seed N] [--report-case] [--t-max S] [--out FILE.png]
+
+(``ros2_ws/install/abs_stack/lib/abs_stack/plot_theta``, on the PATH of no shell: run it as
+``python -m abs_stack.theta_figure`` after ``. scripts/env.sh``.)
 
 SCENARIO is a shipped name (dry, wet, snow, ice, dry_to_ice, ice_to_dry) or a scenario file.
 The run is offline: the pinned plant with the slip held at lambda* by the full-state oracle and
@@ -23,9 +25,6 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402 (after matplotlib.use: the backend comes first)
 import numpy as np  # noqa: E402
-
-REPO = Path(__file__).resolve().parents[1]
-sys.path[:0] = [str(REPO / "abs_plant"), str(REPO / "abs_estimator")]
 
 #: Accuracy bands drawn on the error panel (the issue's targets, clean and noisy).
 ERROR_BANDS = (0.05, 0.10)

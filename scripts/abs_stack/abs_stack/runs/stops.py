@@ -1,4 +1,4 @@
-"""Braking metrics of a run and the closed-form ideal stop of a road (DESIGN.md §2-§3).
+"""Braking metrics of a run and the closed-form ideal stop of a road (docs/design.md §2-§3).
 
 The ideal stop brakes at the peak friction mu*(theta, v) of the lumped steady state at every
 speed, with no transients:  x_min = integral v dv / (mu*(v)*F_z/m),  t_min = integral dv /

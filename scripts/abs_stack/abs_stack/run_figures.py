@@ -35,8 +35,9 @@ import matplotlib.pyplot as plt  # noqa: E402 (after matplotlib.use: the backend
 import numpy as np  # noqa: E402
 
 from abs_plant.quarter_car import VehicleParameters  # noqa: E402
-from abs_stack.summary import BagError, RunData, paired_indices, read_run  # noqa: E402
-from plot_theta import plot_theta  # noqa: E402
+from abs_stack.bag_reader import BagError, read_run  # noqa: E402
+from abs_stack.runs.data import RunData, paired_indices  # noqa: E402
+from abs_stack.theta_figure import plot_theta  # noqa: E402
 
 FIGURE_SIZE_IN = (9.0, 5.0)
 DPI = 120
@@ -146,7 +147,7 @@ def draw_run_figures(run: RunData, out_dir: str | Path,
     """Write the run's figures (module docstring) into ``out_dir`` (created if missing).
 
     Args:
-        run: from :func:`abs_stack.summary.read_run`.
+        run: from :func:`abs_stack.bag_reader.read_run`.
         out_dir: output directory.
         wheel_radius_m: rolling radius R of the run's plant, m (for R*omega).
         scenario_name: start of every title (default: :func:`run_name` of the bag).

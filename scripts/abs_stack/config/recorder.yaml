@@ -1,4 +1,4 @@
-# Defaults of the recorder node (scripts/abs_stack/recorder.py).
+# Defaults of the recorder node (abs_stack.recorder).
 recorder:
   ros__parameters:
     # after run_status: close the bag once nothing arrived for this long even if a per-step

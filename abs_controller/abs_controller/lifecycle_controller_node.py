@@ -1,0 +1,153 @@
+"""The managed (lifecycle) variant of the slip controller node: ``lifecycle_controller_node``.
+
+An ``rclpy.lifecycle.LifecycleNode`` around the same :class:`~abs_controller.controller_node.
+ControllerShell` as the plain node: ``on_configure`` reads the parameters and creates the stage,
+publishers and subscriptions, ``on_activate`` starts answering, ``on_deactivate`` stops (wheel
+states arriving while inactive are not answered), ``on_cleanup`` destroys them.  With
+``autostart`` (default true) it configures and activates itself at start; otherwise drive it
+through its ``<node>/change_state`` service.  ``run_status`` ends the process in any state.
+
+Exit codes: 0 after run_status or a signal, 2 for a bad parameter.
+"""
+
+from __future__ import annotations
+
+import sys
+
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from rclpy.task import Future
+
+from abs_graph import topology
+from abs_graph.parameters import declare_parameters
+from abs_graph.qos import graph_qos
+from abs_graph.gating import subscribe_when_matched
+from abs_graph.spin import EXIT_OK, run_node
+from abs_graph.wire import subscribe_samples
+from abs_msgs.msg import BrakeCommand, RunStatus, SlipReference, WheelState
+from abs_controller.controller_node import (DIAGNOSTICS_TOPIC, NODE_NAME, PARAMETERS,
+                                            WAIT_TIMER_PERIOD_S, ControllerShell, wall_clock)
+from abs_controller.laws import build_command_stage
+
+LIFECYCLE_PARAMETERS = [
+    ("autostart", True, "configure and activate at start (there is no lifecycle CLI here; "
+     "false waits for transitions on the <node>/change_state service)", None),
+]
+
+
+
+class LifecycleControllerNode(LifecycleNode):
+    """The managed variant; see the module docstring for its transitions."""
+
+    def __init__(self):
+        super().__init__(NODE_NAME)
+        self.values = declare_parameters(self, PARAMETERS + LIFECYCLE_PARAMETERS)
+        self.done = Future()
+        self.shell: ControllerShell | None = None
+        self.active = False
+        self._entities: list = []
+        # run_status ends the process in any state, so it is not a managed entity.
+        self.create_subscription(RunStatus, topology.RUN_STATUS.name, self.on_run_status,
+                                 graph_qos())
+        # Reject bad parameters at start, not only at configure time.
+        build_command_stage(self.values)
+
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        try:
+            stage = build_command_stage(self.values)
+        except ValueError as error:
+            self.get_logger().error(f"configure failed: {error}")
+            return TransitionCallbackReturn.FAILURE
+        qos = graph_qos()
+        command_pub = self.create_lifecycle_publisher(BrakeCommand, topology.BRAKE_COMMAND.name, qos)
+        diagnostics_pub = self.create_lifecycle_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, qos)
+        self.shell = ControllerShell(self, stage, command_pub, diagnostics_pub,
+                                     self.values["diagnostics_period_s"],
+                                     self.values["controller_type"])
+        shell = self.shell
+        self._entities = [
+            ("publisher", command_pub), ("publisher", diagnostics_pub),
+            ("timer", self.create_timer(WAIT_TIMER_PERIOD_S,
+                                        self._when_active(shell.on_wait_timer),
+                                        clock=wall_clock())),
+        ]
+
+        def subscribe_inputs():
+            if self.shell is not shell:
+                return  # cleaned up (or configured again) before the output was matched
+            self._entities += [
+                ("subscription", subscribe_samples(
+                    self, WheelState, topology.WHEEL_STATE.name,
+                    self._when_active(shell.on_wheel_state), qos)),
+                ("subscription", subscribe_samples(
+                    self, SlipReference, topology.SLIP_REFERENCE.name,
+                    self._when_active(shell.on_slip_reference), qos)),
+            ]
+
+        subscribe_when_matched(
+            self, [(command_pub, self.values["expected_subscribers"]),
+                   (diagnostics_pub, self.values["expected_diagnostics_subscribers"])],
+            subscribe_inputs)
+        self.get_logger().info(f"configured: {self.values['controller_type']} slip controller")
+        return TransitionCallbackReturn.SUCCESS
+
+    def _when_active(self, callback):
+        def guarded(*args):
+            if self.active:
+                callback(*args)
+        return guarded
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        result = super().on_activate(state)  # enables the lifecycle publishers
+        self.active = result == TransitionCallbackReturn.SUCCESS
+        self.get_logger().info("activated")
+        return result
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.active = False
+        self.get_logger().info("deactivated: wheel states are not answered until activated")
+        return super().on_deactivate(state)
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._destroy_entities()
+        self.get_logger().info("cleaned up")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.active = False
+        self._destroy_entities()
+        return TransitionCallbackReturn.SUCCESS
+
+    def _destroy_entities(self) -> None:
+        for kind, entity in self._entities:
+            if kind == "publisher":
+                self.destroy_lifecycle_publisher(entity)
+            elif kind == "subscription":
+                self.destroy_subscription(entity)
+            else:
+                self.destroy_timer(entity)
+        self._entities = []
+        self.shell = None
+
+    def on_run_status(self, msg: RunStatus) -> None:
+        if self.shell is not None and self.active:
+            self.shell.publish_diagnostics()
+        self.get_logger().info(f"run_status received ({msg.detail}): exiting")
+        if not self.done.done():
+            self.done.set_result(EXIT_OK)
+
+
+def _autostarted(node: LifecycleControllerNode) -> LifecycleControllerNode:
+    if node.values["autostart"]:
+        node.trigger_configure()
+        node.trigger_activate()
+    return node
+
+
+def main(args=None) -> int:
+    """Console script ``lifecycle_controller_node``."""
+    return run_node(lambda: _autostarted(LifecycleControllerNode()), args, name=NODE_NAME)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

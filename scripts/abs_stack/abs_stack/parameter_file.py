@@ -1,0 +1,68 @@
+"""The one parameter file of a run: every node's shipped defaults, the graph's wiring, the
+scenario, then the user's ``--ros-args-file`` on top.
+
+run_stack writes it to DIR/params.yaml and hands it to every node; the one-process loop builds
+its cores from the same values (:func:`abs_stack.runs.one_process.graph_parameters`), which is
+why a run there reproduces a graph run.  No rclpy.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import yaml
+
+from abs_graph import topology
+from abs_stack.processes import shipped_parameters
+
+
+class UsageError(Exception):
+    """Bad input from the user: reported in one line, exit code 2."""
+
+
+def _merge(base: dict, extra: dict) -> dict:
+    merged = dict(base)
+    for key, value in extra.items():
+        merged[key] = _merge(merged[key], value) if isinstance(value, dict) and \
+            isinstance(merged.get(key), dict) else value
+    return merged
+
+
+def load_user_parameters(path: Path) -> dict:
+    """{node or '/**': {parameter: value}} from a ROS parameter file, validated."""
+    try:
+        data = yaml.safe_load(path.read_text())
+    except OSError as error:
+        raise UsageError(f"--ros-args-file {path}: {error.strerror}") from error
+    except yaml.YAMLError as error:
+        raise UsageError(f"--ros-args-file {path}: malformed YAML: {error}") from error
+    if not isinstance(data, dict):
+        raise UsageError(f"--ros-args-file {path}: expected a mapping of node names")
+    known = set(topology.NODES_BY_NAME) | {"/**"}
+    parameters = {}
+    for node, section in data.items():
+        name = str(node).lstrip("/") if node != "/**" else node
+        if name not in known:
+            raise UsageError(f"--ros-args-file {path}: unknown node '{node}' "
+                             f"(nodes: {', '.join(sorted(known))})")
+        if not isinstance(section, dict) or not isinstance(section.get("ros__parameters"), dict):
+            raise UsageError(f"--ros-args-file {path}: '{node}' needs a ros__parameters mapping")
+        parameters[name] = section["ros__parameters"]
+    return parameters
+
+
+def run_parameters(scenario_file: Path, user: dict, timing_file: Path | None = None) -> dict:
+    """The one parameter file of the run (see the module docstring): for every node of the
+    graph its shipped defaults, the start-up match counts of :func:`abs_graph.topology.
+    start_up_wiring`, the scenario (and the plant's ``timing_file``), then the user's file."""
+    wiring = topology.start_up_wiring()
+    sections = {}
+    for node in topology.NODES:
+        sections[node.name] = _merge(shipped_parameters(node), wiring[node.name])
+    sections["plant"]["scenario"] = str(scenario_file)
+    if timing_file is not None:
+        sections["plant"]["timing_file"] = str(timing_file)
+    for node in sections:
+        sections[node] = _merge(sections[node], user.get("/**", {}))
+        sections[node] = _merge(sections[node], user.get(node, {}))
+    return {node: {"ros__parameters": values} for node, values in sections.items()}
