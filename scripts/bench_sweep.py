@@ -14,11 +14,12 @@ The grid (:func:`sweep_scenarios`, 504 scenarios):
   road of the first theta, kept so the grid stays regular).
 
 Each scenario runs the graph's cores in one process
-(:func:`abs_stack.runs.one_process.run_stack_loop`) and the full-state oracle (:class:`abs_plant.oracle.FullStateSlipTracker`), in ``--workers``
-processes with a tqdm progress bar, longest stops first.  Writes OUT/results.json (every row),
-OUT.md (the tables, beside OUT: bench_results/sweep.md is committed) and
-OUT/figures/sweep_ratio.png (stop distance / oracle over the grid), and, unless
---no-profile, a cProfile of one stack run that says where a step's time goes.
+(:func:`abs_stack.runs.one_process.run_stack_loop`) and the full-state oracle
+(:class:`abs_plant.oracle.FullStateSlipTracker`), in ``--workers`` processes with a tqdm
+progress bar, longest stops first.  Writes OUT/results.json (every row), OUT.md (the tables,
+beside OUT: bench_results/sweep.md is committed) and figures/<OUT name>_ratio.png beside it
+(stop distance / oracle over the grid), and, unless --no-profile, a cProfile of one stack run
+that says where a step's time goes.
 """
 
 from __future__ import annotations
@@ -257,14 +258,16 @@ def main(argv=None) -> int:
                              [[label, f"{value * 1e6:.0f}",
                                f"{value / profile['profiled_total_s_per_step']:.0%}"]
                               for label, value in parts.items()]))
-    figure = out / "figures" / "sweep_ratio.png"
+    # Beside the table, where the table's link finds it (bench_results/figures/ is committed).
+    figure = out.parent / "figures" / f"{out.name}_ratio.png"
     draw_figure(rows, figure, overrides_label(user))
     results = {"machine": machine, "overrides": user, "wall_s": wall, "workers": args.workers,
                "wall_target_s": WALL_TARGET_S, "rows": rows, "profile": profile}
     (out / "results.json").write_text(json.dumps(results, indent=1) + "\n")
     text = (f"Measured {machine_line(machine)}."
             + (f" Overrides: `{json.dumps(user)}`." if user else "") + f" {timing}\n\n"
-            + "\n\n".join(tables) + f"\n\nFigure: {figure}\n")
+            + "\n\n".join(tables)
+            + f"\n\n![stop distance / oracle over the grid](figures/{figure.name})\n")
     (out.parent / f"{out.name}.md").write_text(text)
     print(text)
     return 0

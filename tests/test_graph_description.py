@@ -35,9 +35,12 @@ def test_live_graph_has_exactly_the_described_endpoints_and_bag(ros_graph, tmp_p
 
     def seen() -> dict[str, tuple[set, set]]:
         node = ros_graph.node
-        return {topic: ({i.node_name for i in node.get_publishers_info_by_topic(topic)} - {probe},
-                        {i.node_name for i in node.get_subscriptions_info_by_topic(topic)} - {probe})
-                for topic in expected}
+        names = {}
+        for topic in expected:
+            publishers = {i.node_name for i in node.get_publishers_info_by_topic(topic)}
+            subscribers = {i.node_name for i in node.get_subscriptions_info_by_topic(topic)}
+            names[topic] = (publishers - {probe}, subscribers - {probe})
+        return names
 
     def endpoint_counts() -> dict[str, tuple[int, int]]:
         node = ros_graph.node

@@ -125,7 +125,8 @@ def test_test_depends_are_exactly_the_tests_imports(package):
     test_depends = declared(package, "test_depend") - runtime
     assert imports - runtime - test_depends == set(), \
         f"tests of {package} import them but its package.xml declares them nowhere"
-    assert test_depends - imports == set(), f"{package} test_depends on them but no test imports them"
+    assert test_depends - imports == set(), \
+        f"{package} test_depends on them but no test imports them"
 
 
 def test_the_dependency_check_sees_a_missing_declaration(tmp_path):

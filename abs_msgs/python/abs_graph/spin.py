@@ -20,7 +20,8 @@ subscriber that lags (the recorder would lose a run's last ``slip_reference`` an
 ``brake_command``).
 
 Tearing down is bounded too: rclpy's ``destroy_node`` can fail to return (spinning in
-``destroy_when_not_in_use`` while holding the GIL), so a C-level watchdog (``faulthandler``) ends the process with exit code 1 and a traceback if the
+``destroy_when_not_in_use`` while holding the GIL), so a C-level watchdog (``faulthandler``)
+ends the process with exit code 1 and a traceback if the
 teardown takes longer than ``TEARDOWN_TIMEOUT_S``.
 """
 

@@ -1,1 +1,1 @@
-"""Library of the benchmark scripts (scripts/bench_*.py): their shared helpers and the sweep grid."""
+"""Library of the benchmark scripts (scripts/bench_*.py): shared helpers and the sweep grid."""

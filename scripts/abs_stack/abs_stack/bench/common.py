@@ -31,7 +31,8 @@ def repository() -> Path:
 
 
 def shipped_scenarios_in_order() -> list[str]:
-    """Shipped scenario names, the design's roads (docs/design.md §2) first in its order, any others after."""
+    """Shipped scenario names, the design's roads (docs/design.md §2) first in its order, any
+    others after."""
     names = shipped_scenario_names()
     return [n for n in SCENARIO_ORDER if n in names] + [n for n in names if n not in SCENARIO_ORDER]
 
@@ -116,11 +117,13 @@ def run_graph(scenario_name: str, out: Path, user: dict, plots: bool = False,
     if out.exists():
         shutil.rmtree(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    command = [str(repository() / "scripts" / "run_stack.sh"), scenario_name, "--out", str(out), *options]
+    command = [str(repository() / "scripts" / "run_stack.sh"), scenario_name, "--out", str(out),
+               *options]
     if not plots:
         command.append("--no-plots")
     if user:
-        command += ["--ros-args-file", str(ros_args_file(user, out.parent / f"{out.name}.params.yaml"))]
+        parameter_file = ros_args_file(user, out.parent / f"{out.name}.params.yaml")
+        command += ["--ros-args-file", str(parameter_file)]
     started = time.monotonic()
     result = subprocess.run(command, capture_output=True, text=True)
     wall = time.monotonic() - started

@@ -1,4 +1,4 @@
-"""The command line of replay and re-simulation (``scripts/replay.sh``; see :mod:`abs_stack.replay`)."""
+"""The command line of replay and re-simulation (``scripts/replay.sh``, :mod:`abs_stack.replay`)."""
 
 from __future__ import annotations
 

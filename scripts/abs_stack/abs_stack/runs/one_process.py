@@ -19,7 +19,8 @@ it against a real graph run.  The wall-clock wait of the controller's lockstep p
 decides anything here: every reference is there when its wheel state is answered.
 
 Results come back as :class:`abs_stack.runs.data.RunData`, the type ``read_run`` makes of a
-bag, so :func:`abs_stack.runs.metrics.summarize` gives the graph's metrics with the graph's definitions.
+bag, so :func:`abs_stack.runs.metrics.summarize` gives the graph's metrics with the graph's
+definitions.
 The baselines (locked wheel, the full-state oracle) run through
 :func:`abs_plant.simulation.simulate` and are converted the same way (:func:`trajectory_run`).
 
