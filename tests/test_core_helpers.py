@@ -50,7 +50,7 @@ def test_notice_counter_counts_every_event_and_queues_each_kind_once():
 
 # --- interval_s --------------------------------------------------------------------------------
 def test_interval_s_is_the_stamp_difference_times_1e_9_and_0_without_a_previous_stamp():
-    assert NS_PER_S == 1_000_000_000
+    assert (NS_PER_S, type(NS_PER_S)) == (10**9, int)
     assert interval_s(5_000_000, None) == 0.0
     for stamp, previous in ((3_000_000, 2_000_000), (7_123_456_789, 12_345), (0, 1_000_000)):
         assert interval_s(stamp, previous) == (stamp - previous) * 1e-9   # bit for bit

@@ -48,7 +48,7 @@ def test_within_5_percent_by_0_5_s_after_the_theta_jump_and_staying(road):
 @pytest.mark.parametrize("road", ["dry", "wet", "snow", "ice"])
 def test_exact_model_gives_an_unbiased_estimate(road):
     # With the model exact the only error left is discretisation; taking the output error at the
-    # end of each sub-step instead of its start gave ~0.8 % here (DESIGN §4).
+    # end of each sub-step instead of its start gave ~0.8 % here (docs/design.md §4).
     run = clean_run(road)
     assert run.max_error_after(0, 0.5) < 0.005
 

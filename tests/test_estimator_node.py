@@ -1,4 +1,4 @@
-"""The estimator node in its own process (DESIGN.md §6): exactly one road_estimate per
+"""The estimator node in its own process (docs/design.md §6): exactly one road_estimate per
 wheel_state, stamped with it and equal to the offline core's answer; NaN input answered with the
 held estimate and valid = false; a duplicate stamp dropped; a stamp going backwards resets the
 observer; exit 0 on run_status; the parameter descriptors and the shipped YAML."""

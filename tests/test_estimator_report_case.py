@@ -4,7 +4,7 @@ law with gamma = 1e5 (abs_estimator.accuracy.REPORT_CASE).
 Fig. 5 shows the estimate ineffective while the relative velocity is small and converging to
 theta once it is large enough.  With plain gamma = 1e5 the adaptation has a lightly damped
 ~6 kHz mode; the alpha(.) injection of eq. (15) is what makes it converge at a practical
-sub-step (DESIGN §4) -- both halves are checked.
+sub-step (docs/design.md §4) -- both halves are checked.
 """
 
 from __future__ import annotations

@@ -266,7 +266,7 @@ def test_default_fallback_is_below_the_optimal_slip_of_every_road_up_to_the_star
 
 def test_loop_through_the_wheel_speed_has_static_gain_below_one():
     # With omega as input, lambda -> omega = (1 - lambda)*v/R -> lambda_d closes a loop
-    # (DESIGN §3).  At fixed v its static gain d lambda_d / d lambda must stay below 1 for the
+    # (docs/design.md §3).  At fixed v its static gain d lambda_d / d lambda must stay below 1 for the
     # reference to have a unique, attracting fixed point; unclipped it reaches 1 where lambda*
     # -> 1 (theta ~ 0.3 below ~3.5 m/s), the 0.9 clip keeps it <= 0.83.
     samples = peak_locus_samples(VehicleParameters(), SLIP_MAP.domain, theta_count=50, speed_count=70)

@@ -13,7 +13,7 @@ pytestmark = pytest.mark.unit
 PARAMS = VehicleParameters()
 DOMAIN = SurfaceDomain()
 
-# DESIGN.md §3, lumped peaks lambda* / mu* (printed to 3 decimals).
+# docs/design.md §3, lumped peaks lambda* / mu* (printed to 3 decimals).
 DESIGN_TABLE = [
     (0.425, 33.33, 0.265, 2.075), (0.425, 15.0, 0.391, 2.478), (0.425, 5.0, 0.677, 2.982),
     (1.0, 33.33, 0.174, 1.025), (1.0, 15.0, 0.258, 1.167), (1.0, 5.0, 0.448, 1.326),
@@ -94,7 +94,7 @@ def test_theta_outside_the_domain_is_clamped():
 
 
 def test_interior_peak_on_slippery_road_at_top_speed_not_the_locked_end():
-    # DESIGN §3: at theta = 12 and 45 m/s the locked end is above the interior peak.
+    # docs/design.md §3: at theta = 12 and 45 m/s the locked end is above the interior peak.
     slip, mu, _ = peak_on_locus(12.0, 45.0, PARAMS)
     locked_mu = STEADY_STATE_MU["lumped"](1.0, 45.0, 12.0, PARAMS.tire)
     assert locked_mu > mu
@@ -112,7 +112,7 @@ def test_fixed_wheel_speed_curve_crosses_the_locus_at_its_peak_point(model):
 
 
 def test_distributed_and_lumped_peaks_are_close_with_the_fitted_kappa():
-    # kappa = 1.44/L is the least-squares fit of lumped to distributed (DESIGN §2 table).
+    # kappa = 1.44/L is the least-squares fit of lumped to distributed (docs/design.md §2 table).
     for theta, speed in [(0.425, 33.33), (1.0, 15.0), (8.0, 33.33)]:
         _, mu_lumped, _ = peak_on_locus(theta, speed, PARAMS, "lumped")
         _, mu_distributed, _ = peak_on_locus(theta, speed, PARAMS, "distributed")

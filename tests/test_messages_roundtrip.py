@@ -1,6 +1,6 @@
 """Every abs_msgs type survives a trip through another process with every field intact.
 
-The expected field lists below are the interface contract (DESIGN.md section 6 and the brief of
+The expected field lists below are the interface contract (docs/design.md §6 and the brief of
 abs_msgs): a dropped, renamed, retyped or reordered field, or a new message type without an
 entry here, fails the test.
 """

@@ -1,4 +1,4 @@
-"""The plant node in its own process (DESIGN.md §6): lockstep determinism under load, bad and
+"""The plant node in its own process (docs/design.md §6): lockstep determinism under load, bad and
 wrong-stamp commands, the re-send/timeout error, free-running mode, bad scenarios, parameters."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Physics checks of the quarter car against closed forms (DESIGN.md §2-§3)."""
+"""Physics checks of the quarter car against closed forms (docs/design.md §2-§3)."""
 
 import math
 

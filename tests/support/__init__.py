@@ -6,7 +6,7 @@
 * ``realtime_permission``: whether a child may have SCHED_FIFO, and a preexec_fn taking it away.
 * ``synthetic_bags``: a made-up braking run with known metrics, written as a recorder-like bag.
 
-``tests/`` has no ``__init__.py``, so pytest's default (rootdir-based) import mode puts it on
-``sys.path`` and ``from support.<module> import ...`` works from every test module; the packages
-under test come from the colcon overlay that ``scripts/env.sh`` puts on the path.
+``tests/`` has no ``__init__.py``, so pytest's default (rootdir-based) import mode makes this
+folder importable and ``from support.<module> import ...`` works from every test module; the
+packages under test come from the colcon overlay that ``scripts/env.sh`` sources.
 """
