@@ -21,14 +21,14 @@ import sys
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.task import Future
 
 from abs_graph import stamps, topology
 
 from abs_graph.qos import graph_qos
-from abs_graph.gating import EXPECTED_SUBSCRIBERS_DESCRIPTION, subscribe_when_matched
+from abs_graph.gating import (EXPECTED_SUBSCRIBERS_DESCRIPTION, steady_clock,
+                              subscribe_when_matched)
 from abs_graph.parameters import declare_parameters
 from abs_graph.spin import EXIT_OK, run_node
 from abs_graph.timebase import interval_s
@@ -211,11 +211,6 @@ def _format(value) -> str:
     return str(value)
 
 
-def wall_clock() -> Clock:
-    # The lockstep wait is wall time whatever use_sim_time says (sim time stops with the plant).
-    return Clock(clock_type=ClockType.STEADY_TIME)
-
-
 class ControllerNode(Node):
     """The plain controller node (running from the start)."""
 
@@ -230,7 +225,8 @@ class ControllerNode(Node):
             self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, qos),
             values["diagnostics_period_s"], values["controller_type"])
         self.create_subscription(RunStatus, topology.RUN_STATUS.name, self.on_run_status, qos)
-        self.create_timer(WAIT_TIMER_PERIOD_S, self.shell.on_wait_timer, clock=wall_clock())
+        # The lockstep wait is wall time whatever use_sim_time says (sim time stops with the plant).
+        self.create_timer(WAIT_TIMER_PERIOD_S, self.shell.on_wait_timer, clock=steady_clock())
 
         def subscribe_inputs():
             subscribe_samples(self, WheelState, topology.WHEEL_STATE.name, self.shell.on_wheel_state,

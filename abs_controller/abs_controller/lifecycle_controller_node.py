@@ -21,12 +21,12 @@ from rclpy.task import Future
 from abs_graph import topology
 from abs_graph.parameters import declare_parameters
 from abs_graph.qos import graph_qos
-from abs_graph.gating import subscribe_when_matched
+from abs_graph.gating import steady_clock, subscribe_when_matched
 from abs_graph.spin import EXIT_OK, run_node
 from abs_graph.wire import subscribe_samples
 from abs_msgs.msg import BrakeCommand, RunStatus, SlipReference, WheelState
 from abs_controller.controller_node import (DIAGNOSTICS_TOPIC, NODE_NAME, PARAMETERS,
-                                            WAIT_TIMER_PERIOD_S, ControllerShell, wall_clock)
+                                            WAIT_TIMER_PERIOD_S, ControllerShell)
 from abs_controller.laws import build_command_stage
 
 LIFECYCLE_PARAMETERS = [
@@ -69,7 +69,7 @@ class LifecycleControllerNode(LifecycleNode):
             ("publisher", command_pub), ("publisher", diagnostics_pub),
             ("timer", self.create_timer(WAIT_TIMER_PERIOD_S,
                                         self._when_active(shell.on_wait_timer),
-                                        clock=wall_clock())),
+                                        clock=steady_clock())),
         ]
 
         def subscribe_inputs():

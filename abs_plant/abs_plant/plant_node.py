@@ -9,6 +9,9 @@ topics and the expected command publishers are matched; after publishing t_k it 
 command's callback.  No command within ``command_timeout_s`` (wall time): t_k is re-sent up to
 ``command_resends`` times, then the run ends with an error naming the silent topic.
 Free-running: steps on a wall timer at ``real_time_factor``, holding the latest command.
+Every timer (start, watchdog and re-send, free-running step) runs on a steady clock
+(``abs_graph.gating.steady_clock``), so ``use_sim_time:=true`` changes nothing: the plant's sim
+time is the ``/clock`` it publishes itself, which starts only after the start-up wait.
 
 The run ends at the first sample with v <= ``stop_speed_m_s`` or t_k >= ``time_limit_s``: the node
 publishes one ``run_status`` and exits 0 (1 after an error, 2 for a bad scenario or parameter).
@@ -29,6 +32,7 @@ from rosgraph_msgs.msg import Clock
 from abs_graph import stamps, topology
 from abs_graph.notices import NoticeCounter
 
+from abs_graph.gating import steady_clock
 from abs_graph.qos import graph_qos
 from abs_graph.parameters import declare_parameters
 from abs_graph.spin import EXIT_OK, run_node
@@ -109,7 +113,7 @@ class PlantNode(Node):
         self.resends = 0
         self.last_progress = time.monotonic()
         self.start_deadline = time.monotonic() + values["start_timeout_s"]
-        self.start_timer = self.create_timer(0.005, self.check_matched)
+        self.start_timer = self.create_timer(0.005, self.check_matched, clock=steady_clock())
         self.step_timer = None
         self.watchdog = None
         self.stepping_started = None
@@ -148,10 +152,12 @@ class PlantNode(Node):
         self.publish_sample()
         if self.mode == "lockstep":
             self.watchdog = self.create_timer(
-                min(0.05, self.values["command_timeout_s"] / 2), self.check_progress)
+                min(0.05, self.values["command_timeout_s"] / 2), self.check_progress,
+                clock=steady_clock())
         else:
             self.step_timer = self.create_timer(
-                self.run.period_s / self.values["real_time_factor"], self.free_running_step)
+                self.run.period_s / self.values["real_time_factor"], self.free_running_step,
+                clock=steady_clock())
 
     # -- stepping ---------------------------------------------------------------------------
     def publish_sample(self):

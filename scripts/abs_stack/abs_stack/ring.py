@@ -27,7 +27,7 @@ from rclpy.serialization import serialize_message
 from rclpy.task import Future
 
 from abs_graph.qos import graph_qos
-from abs_graph.gating import subscribe_when_matched
+from abs_graph.gating import steady_clock, subscribe_when_matched
 from abs_graph.spin import run_node
 from abs_msgs.msg import BrakeCommand
 from abs_stack.cpu_latency import DEFAULT_MAX_LATENCY_US, cpu_wakeup_latency, describe, \
@@ -79,7 +79,7 @@ def lead(hops: int, laps: int, raw: bool) -> float:
                 state["start"] = time.perf_counter()
                 publisher.publish(first)
 
-        timer = node.create_timer(0.005, start)
+        timer = node.create_timer(0.005, start, clock=steady_clock())
         return node
 
     run_node(create, name="ring_0")

@@ -18,6 +18,7 @@ from rclpy.task import Future
 from rosbags.highlevel import AnyReader
 
 from abs_graph import stamps, topology, wire
+from abs_graph.gating import steady_clock
 from abs_graph.qos import graph_qos
 from abs_graph.signal_stop import SignalStop
 from abs_graph.spin import spin_until_done
@@ -152,7 +153,7 @@ class Lockstep:
         self.start_timeout_s = start_timeout_s
         self.done = Future()
         recorder.on_recorded = self.on_recorded
-        recorder.create_timer(WATCHDOG_PERIOD_S, self.watchdog)
+        recorder.create_timer(WATCHDOG_PERIOD_S, self.watchdog, clock=steady_clock())
 
     # -- start-up -------------------------------------------------------------------------------
     def not_ready(self) -> list[str]:
