@@ -13,6 +13,12 @@ exit after ``run_status``, and what they publish on the way out -- the controlle
 open chunk is written out every ``flush_period_s``, so a recorder killed outright loses at most
 that much (see salvage.py).
 
+Each topic's connection (MCAP channel, metadata.yaml entry) is added when its first message
+arrives, with the QoS profiles its writers offered (one per publisher, from the recorder's graph
+view, as ``ros2 bag record`` does) -- the recorder subscribes before any writer exists -- and
+rosidl's type hash; a topic without messages gets one when the bag closes.  docs/design.md §6
+("Bag format") has what the bag holds and how it differs from rosbag2's own writer.
+
     recorder BAG_DIR [--ros-args ...]     (ros2_ws/install/abs_stack/lib/abs_stack/recorder)
 """
 
@@ -22,6 +28,7 @@ import argparse
 import importlib
 import sys
 import time
+from pathlib import Path
 
 from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
@@ -29,12 +36,17 @@ from rclpy.task import Future
 from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
 
 from abs_graph import topology
+from abs_graph.timebase import NS_PER_S
 
-from abs_graph.qos import recorder_qos
+from abs_graph.gating import steady_clock
+from abs_graph.qos import graph_qos, recorder_qos
 from abs_graph.parameters import declare_parameters
 from abs_graph import wire
 from abs_graph.spin import run_node
-from abs_stack.bag_types import graph_typestore
+from abs_msgs.msg import PlantState
+from abs_stack.bag_types import (connection_definition, flush_open_chunk, graph_typestore,
+                                 offered_qos)
+from abs_stack.progress import write_progress
 
 RECORDER_PARAMETERS = [
     ("drain_idle_s", 2.0, "after run_status: close the bag once nothing arrived for this long "
@@ -42,9 +54,16 @@ RECORDER_PARAMETERS = [
      (0.1, 600.0)),
     ("flush_period_s", 0.5, "wall time between writing out the open chunk (bounds what a killed "
      "recorder loses), s", (0.05, 60.0)),
+    ("progress_file", "", "JSON file rewritten with the run's latest plant_state (sim time, speed, "
+     "distance, steps; abs_stack.progress) while the run goes on; empty: none", None),
+    ("progress_period_s", 0.5, "wall time between rewrites of progress_file, s", (0.05, 60.0)),
 ]
+_PLANT_STATE = wire.codec_for(PlantState)
 #: Per-step topics: the drain waits until each holds as many messages as the run had steps.
 PER_STEP_TOPICS = tuple(t.name for t in topology.per_step_topics())
+#: How long the first message of a topic waits for its writer to show in the recorder's graph
+#: view (discovery data, which comes with the match that delivered the message), s.
+WRITER_INFO_WAIT_S = 0.5
 
 
 def message_class(ros_type: str):
@@ -69,36 +88,83 @@ class Recorder(Node):
         self.counts: dict[str, int] = {}
         self.expected_steps = None
         self.last_message = time.monotonic()
-        typestore = graph_typestore()
         qos = recorder_qos()
+        #: topic -> (subscription, its bag connection; None until the topic's first message)
         self.subscriptions_by_topic = {}
+        self.definitions = {}
         for topic, ros_type in ((t.name, t.ros_type) for t in topology.recorded_topics()):
             subscription = self.create_subscription(
                 message_class(ros_type), topic,
                 lambda data, topic=topic: self.on_message(topic, data), qos, raw=True)
-            resolved = subscription.topic_name
-            connection = self.writer.add_connection(resolved, ros_type, typestore=typestore)
-            self.subscriptions_by_topic[topic] = (subscription, connection)
+            # Resolved name, definition and rosidl's type hash now: a missing type fails the
+            # start, and close() may come after the node is destroyed.
+            self.definitions[topic] = (subscription.topic_name, ros_type,
+                                       connection_definition(ros_type))
+            self.subscriptions_by_topic[topic] = (subscription, None)
             self.counts[topic] = 0
         self.drain_timer = None
         # rosbags closes a chunk only at 1 MiB (seconds of a run); closing it on a wall timer
-        # bounds what a killed recorder loses to flush_period_s of messages.
-        self.flush_timer = self.create_timer(flush_period_s, self.flush)
+        # bounds what a killed recorder loses to flush_period_s of messages.  Both timers are on
+        # a steady clock: with use_sim_time, /clock stops with the run (and before the drain).
+        self.flush_timer = self.create_timer(flush_period_s, self.flush, clock=steady_clock())
+        # The latest ground truth, decoded only when the progress file is rewritten.
+        self.latest_plant_state: bytes | None = None
+        self.progress_file = Path(values["progress_file"]) if values["progress_file"] else None
+        if self.progress_file is not None:
+            self.create_timer(values["progress_period_s"], self.write_progress,
+                              clock=steady_clock())
+
+    def write_progress(self):
+        if self.latest_plant_state is None:
+            return
+        truth = _PLANT_STATE.decode(self.latest_plant_state)
+        write_progress(self.progress_file, truth.stamp_ns / NS_PER_S, truth.vehicle_speed,
+                       truth.distance, self.counts[topology.PLANT_STATE.name])
 
     def flush(self):
-        storage = self.writer.storage
-        if storage.chunk.bio.tell():
-            storage.close_chunk()
-            storage.bio.flush()
+        flush_open_chunk(self.writer)
+
+    def offered_qos_profiles(self, topic: str, wait_s: float) -> list:
+        """The QoS profiles the writers of ``topic`` (resolved name) offer, one per publisher.
+
+        The graph view lacks a writer's history (DDS discovery does not carry it: rmw reports
+        UNKNOWN, depth 0); that part is graph_qos()'s, the QoS every writer of the graph uses.
+        Without any writer in view after ``wait_s``, graph_qos() itself, with a warning."""
+        deadline = time.monotonic() + wait_s
+        while not (infos := self.get_publishers_info_by_topic(topic)) \
+                and time.monotonic() < deadline:
+            time.sleep(0.002)
+        if not infos:
+            self.get_logger().warning(f"{topic}: no writer in the graph view; its bag entry "
+                                      "gets graph_qos() as the offered QoS")
+            return [offered_qos(graph_qos())]
+        return [offered_qos(info.qos_profile, unknown_history_from=graph_qos()) for info in infos]
+
+    def add_connection(self, topic: str, profiles: list | None = None):
+        """Add ``topic``'s connection to the bag, with ``profiles`` as its offered QoS (None: its
+        writers' offered QoS, :meth:`offered_qos_profiles`)."""
+        subscription, _ = self.subscriptions_by_topic[topic]
+        resolved, ros_type, definition = self.definitions[topic]
+        if profiles is None:
+            profiles = self.offered_qos_profiles(resolved, WRITER_INFO_WAIT_S)
+        connection = self.writer.add_connection(resolved, ros_type,
+                                                offered_qos_profiles=profiles, **definition)
+        self.subscriptions_by_topic[topic] = (subscription, connection)
+        return connection
 
     def on_message(self, topic: str, data: bytes):
         _, connection = self.subscriptions_by_topic[topic]
+        if connection is None:
+            connection = self.add_connection(topic)
         self.writer.write(connection, wire.stamp_ns(data), data)
         self.counts[topic] += 1
         self.last_message = time.monotonic()
+        if topic == topology.PLANT_STATE.name:
+            self.latest_plant_state = data
         if topic == topology.RUN_STATUS.name and self.expected_steps is None:
             self.expected_steps = self.run_status_steps(data)
-            self.drain_timer = self.create_timer(0.01, self.check_drained)
+            self.drain_timer = self.create_timer(0.01, self.check_drained,
+                                                  clock=steady_clock())
         if self.expected_steps is not None:
             self.check_drained()
 
@@ -124,6 +190,11 @@ class Recorder(Node):
             self.done.set_result(0)
 
     def close(self):
+        for topic, (_, connection) in list(self.subscriptions_by_topic.items()):
+            if connection is None:
+                # No message: listed all the same, with 0 messages and graph_qos() (the node
+                # may be destroyed already, and its writers are gone by now anyway).
+                self.add_connection(topic, profiles=[offered_qos(graph_qos())])
         self.writer.close()
         self.get_logger().info("bag closed: " + ", ".join(
             f"{topic} {count}" for topic, count in self.counts.items()))

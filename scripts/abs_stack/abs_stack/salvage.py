@@ -2,7 +2,10 @@
 
 A recorder killed with SIGKILL leaves an .mcap without summary or footer and no metadata.yaml.
 Every chunk it had written is intact: this reads the file as a stream up to the first incomplete
-record and writes those messages into a new, complete rosbag2 bag (same topics and types).  Messages still in the recorder's memory (its open chunk, up to 1 MiB) are gone.
+record and writes those messages into a new, complete rosbag2 bag: same topics and types, the
+offered QoS profiles of each channel's ``offered_qos_profiles`` metadata, and rosidl's type hashes
+(rosbags does not put them in the MCAP channel; abs_stack.bag_types).  Messages still in the
+recorder's memory (its open chunk, at most ``flush_period_s`` of them) are gone.
 """
 
 from __future__ import annotations
@@ -15,7 +18,7 @@ from mcap.records import Channel, Message, Schema
 from mcap.stream_reader import StreamReader
 from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
 
-from abs_stack.bag_types import graph_typestore
+from abs_stack.bag_types import connection_definition, qos_from_yaml
 
 
 def salvage_bag(bag_dir: Path) -> int:
@@ -46,8 +49,11 @@ def salvage_bag(bag_dir: Path) -> int:
     writer.open()
     connections = {}
     for channel_id, channel in channels.items():
+        ros_type = schemas[channel.schema_id].name
         connections[channel_id] = writer.add_connection(
-            channel.topic, schemas[channel.schema_id].name, typestore=graph_typestore())
+            channel.topic, ros_type, serialization_format=channel.message_encoding,
+            offered_qos_profiles=qos_from_yaml(channel.metadata.get("offered_qos_profiles", "")),
+            **connection_definition(ros_type))
     for message in sorted(messages, key=lambda m: m.log_time):
         writer.write(connections[message.channel_id], message.log_time, message.data)
     writer.close()
