@@ -166,18 +166,19 @@ def wrapped_graph_run(scenario_name: str, out: Path, user: dict, profile: bool) 
     Returns {"steps", "stepping_wall_s", "cpu_s": {node: user+system s}}."""
     import yaml
 
-    from abs_plant.road import load_scenario
+    from abs_plant.road import load_scenario, shipped_scenario_text
     from abs_stack import run_stack
+    from abs_stack.parameter_file import RUN_FILES, run_parameters
     from abs_stack.cpu_latency import DEFAULT_MAX_LATENCY_US, cpu_wakeup_latency
     from abs_stack.bag_reader import read_run
+    from abs_stack.processes import clean_shared_memory
 
     scenario = load_scenario(scenario_name)
     out = run_stack.prepare_out_dir(out, scenario.name)
     scenario_file = out / "scenario.yaml"
-    scenario_file.write_text((REPO / "abs_plant" / "abs_plant" / "scenarios" /
-                              f"{scenario.name}.yaml").read_text())
+    scenario_file.write_text(shipped_scenario_text(scenario.name))
     params_file = out / "params.yaml"
-    params_file.write_text(yaml.safe_dump(run_stack.run_parameters(scenario_file, user),
+    params_file.write_text(yaml.safe_dump(run_parameters(scenario_file, user, out),
                                           sort_keys=False))
     processes = run_stack.node_processes(out, params_file)
     (out / "profile").mkdir(exist_ok=True)
@@ -191,7 +192,7 @@ def wrapped_graph_run(scenario_name: str, out: Path, user: dict, profile: bool) 
         with cpu_wakeup_latency(DEFAULT_MAX_LATENCY_US):  # run_stack's default
             result = run_stack.supervise(processes)
     finally:
-        run_stack.clean_shared_memory()
+        clean_shared_memory()
     if result.failure:
         raise RuntimeError(f"wrapped graph run failed: {result.failure} (logs in {out / 'logs'})")
     run = read_run(out / "bag")
@@ -200,7 +201,8 @@ def wrapped_graph_run(scenario_name: str, out: Path, user: dict, profile: bool) 
         usage = json.loads((out / "profile" / f"{process.name}.cpu.json").read_text())
         cpu[process.name] = usage["user_s"] + usage["system_s"]
     return {"steps": run.run_end.steps,
-            "stepping_wall_s": run_stack.stepping_wall_time(out / "logs" / "plant.log"),
+            "stepping_wall_s": run_stack.stepping_wall_time(out / RUN_FILES["plant",
+                                                                           "timing_file"]),
             "cpu_s": cpu}
 
 

@@ -51,17 +51,25 @@ def load_user_parameters(path: Path) -> dict:
     return parameters
 
 
-def run_parameters(scenario_file: Path, user: dict, timing_file: Path | None = None) -> dict:
+#: Files in the run folder that nodes write: (node, parameter) -> file name.  They hold wall-time
+#: figures, so they stay out of the bag, whose values are sim-time only.
+RUN_FILES = {("plant", "timing_file"): "plant_timing.json",
+             ("recorder", "progress_file"): "progress.json"}
+
+
+def run_parameters(scenario_file: Path, user: dict, run_folder: Path | None = None) -> dict:
     """The one parameter file of the run (see the module docstring): for every node of the
     graph its shipped defaults, the start-up match counts of :func:`abs_graph.topology.
-    start_up_wiring`, the scenario (and the plant's ``timing_file``), then the user's file."""
+    start_up_wiring`, the scenario (and, given the run folder, the :data:`RUN_FILES` in it),
+    then the user's file."""
     wiring = topology.start_up_wiring()
     sections = {}
     for node in topology.NODES:
         sections[node.name] = _merge(shipped_parameters(node), wiring[node.name])
     sections["plant"]["scenario"] = str(scenario_file)
-    if timing_file is not None:
-        sections["plant"]["timing_file"] = str(timing_file)
+    if run_folder is not None:
+        for (node, parameter), name in RUN_FILES.items():
+            sections[node][parameter] = str(run_folder / name)
     for node in sections:
         sections[node] = _merge(sections[node], user.get("/**", {}))
         sections[node] = _merge(sections[node], user.get(node, {}))

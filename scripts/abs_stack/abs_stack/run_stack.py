@@ -17,8 +17,11 @@ them (so other work cannot make it lose messages), ``--realtime-priority off`` f
 summary.json records the policy each process got.  Why both: docs/performance.md.
 
 DIR (default runs/<timestamp>-<scenario>/) gets bag/ (rosbag2, MCAP), summary.json, plots/,
-logs/<node>.log, params.yaml and scenario.yaml.  Exit codes: 0 run completed; 1 a node failed
-(named on stderr), 2 bad input (scenario, parameter file, output folder), 130/143 interrupted.
+logs/<node>.log, params.yaml, scenario.yaml and the wall-time files of
+:data:`abs_stack.parameter_file.RUN_FILES` (the plant's stepping time, the recorder's progress).
+On a terminal, one status line per wall second says how far the run is (:mod:`abs_stack.progress`).
+Exit codes: 0 run completed; 1 a node failed (named on stderr), 2 bad input (scenario, parameter
+file, output folder), 130/143 interrupted.
 """
 
 from __future__ import annotations
@@ -32,6 +35,7 @@ import sys
 import threading
 import time
 from dataclasses import dataclass
+from typing import Callable
 from pathlib import Path
 
 import yaml
@@ -44,13 +48,13 @@ from abs_stack.cpu_latency import DEFAULT_MAX_LATENCY_US, LatencyRequest, cpu_wa
     request_argument
 from abs_stack.realtime import DEFAULT_PRIORITY, describe as describe_scheduling, fifo_in_child, \
     missed as missed_realtime, policy_of, priority_argument, recorder_priority
-from abs_stack.parameter_file import UsageError, load_user_parameters, run_parameters
+from abs_stack.parameter_file import RUN_FILES, UsageError, load_user_parameters, \
+    run_parameters
+from abs_stack.progress import ProgressPrinter
 from abs_stack.processes import NodeNotInstalled, NodeProcess, clean_shared_memory, \
     node_executable
 from abs_stack.salvage import salvage_bag
 
-#: The plant's end-of-run wall-clock figures, in the run folder (not in the bag).
-TIMING_FILE = "plant_timing.json"
 
 #: Wall time the other nodes get to exit after the plant ended the run (they exit on run_status).
 EXIT_GRACE_S = 20.0
@@ -149,12 +153,14 @@ def scheduling_record(processes: list[NodeProcess], priority: int | None) -> dic
 
 
 def supervise(processes: list[NodeProcess],
-              stop: StopFlag | threading.Event | None = None) -> RunResult | None:
+              stop: StopFlag | threading.Event | None = None,
+              progress: Callable[[], None] | None = None) -> RunResult | None:
     """Start every process, wait for the plant to end the run, then for the others to exit.
 
     A node that exits before the plant has ended the run is a failure: the others are stopped
     at once (the recorder last, so it closes the bag after everything it can still get).
-    Returns None, leaving the nodes running, as soon as ``stop`` is set (a signal)."""
+    Returns None, leaving the nodes running, as soon as ``stop`` is set (a signal).
+    ``progress`` is called every poll while the run goes on (a :class:`ProgressPrinter`)."""
     stop = stop or threading.Event()
     by_name = {p.name: p for p in processes}
     env = dict(os.environ)
@@ -167,6 +173,8 @@ def supervise(processes: list[NodeProcess],
     while True:
         if stop.wait(SUPERVISE_POLL_S):
             return None
+        if progress is not None and plant_done_at is None:
+            progress()
         for process in processes:
             code = process.popen.poll()
             # Nodes exit 0 on run_status (which may reach them before the plant has exited);
@@ -248,7 +256,7 @@ def main(argv: list[str] | None = None) -> int:
     source = Path(args.scenario) if Path(args.scenario).is_file() else None
     scenario_file.write_text(source.read_text() if source else shipped_scenario_text(scenario.name))
     params_file = out / "params.yaml"
-    params_file.write_text(yaml.safe_dump(run_parameters(scenario_file, user, out / TIMING_FILE),
+    params_file.write_text(yaml.safe_dump(run_parameters(scenario_file, user, out),
                                           sort_keys=False))
     try:
         processes = node_processes(out, params_file, args.realtime_priority)
@@ -259,7 +267,10 @@ def main(argv: list[str] | None = None) -> int:
     # The first SIGINT/SIGTERM stops the run; a second Ctrl-C cannot cut the clean-up.
     try:
         with SignalStop() as signals, cpu_wakeup_latency(args.cpu_wakeup_latency_us) as latency:
-            result = supervise(processes, signals.event)
+            # One status line per wall second on a terminal; nothing extra in a pipe or a log.
+            progress = ProgressPrinter(out / RUN_FILES["recorder", "progress_file"], sys.stdout) \
+                if sys.stdout.isatty() else None
+            result = supervise(processes, signals.event, progress)
             interrupted = result is None
             if interrupted:
                 stop_all(processes)
@@ -269,7 +280,7 @@ def main(argv: list[str] | None = None) -> int:
         result.realtime_priority = scheduling_record(processes, args.realtime_priority)
     finally:
         clean_shared_memory()
-    result.stepping_wall_s = stepping_wall_time(out / TIMING_FILE)
+    result.stepping_wall_s = stepping_wall_time(out / RUN_FILES["plant", "timing_file"])
     if result.failure:
         print(f"run_stack: {result.failure}; logs in {out / 'logs'}", file=sys.stderr)
     bag = out / "bag"
