@@ -1,7 +1,7 @@
 """ament_python packaging of abs_stack, the stack's orchestration (run, record, replay, summarise).
 
 Built by colcon from ros2_ws/ (ros2_ws/src/abs_stack links here). Console scripts land in
-install/abs_stack/lib/abs_stack/; config/*.yaml goes to share/abs_stack/config/.
+install/abs_stack/lib/abs_stack/; config/*.yaml and the Foxglove layout go to share/abs_stack/config/.
 """
 from glob import glob
 
@@ -16,7 +16,7 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
-        ('share/' + package_name + '/config', glob('config/*.yaml')),
+        ('share/' + package_name + '/config', glob('config/*.yaml') + glob('config/*.json')),
     ],
     install_requires=['setuptools'],
     zip_safe=False,
