@@ -43,7 +43,8 @@ def test_design_document_cites_the_report():
 def test_every_design_reference_names_a_section_of_the_repository_design():
     sections = design_sections()
     assert {str(n) for n in range(1, 11)} <= sections
-    files = tracked("*.py", "*.md", "*.yaml", "*.xml", "*.sh", "*.ini", "*.cfg")
+    files = [path for path in tracked("*.py", "*.md", "*.yaml", "*.xml", "*.sh", "*.ini", "*.cfg")
+             if path != Path(__file__)]  # this file names what it looks for
     assert files
     for path in files:
         text = path.read_text(errors="replace")
@@ -72,10 +73,10 @@ def test_readme_is_a_manual_with_the_two_commands_first():
 def test_no_code_or_doc_carries_a_date_a_time_of_day_or_a_machine():
     for path in tracked("*.py", "*.sh", "*.yaml", "*.xml", "*.cfg", "*.ini", "docs/*.md",
                         "*/README.md", "scripts/*/README.md"):
+        if path == Path(__file__):
+            continue  # this file names what it looks for
         text = path.read_text(errors="replace")
         for pattern in (DATE, MACHINE, TIME_OF_DAY):
-            if path == Path(__file__):
-                continue
             match = pattern.search(text)
             assert match is None, f"{path}: {match.group(0)!r}"
 
