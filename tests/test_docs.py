@@ -15,7 +15,9 @@ pytestmark = pytest.mark.unit
 
 REPO = Path(__file__).resolve().parents[1]
 README = REPO / "README.md"
-DESIGN = REPO / "docs" / "design.md"
+DESIGN_DOC = REPO / "docs" / "design.md"
+#: The team-internal notes the code once cited; the repository must not name them.
+OUTSIDE_DESIGN_NOTES = re.compile(r"DESIGN[.]md")
 README_MAX_LINES = 300
 #: A date, a machine (the CPU models and VMs the stack was measured on), a time of day.
 DATE = re.compile(r"\b20\d\d-[01]\d-[0-3]\d\b")
@@ -30,11 +32,11 @@ def tracked(*patterns: str) -> list[Path]:
 
 
 def design_sections() -> set[str]:
-    return set(re.findall(r"^## (\d+)\.", DESIGN.read_text(), flags=re.M))
+    return set(re.findall(r"^## (\d+)\.", DESIGN_DOC.read_text(), flags=re.M))
 
 
 def test_design_document_cites_the_report():
-    text = " ".join(DESIGN.read_text().replace("\n>", " ").split())
+    text = " ".join(DESIGN_DOC.read_text().replace("\n>", " ").split())
     assert "NSC 94-2213-E-030-011" in text
     assert "Intelligent control of an anti-lock braking system tracking" in text
     assert "Fu Jen Catholic University, 2006" in text
@@ -43,12 +45,12 @@ def test_design_document_cites_the_report():
 def test_every_design_reference_names_a_section_of_the_repository_design():
     sections = design_sections()
     assert {str(n) for n in range(1, 11)} <= sections
-    files = [path for path in tracked("*.py", "*.md", "*.yaml", "*.xml", "*.sh", "*.ini", "*.cfg")
-             if path != Path(__file__)]  # this file names what it looks for
+    files = tracked("*.py", "*.md", "*.yaml", "*.xml", "*.sh", "*.ini", "*.cfg")
     assert files
     for path in files:
         text = path.read_text(errors="replace")
-        assert "DESIGN.md" not in text, f"{path} cites a design document outside the repository"
+        assert not OUTSIDE_DESIGN_NOTES.search(text), \
+            f"{path} cites a design document outside the repository"
         for cited in re.findall(r"design\.md §(\d+)", text):
             assert cited in sections, f"{path} cites docs/design.md §{cited}, which does not exist"
 

@@ -14,7 +14,7 @@ PARAMS = VehicleParameters()
 DOMAIN = SurfaceDomain()
 
 # docs/design.md §3, lumped peaks lambda* / mu* (printed to 3 decimals).
-DESIGN_TABLE = [
+LUMPED_PEAKS_TABLE = [
     (0.425, 33.33, 0.265, 2.075), (0.425, 15.0, 0.391, 2.478), (0.425, 5.0, 0.677, 2.982),
     (1.0, 33.33, 0.174, 1.025), (1.0, 15.0, 0.258, 1.167), (1.0, 5.0, 0.448, 1.326),
     (1.667, 33.33, 0.136, 0.665), (1.667, 15.0, 0.203, 0.738), (1.667, 5.0, 0.351, 0.817),
@@ -23,7 +23,7 @@ DESIGN_TABLE = [
 ]
 
 
-@pytest.mark.parametrize("theta, speed, slip, mu", DESIGN_TABLE)
+@pytest.mark.parametrize("theta, speed, slip, mu", LUMPED_PEAKS_TABLE)
 def test_locus_matches_design_table_and_wheel_speed_definition(theta, speed, slip, mu):
     locus_slip, locus_mu, omega = peak_on_locus(theta, speed, PARAMS)
     assert locus_slip == pytest.approx(slip, abs=6e-4)
@@ -31,7 +31,7 @@ def test_locus_matches_design_table_and_wheel_speed_definition(theta, speed, sli
     assert omega == pytest.approx((1.0 - locus_slip) * speed / PARAMS.wheel_radius_m, rel=1e-12)
 
 
-@pytest.mark.parametrize("theta, speed, slip, mu", DESIGN_TABLE)
+@pytest.mark.parametrize("theta, speed, slip, mu", LUMPED_PEAKS_TABLE)
 def test_surface_in_wheel_speed_inverts_the_locus(theta, speed, slip, mu):
     _, _, omega = peak_on_locus(theta, speed, PARAMS)
     surface_slip, surface_mu, locus_speed = optimal_slip_at_wheel_speed(theta, omega, PARAMS, DOMAIN)

@@ -25,7 +25,6 @@ from rclpy.node import Node
 from rclpy.task import Future
 
 from abs_graph import stamps, topology
-
 from abs_graph.qos import graph_qos
 from abs_graph.gating import (EXPECTED_SUBSCRIBERS_DESCRIPTION, steady_clock,
                               subscribe_when_matched)

@@ -17,7 +17,6 @@ from rclpy.task import Future
 
 from abs_graph import topology
 from abs_graph.notices import NoticeCounter
-
 from abs_graph.qos import graph_qos
 from abs_graph.parameters import declare_parameters
 from abs_graph.gating import EXPECTED_SUBSCRIBERS_DESCRIPTION, subscribe_when_matched

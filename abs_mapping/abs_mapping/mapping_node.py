@@ -21,7 +21,6 @@ from rclpy.node import Node
 from rclpy.task import Future
 
 from abs_graph import topology
-
 from abs_graph.qos import graph_qos
 from abs_graph.gating import EXPECTED_SUBSCRIBERS_DESCRIPTION, subscribe_when_matched
 from abs_graph.parameters import declare_parameters

@@ -19,9 +19,9 @@ publishes one ``run_status`` and exits 0 (1 after an error, 2 for a bad scenario
 
 from __future__ import annotations
 
+import json
 import math
 import sys
-import json
 import time
 from pathlib import Path
 
@@ -31,7 +31,6 @@ from rosgraph_msgs.msg import Clock
 
 from abs_graph import stamps, topology
 from abs_graph.notices import NoticeCounter
-
 from abs_graph.gating import steady_clock
 from abs_graph.qos import graph_qos
 from abs_graph.parameters import declare_parameters
@@ -123,19 +122,22 @@ class PlantNode(Node):
 
     # -- start ------------------------------------------------------------------------------
     def missing_matches(self) -> list[str]:
-        v = self.values
-        wanted = [
-            (topology.WHEEL_STATE.name + " subscribers", self.wheel_pub.get_subscription_count(),
-             v["expected_wheel_state_subscribers"]),
-            (topology.PLANT_STATE.name + " subscribers", self.truth_pub.get_subscription_count(),
-             v["expected_plant_state_subscribers"]),
-            (topology.CLOCK.name + " subscribers", self.clock_pub.get_subscription_count(),
-             v["expected_clock_subscribers"]),
-            (topology.RUN_STATUS.name + " subscribers", self.status_pub.get_subscription_count(),
-             v["expected_run_status_subscribers"]),
-            (topology.BRAKE_COMMAND.name + " publishers", self.command_sub.get_publisher_count(),
-             v["expected_command_publishers"]),
-        ]
+        """What the start still waits for: on every topic the graph description gives the plant
+        a match count for (abs_graph.topology.PLANT), the matched count against that count."""
+        publishers = {self.wheel_pub.topic_name: self.wheel_pub,
+                      self.truth_pub.topic_name: self.truth_pub,
+                      self.clock_pub.topic_name: self.clock_pub,
+                      self.status_pub.topic_name: self.status_pub}
+        wanted = []
+        for topic, parameter in topology.PLANT.publishes.items():
+            publisher = publishers[self.resolve_topic_name(topic)]
+            wanted.append((f"{topic} subscribers", publisher.get_subscription_count(),
+                           self.values[parameter]))
+        subscriptions = {self.command_sub.topic_name: self.command_sub}
+        for topic, parameter in topology.PLANT.subscribes.items():
+            subscription = subscriptions[self.resolve_topic_name(topic)]
+            wanted.append((f"{topic} publishers", subscription.get_publisher_count(),
+                           self.values[parameter]))
         return [f"{what}: {have}/{need}" for what, have, need in wanted if have < need]
 
     def check_matched(self):

@@ -194,19 +194,11 @@ PlantConstants = namedtuple("PlantConstants", [
 
 
 def plant_constants(params: VehicleParameters) -> PlantConstants:
-    """The :class:`PlantConstants` of ``params`` (as floats: QuarterCar builds them once)."""
-    tire = params.tire
-    return PlantConstants(
-        mass_kg=float(params.mass_kg), wheel_radius_m=float(params.wheel_radius_m),
-        wheel_inertia_kg_m2=float(params.wheel_inertia_kg_m2),
-        normal_force_n=float(params.normal_force_n),
-        brake_gain_nm_per_bar=float(params.brake_gain_nm_per_bar),
-        wheel_viscous_damping_nms=float(params.wheel_viscous_damping_nms),
-        pressure_max_bar=float(params.pressure_max_bar),
-        sigma0_per_m=float(tire.sigma0_per_m), sigma1_s_per_m=float(tire.sigma1_s_per_m),
-        sigma2_s_per_m=float(tire.sigma2_s_per_m), mu_coulomb=float(tire.mu_coulomb),
-        mu_static=float(tire.mu_static), stribeck_speed_m_s=float(tire.stribeck_speed_m_s),
-        kappa_per_m=float(tire.kappa_per_m))
+    """The :class:`PlantConstants` of ``params``: each field is the vehicle's or its tyre's
+    parameter of that name, as a float (QuarterCar builds them once)."""
+    return PlantConstants(**{
+        name: float(getattr(params.tire if hasattr(params.tire, name) else params, name))
+        for name in PlantConstants._fields})
 
 
 @compiled

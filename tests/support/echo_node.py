@@ -16,7 +16,6 @@ import sys
 import time
 
 from abs_graph import topology
-
 from abs_graph.qos import graph_qos
 from abs_graph.signal_stop import SignalStop
 from abs_msgs import msg as abs_msg

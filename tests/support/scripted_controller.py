@@ -8,7 +8,6 @@ from rclpy.node import Node
 from rclpy.task import Future
 
 from abs_graph import topology
-
 from abs_graph.qos import graph_qos
 from abs_graph.spin import run_node
 from abs_msgs.msg import BrakeCommand, RunStatus, WheelState

@@ -49,18 +49,18 @@ def node_executable(node: Node) -> Path:
     return executable
 
 
-def shipped_parameters(node: Node) -> dict:
-    """The ``ros__parameters`` of ``node``'s shipped parameter file."""
-    try:
-        share = Path(get_package_share_directory(node.package))
-    except PackageNotFoundError as error:
-        raise NodeNotInstalled(f"package {node.package} is not installed") from error
-    return yaml.safe_load((share / node.config).read_text())[node.name]["ros__parameters"]
-
-
 def shipped_parameter_file(node: Node) -> Path:
     """Path of ``node``'s installed parameter file."""
-    return Path(get_package_share_directory(node.package)) / node.config
+    try:
+        return Path(get_package_share_directory(node.package)) / node.config
+    except PackageNotFoundError as error:
+        raise NodeNotInstalled(f"package {node.package} is not installed") from error
+
+
+def shipped_parameters(node: Node) -> dict:
+    """The ``ros__parameters`` of ``node``'s shipped parameter file."""
+    text = shipped_parameter_file(node).read_text()
+    return yaml.safe_load(text)[node.name]["ros__parameters"]
 
 
 @dataclass

@@ -37,7 +37,6 @@ from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, W
 
 from abs_graph import topology
 from abs_graph.timebase import NS_PER_S
-
 from abs_graph.gating import steady_clock
 from abs_graph.qos import graph_qos, recorder_qos
 from abs_graph.parameters import declare_parameters

@@ -35,8 +35,8 @@ import sys
 import threading
 import time
 from dataclasses import dataclass
-from typing import Callable
 from pathlib import Path
+from typing import Callable
 
 import yaml
 
