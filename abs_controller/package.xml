@@ -9,7 +9,6 @@
   <!-- model-free: no dependency on abs_plant (the controller plugs into other vehicle stacks) -->
   <exec_depend>rclpy</exec_depend>
   <exec_depend>abs_msgs</exec_depend>
-  <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
 
@@ -17,6 +16,7 @@
   <test_depend>python3-hypothesis</test_depend>
   <test_depend>python3-yaml</test_depend>
   <test_depend>lifecycle_msgs</test_depend>
+  <test_depend>diagnostic_msgs</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -71,9 +71,12 @@ def test_start_up_wiring_counts_the_described_readers_and_writers():
         "expected_wheel_state_subscribers": 4,      # estimator, mapping, controller, recorder
         "expected_plant_state_subscribers": 1,      # the recorder
         "expected_run_status_subscribers": 4,       # estimator, mapping, controller, recorder
+        "expected_diagnostics_subscribers": 1,      # the recorder
         "expected_command_publishers": 1}           # the controller
-    assert wiring["estimator"] == {"expected_subscribers": 2}
-    assert wiring["mapping"] == {"expected_subscribers": 2}
+    assert wiring["estimator"] == {"expected_subscribers": 2,
+                                   "expected_diagnostics_subscribers": 1}
+    assert wiring["mapping"] == {"expected_subscribers": 2,
+                                 "expected_diagnostics_subscribers": 1}
     assert wiring["controller"] == {"expected_subscribers": 2,
                                     "expected_diagnostics_subscribers": 1}
     assert wiring["recorder"] == {}

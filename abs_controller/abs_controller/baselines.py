@@ -24,6 +24,13 @@ from abs_controller.slip_control import ActuatorLimits, VehicleConstants, limit_
 DEFAULT_HYSTERESIS_SLIP = 0.002
 
 
+def checked_hysteresis(hysteresis_slip: float) -> float:
+    """``hysteresis_slip`` if it is a valid half-width (finite, >= 0); ValueError otherwise."""
+    if not (math.isfinite(hysteresis_slip) and hysteresis_slip >= 0.0):
+        raise ValueError(f"hysteresis_slip must be finite and >= 0, got {hysteresis_slip}")
+    return hysteresis_slip
+
+
 class BangBangSlipLaw:
     """Bang-bang pressure-rate law with hysteresis.
 
@@ -36,11 +43,13 @@ class BangBangSlipLaw:
 
     def __init__(self, limits: ActuatorLimits | None = None,
                  hysteresis_slip: float = DEFAULT_HYSTERESIS_SLIP):
-        if not (math.isfinite(hysteresis_slip) and hysteresis_slip >= 0.0):
-            raise ValueError(f"hysteresis_slip must be finite and >= 0, got {hysteresis_slip}")
         self.limits = limits or ActuatorLimits()
-        self.hysteresis_slip = hysteresis_slip
+        self.retune(hysteresis_slip)
         self.reset()
+
+    def retune(self, hysteresis_slip: float) -> None:
+        """A new hysteresis half-width while braking; the current direction is kept."""
+        self.hysteresis_slip = checked_hysteresis(hysteresis_slip)
 
     def reset(self) -> None:
         self.restart()
@@ -116,6 +125,10 @@ class PidSlipLaw:
         self.limits = limits or ActuatorLimits()
         self.gains = gains or PidGains()
         self.reset()
+
+    def retune(self, gains: PidGains) -> None:
+        """New gains while braking; the integral and the filtered derivative carry over."""
+        self.gains = gains
 
     def reset(self) -> None:
         self.restart()

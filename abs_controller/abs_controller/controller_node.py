@@ -4,43 +4,42 @@ shell, is :mod:`abs_controller.lifecycle_controller_node`).
 Subscribes ``wheel_state`` and ``slip_reference``, publishes one ``brake_command`` per
 wheel_state with its stamp (the pairing, waiting and fallbacks are in
 :mod:`abs_controller.command_stage`, the control law in :mod:`abs_controller.dafc` /
-:mod:`abs_controller.baselines`), ``/diagnostics`` every ``diagnostics_period_s`` of sim time,
-and exits 0 when the plant's ``run_status`` arrives (or on Ctrl-C / SIGTERM, through
-``abs_graph.spin.run_node``).  The inputs are subscribed once ``brake_command`` has
-``expected_subscribers`` matched readers and ``/diagnostics`` has
+:mod:`abs_controller.baselines`), ``/diagnostics`` every ``diagnostics_period_s`` of sim time
+(``abs_graph.diagnostics``), and exits 0 when the plant's ``run_status`` arrives (or on
+Ctrl-C / SIGTERM, through ``abs_graph.spin.run_node``).  The inputs are subscribed once
+``brake_command`` has ``expected_subscribers`` matched readers and ``/diagnostics`` has
 ``expected_diagnostics_subscribers`` (``abs_graph.gating``).  Topic names are relative
-(remappable, namespaced), QoS is ``graph_qos()``.  Interface: README.md.
+(remappable, namespaced), QoS is ``graph_qos()``.  ``ros2 param set`` changes the
+TUNABLE_PARAMETERS from the next command on; the others are read-only
+(``abs_graph.parameters``).  Interface: README.md.
 
 Exit codes: 0 after run_status or a signal, 2 for a bad parameter.
 """
 
 from __future__ import annotations
 
-import math
 import sys
 import time
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 from rclpy.task import Future
 
-from abs_graph import stamps, topology
+from abs_graph import topology
+from abs_graph.diagnostics import DIAGNOSTICS_PARAMETERS, DiagnosticsPublisher
 from abs_graph.qos import graph_qos
 from abs_graph.gating import (EXPECTED_SUBSCRIBERS_DESCRIPTION, steady_clock,
                               subscribe_when_matched)
-from abs_graph.parameters import declare_parameters
+from abs_graph.parameters import ParameterTuner, declare_parameters, table_defaults
 from abs_graph.spin import EXIT_OK, run_node
-from abs_graph.timebase import interval_s
 from abs_graph.wire import codec_for, subscribe_samples
 from abs_msgs.msg import BrakeCommand, RunStatus, SlipReference, WheelState
 from abs_controller.baselines import DEFAULT_HYSTERESIS_SLIP, PidGains
 from abs_controller.command_stage import BrakeCommandStage, PairingSettings
 from abs_controller.dafc import DafcGains
-from abs_controller.laws import CONTROLLER_TYPES, build_command_stage
+from abs_controller.laws import CONTROLLER_TYPES, build_command_stage, retune_command_stage
 from abs_controller.slip_control import ActuatorLimits, GuardSettings, VehicleConstants
 
 NODE_NAME = "controller"
-DIAGNOSTICS_TOPIC = topology.DIAGNOSTICS.name
 #: Resolution of the lockstep wait (wall time), s.
 WAIT_TIMER_PERIOD_S = 0.005
 
@@ -78,12 +77,8 @@ PARAMETERS = [
      "command is clipped to +-U_max, bar/s", (1.0, 1e5)),
     ("pressure_max_bar", _LIMITS.pressure_max_bar, "actuator limit P_max: at this measured "
      "pressure a positive command counts as saturated, bar", (1.0, 1000.0)),
-    ("diagnostics_period_s", 0.1, "sim time between two /diagnostics messages, s",
-     (0.001, 60.0)),
     ("expected_subscribers", 1, "brake_command: " + EXPECTED_SUBSCRIBERS_DESCRIPTION, (0, 100)),
-    ("expected_diagnostics_subscribers", 0, "matched /diagnostics subscribers to wait for as "
-     "well before subscribing to the inputs, so that a recorder gets the first one too "
-     "(run_stack: 1; 0: do not wait)", (0, 100)),
+    *DIAGNOSTICS_PARAMETERS,
     ("dafc.slip_error_gain_per_s2", _DAFC.slip_error_gain_per_s2, "DAFC k2 of K_c, 1/s^2",
      (1e-3, 1e7)),
     ("dafc.slip_rate_error_gain_per_s", _DAFC.slip_rate_error_gain_per_s,
@@ -115,6 +110,12 @@ PARAMETERS = [
      "constant, s", (0.0, 1.0)),
 ]
 
+#: What a running controller takes from ``ros2 param set`` (the rest is read-only): the laws'
+#: gains, the fallback slip and the diagnostics period.
+TUNABLE_PARAMETERS = frozenset(
+    ["fallback_slip_ratio", "diagnostics_period_s", "bang_bang.hysteresis_slip"]
+    + [row[0] for row in PARAMETERS if row[0].startswith(("dafc.", "pid."))])
+
 # Counters whose growth during a diagnostics window makes the status WARN.
 _WARN_COUNTERS = ("reference_fallback", "late_references", "invalid_references",
                   "duplicate_wheel_states", "duplicate_slip_references", "stamp_resets",
@@ -122,25 +123,41 @@ _WARN_COUNTERS = ("reference_fallback", "late_references", "invalid_references",
 
 
 class ControllerShell:
-    """Messages, time and diagnostics around a :class:`BrakeCommandStage` (both variants).
+    """Messages, time, diagnostics and parameter changes around a :class:`BrakeCommandStage`
+    (both variants).
 
     Args:
         node: the rclpy node (plain or lifecycle) that owns the publishers.
         stage: the core object.
-        command_pub, diagnostics_pub: publishers of brake_command and /diagnostics.
-        diagnostics_period_s: sim time between diagnostics messages, s.
-        controller_type: for the diagnostics.
+        command_pub: publisher of brake_command.
+        qos: QoS of the /diagnostics publisher.
+        values: the node's parameter values (PARAMETERS names).
+        tuner: the node's ParameterTuner (its counters go into /diagnostics).
+        lifecycle: the publishers are lifecycle publishers.
     """
 
-    def __init__(self, node, stage: BrakeCommandStage, command_pub, diagnostics_pub,
-                 diagnostics_period_s: float, controller_type: str):
+    def __init__(self, node, stage: BrakeCommandStage, command_pub, qos, values: dict,
+                 tuner: ParameterTuner, lifecycle: bool = False):
         self.node = node
         self.stage = stage
         self.command_pub = command_pub
-        self.diagnostics_pub = diagnostics_pub
-        self.diagnostics_period_ns = round(diagnostics_period_s * 1e9)
-        self.controller_type = controller_type
-        self._window_start: tuple[int, dict] | None = None  # stamp ns, values
+        self.tuner = tuner
+        self.diagnostics = DiagnosticsPublisher(
+            node, qos, "slip control", values["diagnostics_period_s"], _WARN_COUNTERS,
+            lambda: {**stage.diagnostic_values(), **tuner.diagnostic_values()},
+            rates={"commands": "command_rate_hz_sim"},
+            leading={"controller_type": values["controller_type"]}, lifecycle=lifecycle)
+
+    def retune(self, values: dict):
+        """The :data:`~abs_graph.parameters.Retune` of a running controller."""
+        apply_to_stage = retune_command_stage(self.stage, values)
+        period_s = values["diagnostics_period_s"]
+
+        def apply():
+            apply_to_stage()
+            self.diagnostics.window.period_s = period_s
+
+        return apply
 
     # --- inputs --------------------------------------------------------------------------------
     def on_wheel_state(self, msg) -> None:
@@ -164,50 +181,11 @@ class ControllerShell:
         for output in outputs:
             self.command_pub.publish(_BRAKE_COMMAND.encode(output.stamp_ns,
                                                            output.pressure_rate_bar_s))
-            self._maybe_publish_diagnostics(output.stamp_ns)
+            self.diagnostics.on_output(output.stamp_ns)
 
-    def _maybe_publish_diagnostics(self, stamp_ns: int) -> None:
-        if self._window_start is None or stamp_ns < self._window_start[0]:
-            # First command, or the stamps went back (replay): a new window starts here.
-            self._window_start = (stamp_ns, self.stage.diagnostic_values())
-            return
-        if stamp_ns - self._window_start[0] >= self.diagnostics_period_ns:
-            self.publish_diagnostics(stamp_ns)
-
-    def publish_diagnostics(self, stamp_ns: int | None = None) -> None:
-        """Publish one DiagnosticArray (also called once at the end of the run).  Only sim time
-        and counters go in, so a recorded run repeats bit for bit."""
-        values = self.stage.diagnostic_values()
-        if stamp_ns is None:
-            stamp_ns = self.stage.last_answered_stamp_ns or 0
-        start_stamp, start_values = self._window_start or (stamp_ns, values)
-        commands = values["commands"] - start_values["commands"]
-        sim_span_s = interval_s(stamp_ns, start_stamp)
-        grown = [name for name in _WARN_COUNTERS if values[name] > start_values[name]]
-        status = DiagnosticStatus()
-        status.name = f"{self.node.get_name()}: slip control"
-        status.hardware_id = self.node.get_fully_qualified_name()
-        status.level = DiagnosticStatus.WARN if grown else DiagnosticStatus.OK
-        status.message = ("anomalies in this window: " + ", ".join(grown)) if grown else "ok"
-        pairs = {
-            "controller_type": self.controller_type,
-            "command_rate_hz_sim": commands / sim_span_s if sim_span_s > 0 else 0.0,
-            **values,
-        }
-        status.values = [KeyValue(key=key, value=_format(value)) for key, value in pairs.items()]
-        array = DiagnosticArray()
-        array.header.stamp = stamps.ns_to_stamp(stamp_ns)
-        array.status = [status]
-        self.diagnostics_pub.publish(array)
-        self._window_start = (stamp_ns, values)
-
-
-def _format(value) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, float):
-        return repr(value) if math.isfinite(value) else str(value)
-    return str(value)
+    def publish_final_diagnostics(self) -> None:
+        """The last window, stamped with the last answered sample (at the end of the run)."""
+        self.diagnostics.publish_now(self.stage.last_answered_stamp_ns or 0)
 
 
 class ControllerNode(Node):
@@ -215,14 +193,16 @@ class ControllerNode(Node):
 
     def __init__(self):
         super().__init__(NODE_NAME)
-        values = declare_parameters(self, PARAMETERS)
+        values = declare_parameters(self, PARAMETERS, read_only_except=TUNABLE_PARAMETERS)
         stage = build_command_stage(values)
         qos = graph_qos()
         self.done = Future()
+        tuner = ParameterTuner(self, values, table_defaults(PARAMETERS), TUNABLE_PARAMETERS,
+                               retune=None)
         self.shell = ControllerShell(
             self, stage, self.create_publisher(BrakeCommand, topology.BRAKE_COMMAND.name, qos),
-            self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, qos),
-            values["diagnostics_period_s"], values["controller_type"])
+            qos, values, tuner)
+        tuner.retune = self.shell.retune
         self.create_subscription(RunStatus, topology.RUN_STATUS.name, self.on_run_status, qos)
         # The lockstep wait is wall time whatever use_sim_time says (sim time stops with the plant).
         self.create_timer(WAIT_TIMER_PERIOD_S, self.shell.on_wait_timer, clock=steady_clock())
@@ -237,7 +217,7 @@ class ControllerNode(Node):
         # outputs are matched.
         subscribe_when_matched(
             self, [(self.shell.command_pub, values["expected_subscribers"]),
-                   (self.shell.diagnostics_pub, values["expected_diagnostics_subscribers"])],
+                   (self.shell.diagnostics.publisher, values["expected_diagnostics_subscribers"])],
             subscribe_inputs)
         self.get_logger().info(f"{values['controller_type']} slip controller, lockstep="
                                f"{values['lockstep']}, R={values['wheel_radius_m']} m, K_b="
@@ -245,7 +225,7 @@ class ControllerNode(Node):
                                f"{values['wheel_inertia_kg_m2']} kg*m^2")
 
     def on_run_status(self, msg: RunStatus) -> None:
-        self.shell.publish_diagnostics()
+        self.shell.publish_final_diagnostics()
         self.get_logger().info(f"run_status received ({msg.detail}): exiting")
         if not self.done.done():
             self.done.set_result(EXIT_OK)

@@ -198,8 +198,12 @@ class DafcSlipLaw:
                  limits: ActuatorLimits | None = None, gains: DafcGains | None = None):
         self.vehicle = vehicle or VehicleConstants()
         self.limits = limits or ActuatorLimits()
-        self.gains = gains or DafcGains()
-        g = self.gains
+        self._configure(gains or DafcGains())
+        self.reset()
+
+    def _configure(self, gains: DafcGains) -> None:
+        """Everything derived from the gains: the rule base, the observer, the bound M."""
+        self.gains = g = gains
         self.basis = FuzzyBasis(g.slip_error_centres, g.slip_rate_error_centres,
                                 g.membership_width_ratio)
         self.feedback_gain = np.array([g.slip_error_gain_per_s2, g.slip_rate_error_gain_per_s])
@@ -217,7 +221,30 @@ class DafcSlipLaw:
                                  - np.outer(self.observer_gain, c_vector))
         self._observer_inputs = np.column_stack((self.observer_gain, b_vector))
         self._discretised: dict[float, tuple[np.ndarray, np.ndarray]] = {}
-        self.reset()
+
+    def retune(self, gains: DafcGains) -> None:
+        """New gains while braking (``ros2 param set``).  The error estimate carries over.  The
+        learned consequents carry over when the rule base (centres, width ratio) is the same,
+        scaled into the new bound M if they lie outside it; with another rule base they start
+        again from the new gains' linear law (there is no map between two rule bases)."""
+        old = self.gains
+        same_rules = ((gains.slip_error_centres, gains.slip_rate_error_centres,
+                       gains.membership_width_ratio)
+                      == (old.slip_error_centres, old.slip_rate_error_centres,
+                          old.membership_width_ratio))
+        consequents = self.consequents
+        self._configure(gains)
+        if same_rules:
+            norm = _norm(consequents)
+            if norm > self.adaptation_bound:
+                consequents = consequents * (self.adaptation_bound / norm)
+            self.consequents = consequents
+        else:
+            self.consequents = self.initial_consequents.copy()
+            # The held basis vector belongs to the old rules: no adaptation step over the
+            # interval under way; the next update computes the new one.
+            self._last_phi = None
+            self._adapt = False
 
     # --- state ---------------------------------------------------------------------------------
     def reset(self) -> None:

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
-from abs_controller.baselines import (DEFAULT_HYSTERESIS_SLIP, BangBangSlipLaw, PidGains,
-                                      PidSlipLaw)
+from dataclasses import replace
+from typing import Callable
+
+from abs_controller.baselines import BangBangSlipLaw, PidGains, PidSlipLaw, checked_hysteresis
 from abs_controller.command_stage import BrakeCommandStage, PairingSettings
 from abs_controller.dafc import DafcGains, DafcSlipLaw
 from abs_controller.slip_control import (ActuatorLimits, GuardSettings, SlipController, SlipLaw,
@@ -14,15 +16,32 @@ CONTROLLER_TYPES = ("dafc", "bang_bang", "pid")
 
 
 def make_slip_law(controller_type: str, vehicle: VehicleConstants, limits: ActuatorLimits,
-                  dafc_gains: DafcGains | None = None, pid_gains: PidGains | None = None,
-                  hysteresis_slip: float = DEFAULT_HYSTERESIS_SLIP) -> SlipLaw:
-    """The law named ``controller_type`` (one of CONTROLLER_TYPES); ValueError otherwise."""
+                  gains) -> SlipLaw:
+    """The law named ``controller_type`` (one of CONTROLLER_TYPES) with its ``gains``
+    (:func:`law_gains`); ValueError for another name."""
     if controller_type == "dafc":
-        return DafcSlipLaw(vehicle=vehicle, limits=limits, gains=dafc_gains)
+        return DafcSlipLaw(vehicle=vehicle, limits=limits, gains=gains)
     if controller_type == "bang_bang":
-        return BangBangSlipLaw(limits=limits, hysteresis_slip=hysteresis_slip)
+        return BangBangSlipLaw(limits=limits, hysteresis_slip=gains)
     if controller_type == "pid":
-        return PidSlipLaw(vehicle=vehicle, limits=limits, gains=pid_gains)
+        return PidSlipLaw(vehicle=vehicle, limits=limits, gains=gains)
+    raise ValueError(f"controller_type must be one of {', '.join(CONTROLLER_TYPES)}, got "
+                     f"{controller_type!r}")
+
+
+def law_gains(controller_type: str, values: dict):
+    """The gains of the law ``controller_type`` from the node's parameter values (names as in
+    controller_node.PARAMETERS): DafcGains, PidGains or the bang-bang hysteresis (slip);
+    ValueError on a bad one."""
+    if controller_type == "dafc":
+        return DafcGains(**{name[5:]: (tuple(value) if isinstance(value, (list, tuple))
+                                       else value)
+                            for name, value in values.items() if name.startswith("dafc.")})
+    if controller_type == "pid":
+        return PidGains(**{name[4:]: value for name, value in values.items()
+                           if name.startswith("pid.")})
+    if controller_type == "bang_bang":
+        return checked_hysteresis(values["bang_bang.hysteresis_slip"])
     raise ValueError(f"controller_type must be one of {', '.join(CONTROLLER_TYPES)}, got "
                      f"{controller_type!r}")
 
@@ -34,14 +53,28 @@ def build_command_stage(values: dict) -> BrakeCommandStage:
     vehicle = VehicleConstants(values["wheel_radius_m"], values["brake_gain_nm_per_bar"],
                                values["wheel_inertia_kg_m2"])
     limits = ActuatorLimits(values["pressure_rate_max_bar_s"], values["pressure_max_bar"])
-    dafc = DafcGains(**{name[5:]: (tuple(value) if isinstance(value, (list, tuple)) else value)
-                        for name, value in values.items() if name.startswith("dafc.")})
-    pid = PidGains(**{name[4:]: value for name, value in values.items()
-                      if name.startswith("pid.")})
-    law = make_slip_law(values["controller_type"], vehicle, limits, dafc_gains=dafc,
-                        pid_gains=pid, hysteresis_slip=values["bang_bang.hysteresis_slip"])
+    law = make_slip_law(values["controller_type"], vehicle, limits,
+                        law_gains(values["controller_type"], values))
     guard = GuardSettings(values["fallback_slip_ratio"], values["min_control_speed_m_s"],
                           values["max_step_s"], values["max_vehicle_speed_m_s"])
     pairing = PairingSettings(values["lockstep"], values["reference_wait_s"],
                               values["reference_max_age_s"])
     return BrakeCommandStage(SlipController(law, guard), vehicle.wheel_radius_m, pairing)
+
+
+def retune_command_stage(stage: BrakeCommandStage, values: dict) -> Callable[[], None]:
+    """Check new values for a running stage and return the function that applies them.
+
+    Takes effect from the next command: the gains of the law the stage runs (its
+    ``controller_type``'s) and ``fallback_slip_ratio``; the law's state carries over (each
+    law's ``retune``).  ValueError names a bad value; nothing changes then.
+    """
+    gains = law_gains(values["controller_type"], values)
+    controller = stage.controller
+    guard = replace(controller.settings, fallback_slip_ratio=values["fallback_slip_ratio"])
+
+    def apply() -> None:
+        controller.law.retune(gains)
+        controller.settings = guard
+
+    return apply

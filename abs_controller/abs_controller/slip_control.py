@@ -133,6 +133,10 @@ class SlipLaw(Protocol):
         """Forget the error history (observer, integrators, filters) but keep what was learned;
         used after a gap in time or a low-speed phase."""
 
+    def retune(self, gains) -> None:
+        """Take new gains (the law's own kind, abs_controller.laws.law_gains) between two
+        updates, keeping the state that still means something under them."""
+
     @property
     def saturated(self) -> bool:
         """Whether the last update hit an actuator limit."""

@@ -5,7 +5,11 @@ Every ``wheel_state`` sample gets exactly one ``road_estimate`` with its stamp; 
 taken from the stamps (exact integer nanoseconds).  A rejected sample (NaN/inf or implausible)
 is answered with the held estimate and ``valid: false``; a duplicate stamp is dropped; a stamp
 going backwards (a looped replay) resets the observer.  Each of these is counted and logged
-once.  On ``run_status`` the node logs its counters and exits 0.
+once, and published on ``/diagnostics`` every ``diagnostics_period_s`` of sim time.  The inputs
+are subscribed once ``road_estimate`` and ``/diagnostics`` have their expected readers.
+``ros2 param set`` changes the TUNABLE_PARAMETERS from the next sample on; the others are
+read-only.  On ``run_status`` the node publishes its last diagnostics, logs its counters and
+exits 0.
 """
 
 from __future__ import annotations
@@ -16,15 +20,16 @@ from rclpy.node import Node
 from rclpy.task import Future
 
 from abs_graph import topology
+from abs_graph.diagnostics import DIAGNOSTICS_PARAMETERS, DiagnosticsPublisher
 from abs_graph.notices import NoticeCounter
 from abs_graph.qos import graph_qos
-from abs_graph.parameters import declare_parameters
+from abs_graph.parameters import ParameterTuner, declare_parameters, table_defaults
 from abs_graph.gating import EXPECTED_SUBSCRIBERS_DESCRIPTION, subscribe_when_matched
 from abs_graph.spin import EXIT_OK, run_node
 from abs_graph.timebase import interval_s
 from abs_graph.wire import codec_for, subscribe_samples
 from abs_msgs.msg import RoadEstimate, RunStatus, WheelState
-from abs_estimator.observer import ObserverParameters, build_observer
+from abs_estimator.observer import ObserverParameters, build_observer, observer_parameters
 from abs_plant.quarter_car import VEHICLE_PARAMETERS as PLANT_VEHICLE_PARAMETERS, VehicleParameters
 
 _ROAD_ESTIMATE = codec_for(RoadEstimate)
@@ -85,7 +90,18 @@ def parameter_table():
              for name, text, value_range in OBSERVER_PARAMETERS]
             + [(name, vehicle_defaults[name], text, value_range)
                for name, text, value_range in VEHICLE_PARAMETERS]
-            + [("expected_subscribers", 1, EXPECTED_SUBSCRIBERS_DESCRIPTION, (0, 100))])
+            + [("expected_subscribers", 1, EXPECTED_SUBSCRIBERS_DESCRIPTION, (0, 100)),
+               *DIAGNOSTICS_PARAMETERS])
+
+
+#: What a running estimator takes from ``ros2 param set`` (the rest is read-only): the
+#: adaptation and output-injection gains, and the diagnostics period.
+TUNABLE_PARAMETERS = frozenset({
+    "adaptation_gain", "sensitivity_floor_rad_s2", "wheel_speed_injection_per_s",
+    "bristle_injection", "alpha_scale", "diagnostics_period_s"})
+
+# Counters whose growth during a diagnostics window makes the status WARN.
+_WARN_COUNTERS = ("rejected_samples", "gap_resets", "duplicates", "stamps_backwards")
 
 
 class EstimatorNode(Node):
@@ -93,7 +109,8 @@ class EstimatorNode(Node):
 
     def __init__(self):
         super().__init__(NODE_NAME)
-        values = declare_parameters(self, parameter_table())
+        table = parameter_table()
+        values = declare_parameters(self, table, read_only_except=TUNABLE_PARAMETERS)
         self.observer = build_observer(values)
         self.done = Future()
         self.last_stamp_ns: int | None = None
@@ -101,20 +118,46 @@ class EstimatorNode(Node):
         self.backwards = 0
         self.published = 0
         self.notices = NoticeCounter()
+        self.tuner = ParameterTuner(self, values, table_defaults(table), TUNABLE_PARAMETERS,
+                                    self.retune)
 
         qos = graph_qos()
         self.estimate_pub = self.create_publisher(RoadEstimate, topology.ROAD_ESTIMATE.name, qos)
+        self.diagnostics = DiagnosticsPublisher(
+            self, qos, "road estimate", values["diagnostics_period_s"], _WARN_COUNTERS,
+            self.diagnostic_values, rates={"estimates": "estimate_rate_hz_sim"})
         self.create_subscription(RunStatus, topology.RUN_STATUS.name, self.on_run_status, qos)
-        subscribe_when_matched(self, [(self.estimate_pub, values["expected_subscribers"])],
-                               lambda: subscribe_samples(
-                                   self, WheelState, topology.WHEEL_STATE.name, self.on_wheel_state,
-                                   qos))
+        subscribe_when_matched(
+            self, [(self.estimate_pub, values["expected_subscribers"]),
+                   (self.diagnostics.publisher, values["expected_diagnostics_subscribers"])],
+            lambda: subscribe_samples(self, WheelState, topology.WHEEL_STATE.name,
+                                      self.on_wheel_state, qos))
         params, vehicle = self.observer.params, self.observer.vehicle
         self.get_logger().info(
             f"theta observer: gamma = {params.adaptation_gain:g}, "
             f"{'normalised' if params.normalise_adaptation else 'plain'} law, "
             f"theta in [{params.theta_min:g}, {params.theta_max:g}], K_b = "
             f"{vehicle.brake_gain_nm_per_bar:g} N*m/bar")
+
+    def retune(self, values: dict):
+        """The :data:`~abs_graph.parameters.Retune` of the running estimator."""
+        params = observer_parameters(values)
+        period_s = values["diagnostics_period_s"]
+
+        def apply():
+            self.observer.retune(params)
+            self.diagnostics.window.period_s = period_s
+
+        return apply
+
+    def diagnostic_values(self) -> dict:
+        """The counters of /diagnostics: estimates published and why samples were not simply
+        integrated (observer counters, duplicates, stamps going back), parameter changes."""
+        counters = self.observer.counters
+        return {"estimates": self.published, "rejected_samples": counters.rejected_samples,
+                "bridged_gaps": counters.bridged_gaps, "gap_resets": counters.gap_resets,
+                "duplicates": self.duplicates, "stamps_backwards": self.backwards,
+                **self.tuner.diagnostic_values()}
 
     def warn_once(self, key: str, text: str) -> None:
         """Count a ``key`` event; log ``text`` the first time (NoticeCounter's rule)."""
@@ -145,8 +188,10 @@ class EstimatorNode(Node):
         self.estimate_pub.publish(_ROAD_ESTIMATE.encode(
             stamp_ns, estimate.theta_hat, estimate.vehicle_speed_hat_m_s, bool(estimate.valid)))
         self.published += 1
+        self.diagnostics.on_output(stamp_ns)
 
     def on_run_status(self, msg: RunStatus) -> None:
+        self.diagnostics.publish_now()
         counters = self.observer.counters
         self.get_logger().info(
             f"run ended ({msg.detail or msg.reason}): {self.published} estimates, rejected "

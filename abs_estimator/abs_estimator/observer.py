@@ -193,11 +193,21 @@ class ThetaObserver:
             raise ValueError("the observer's coordinates assume wheel_viscous_damping_nms = 0")
         self._r_m = v.mass_kg * v.wheel_radius_m
         self._z_to_chi = v.wheel_radius_m * v.normal_force_n * v.tire.sigma1_s_per_m
-        p, tire = self.params, v.tire
+        self._constants = self._interval_constants()
+        # Load the compiled interval now (the first load in a process starts LLVM, about 0.5 s):
+        # in the first sample it would stall the lockstep.  One sub-step of length 0 from rest.
+        _propagate_interval(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1, False,
+                            self._constants)
+        self.counters = ObserverCounters()
+        self._forget()
+
+    def _interval_constants(self) -> IntervalConstants:
+        """Everything _propagate_interval needs, by name.  The products are grouped as its
+        formulas group them, so the results are bit-identical to evaluating them in place."""
+        v, p = self.vehicle, self.params
+        tire = v.tire
         radius, fz = v.wheel_radius_m, v.normal_force_n
-        # Everything _propagate_interval needs, by name.  The products are grouped as its
-        # formulas group them, so the results are bit-identical to evaluating them in place.
-        self._constants = IntervalConstants(
+        return IntervalConstants(
             radius=float(radius), inertia=float(v.wheel_inertia_kg_m2),
             z_to_chi=float(self._z_to_chi), r_m=float(self._r_m),
             neg_kb=float(-v.brake_gain_nm_per_bar),
@@ -216,12 +226,12 @@ class ThetaObserver:
             speed_min=float(p.vehicle_speed_min_m_s), omega_min=float(p.wheel_speed_min_rad_s),
             alpha_scale=float(p.alpha_scale),
             residual_time_constant_s=float(p.residual_time_constant_s))
-        # Load the compiled interval now (the first load in a process starts LLVM, about 0.5 s):
-        # in the first sample it would stall the lockstep.  One sub-step of length 0 from rest.
-        _propagate_interval(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1, False,
-                            self._constants)
-        self.counters = ObserverCounters()
-        self._forget()
+
+    def retune(self, params: ObserverParameters) -> None:
+        """New tuning while running (``ros2 param set`` on the estimator node): takes effect
+        from the next sample; the state (estimates, excitation, residual) carries over."""
+        self.params = params
+        self._constants = self._interval_constants()
 
     # --- lifecycle -------------------------------------------------------------------------
     def reset(self) -> None:
@@ -457,6 +467,20 @@ def _propagate_interval(eta, chi, z, theta, mean_square, omega0, pressure0, omeg
     return eta, chi, z, theta, mean_square, excited_any
 
 
+def observer_parameters(values: dict) -> ObserverParameters:
+    """ObserverParameters from the estimator node's parameter values (its field names; others
+    ignored, missing ones default).
+
+    Raises:
+        ValueError: a parameter or a combination of them is invalid (named in the message).
+    """
+    names = [f.name for f in fields(ObserverParameters)]
+    try:
+        return ObserverParameters(**{name: values[name] for name in names if name in values})
+    except ValueError as error:  # cross-field checks (e.g. theta_min < theta_max)
+        raise ValueError(f"estimator parameters: {error}") from error
+
+
 def build_observer(values: dict) -> "ThetaObserver":
     """The estimator node's observer from its parameter values (ObserverParameters field names
     and VehicleParameters.as_dict() names; others ignored, missing ones default).  The node and
@@ -465,12 +489,7 @@ def build_observer(values: dict) -> "ThetaObserver":
     Raises:
         ValueError: a parameter or a combination of them is invalid (named in the message).
     """
-    names = [f.name for f in fields(ObserverParameters)]
-    try:
-        params = ObserverParameters(**{name: values[name] for name in names if name in values})
-    except ValueError as error:  # cross-field checks (e.g. theta_min < theta_max)
-        raise ValueError(f"estimator parameters: {error}") from error
-    return ThetaObserver(VehicleParameters().with_values_from(values), params)
+    return ThetaObserver(VehicleParameters().with_values_from(values), observer_parameters(values))
 
 
 @dataclass(frozen=True)

@@ -6,6 +6,10 @@ estimator:
     # matched subscribers of the output topic to wait for before subscribing to the inputs
     # (1: the next node; run_stack.sh sets 2, the recorder being the second; 0: do not wait)
     expected_subscribers: 1
+    # /diagnostics: sim time between two messages, s; its readers to wait for as well
+    # (run_stack sets 1, the recorder)
+    diagnostics_period_s: 0.1
+    expected_diagnostics_subscribers: 0
     # observer
     period_s: 0.001
     substeps: 10

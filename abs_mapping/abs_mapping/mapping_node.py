@@ -4,7 +4,9 @@ Subscribes ``road_estimate`` (theta_hat, valid) and ``wheel_state`` (omega) and 
 one ``slip_reference`` per road_estimate, stamped like it, computed from the wheel_state with the
 same stamp; every decision (pairing, fallback, clamping, clipping, duplicates, resets) is made by
 :class:`abs_mapping.slip_reference.SlipReferenceStage`, this module only converts messages and
-parameters.  Exits 0 after ``run_status`` or on SIGINT/SIGTERM.
+parameters.  Its counters go to ``/diagnostics`` every ``diagnostics_period_s`` of sim time;
+``ros2 param set`` changes the TUNABLE_PARAMETERS from the next reference on (the others are
+read-only).  Exits 0 after ``run_status`` or on SIGINT/SIGTERM.
 
 At start-up the weights file (parameter ``weights_file``, default: the one shipped in the
 package) is validated against the plant parameters the surface depends on (``wheel_radius_m``
@@ -16,18 +18,22 @@ code 2 and a message (for the weights file: the ``train_mapping`` command that f
 from __future__ import annotations
 
 import sys
+from dataclasses import replace
 
 from rclpy.node import Node
 from rclpy.task import Future
 
 from abs_graph import topology
+from abs_graph.diagnostics import DIAGNOSTICS_PARAMETERS, DiagnosticsPublisher
 from abs_graph.qos import graph_qos
 from abs_graph.gating import EXPECTED_SUBSCRIBERS_DESCRIPTION, subscribe_when_matched
-from abs_graph.parameters import declare_parameters
+from abs_graph.parameters import ParameterTuner, declare_parameters, table_defaults
 from abs_graph.spin import EXIT_OK, run_node
 from abs_graph.wire import codec_for, subscribe_samples
 from abs_mapping.mapping_net import WeightsFileError, shipped_weights_path, surface_parameters
-from abs_mapping.slip_reference import ReferenceSettings, build_reference_stage
+from abs_mapping.slip_reference import (COUNTED_KINDS, MAPPED, NON_FINITE_INPUT,
+                                        WHEEL_STATE_MISSING, ReferenceSettings,
+                                        build_reference_stage)
 from abs_msgs.msg import RoadEstimate, RunStatus, SlipReference, WheelState
 from abs_plant.quarter_car import VehicleParameters
 
@@ -54,7 +60,15 @@ NODE_PARAMETERS = [
      "(dimensionless; keeps it off the locked wheel)", (0.0, 1.0)),
     ("pairing_buffer_size", _SETTINGS.buffer_size, "stamps held while pairing road_estimate "
      "with wheel_state (count; the lockstep needs 1)", (1, 10000)),
+    *DIAGNOSTICS_PARAMETERS,
 ]
+
+#: What a running mapping node takes from ``ros2 param set`` (the rest is read-only).
+TUNABLE_PARAMETERS = frozenset({"fallback_slip_ratio", "diagnostics_period_s"})
+
+# Counters whose growth during a diagnostics window makes the status WARN.
+_WARN_COUNTERS = (NON_FINITE_INPUT, WHEEL_STATE_MISSING, "duplicate_wheel_state",
+                  "duplicate_road_estimate", "stamp_reset")
 
 #: The plant parameters the optimal-slip surface depends on, checked against the weights file.
 SURFACE_PARAMETERS = [
@@ -68,8 +82,9 @@ class MappingNode(Node):
 
     def __init__(self):
         super().__init__("mapping")
+        table = NODE_PARAMETERS + SURFACE_PARAMETERS
         try:
-            values = declare_parameters(self, NODE_PARAMETERS + SURFACE_PARAMETERS)
+            values = declare_parameters(self, table, read_only_except=TUNABLE_PARAMETERS)
             self.stage = build_reference_stage(values)
         except WeightsFileError as error:
             raise WeightsFileError(f"refusing to start: {error} A file written elsewhere is used "
@@ -79,9 +94,14 @@ class MappingNode(Node):
         slip_map, settings = self.stage.slip_map, self.stage.settings
         weights_path = values["weights_file"] or shipped_weights_path()
         self.done = Future()
+        self.tuner = ParameterTuner(self, values, table_defaults(table), TUNABLE_PARAMETERS,
+                                    self.retune)
 
         qos = graph_qos()
         self.reference_pub = self.create_publisher(SlipReference, topology.SLIP_REFERENCE.name, qos)
+        self.diagnostics = DiagnosticsPublisher(
+            self, qos, "slip reference", values["diagnostics_period_s"], _WARN_COUNTERS,
+            self.diagnostic_values, rates={MAPPED: "mapped_rate_hz_sim"})
         self.create_subscription(RunStatus, topology.RUN_STATUS.name, self.on_run_status, qos)
 
         def subscribe_inputs():
@@ -89,8 +109,10 @@ class MappingNode(Node):
             subscribe_samples(self, RoadEstimate, topology.ROAD_ESTIMATE.name, self.on_road_estimate,
                               qos)
 
-        subscribe_when_matched(self, [(self.reference_pub, values["expected_subscribers"])],
-                               subscribe_inputs)
+        subscribe_when_matched(
+            self, [(self.reference_pub, values["expected_subscribers"]),
+                   (self.diagnostics.publisher, values["expected_diagnostics_subscribers"])],
+            subscribe_inputs)
         meta = slip_map.metadata
         self.get_logger().info(
             f"mapping net {slip_map.net.layer_sizes} from {weights_path} (theta "
@@ -99,6 +121,24 @@ class MappingNode(Node):
             f"RMS slip error {meta['training_rms_slip_error']:.1e}); fallback slip "
             f"{settings.fallback_slip_ratio:g}, clip [{settings.slip_ratio_min:g}, "
             f"{settings.slip_ratio_max:g}]")
+
+    def retune(self, values: dict):
+        """The :data:`~abs_graph.parameters.Retune` of the running mapping node."""
+        settings = replace(self.stage.settings, fallback_slip_ratio=values["fallback_slip_ratio"])
+        period_s = values["diagnostics_period_s"]
+
+        def apply():
+            self.stage.settings = settings
+            self.diagnostics.window.period_s = period_s
+
+        return apply
+
+    def diagnostic_values(self) -> dict:
+        """The counters of /diagnostics: every kind the stage counts (all of them, so every
+        message has the same keys), parameter changes."""
+        counts = self.stage.counts
+        return {**{kind: counts[kind] for kind in COUNTED_KINDS},
+                **self.tuner.diagnostic_values()}
 
     def on_wheel_state(self, msg):
         """A decoded wheel_state (``stamp_ns``, ``omega`` rad/s, ...)."""
@@ -112,10 +152,12 @@ class MappingNode(Node):
         for output in outputs:
             self.reference_pub.publish(_SLIP_REFERENCE.encode(output.stamp_ns,
                                                               float(output.slip_ratio)))
+            self.diagnostics.on_output(output.stamp_ns)
         for notice in self.stage.take_notices():
             self.get_logger().warning(notice)
 
     def on_run_status(self, msg: RunStatus):
+        self.diagnostics.publish_now()
         counts = ", ".join(f"{kind} {count}" for kind, count in sorted(self.stage.counts.items()))
         self.get_logger().info(f"run ended (reason {msg.reason}, {msg.steps} steps): "
                                f"{counts or 'no input'}")

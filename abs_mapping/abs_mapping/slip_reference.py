@@ -50,6 +50,10 @@ ESTIMATE_DESCENDING = "estimate_descending"
 ESTIMATE_NOT_VALID = "estimate_not_valid"
 NON_FINITE_INPUT = "non_finite_input"
 WHEEL_STATE_MISSING = "wheel_state_missing"
+#: Every kind SlipReferenceStage.counts holds: the reasons above and the events it notices.
+COUNTED_KINDS = (MAPPED, ESTIMATE_DESCENDING, ESTIMATE_NOT_VALID, NON_FINITE_INPUT,
+                 WHEEL_STATE_MISSING, "duplicate_wheel_state", "duplicate_road_estimate",
+                 "stamp_reset", "theta_clamped", "omega_clamped", "output_clipped")
 
 #: Relative rise of a not-yet-valid theta_hat above its lowest value of the phase that still
 #: counts as falling: the adaptation's sample-to-sample wobble while it converges (0.05 rad/s of

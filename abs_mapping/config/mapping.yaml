@@ -12,3 +12,5 @@ mapping:
     slip_ratio_min: 0.03        # clip range of the published slip reference
     slip_ratio_max: 0.9
     pairing_buffer_size: 32     # stamps held while pairing road_estimate with wheel_state
+    diagnostics_period_s: 0.1   # sim time between two /diagnostics messages, s
+    expected_diagnostics_subscribers: 0   # /diagnostics readers to wait for as well (run_stack: 1, the recorder)

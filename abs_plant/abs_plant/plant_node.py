@@ -14,7 +14,9 @@ Every timer (start, watchdog and re-send, free-running step) runs on a steady cl
 time is the ``/clock`` it publishes itself, which starts only after the start-up wait.
 
 The run ends at the first sample with v <= ``stop_speed_m_s`` or t_k >= ``time_limit_s``: the node
-publishes one ``run_status`` and exits 0 (1 after an error, 2 for a bad scenario or parameter).
+publishes its last ``/diagnostics`` (its counters, every ``diagnostics_period_s`` of sim time
+before) and one ``run_status``, and exits 0 (1 after an error, 2 for a bad scenario or
+parameter).  ``ros2 param set`` changes only the TUNABLE_PARAMETERS; the rest is read-only.
 """
 
 from __future__ import annotations
@@ -30,10 +32,11 @@ from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
 
 from abs_graph import stamps, topology
+from abs_graph.diagnostics import DIAGNOSTICS_PARAMETERS, DiagnosticsPublisher
 from abs_graph.notices import NoticeCounter
 from abs_graph.gating import steady_clock
 from abs_graph.qos import graph_qos
-from abs_graph.parameters import declare_parameters
+from abs_graph.parameters import ParameterTuner, declare_parameters, table_defaults
 from abs_graph.spin import EXIT_OK, run_node
 from abs_graph.wire import codec_for, subscribe_samples
 from abs_msgs.msg import BrakeCommand, PlantState, RunStatus, WheelState
@@ -69,7 +72,15 @@ RUN_PARAMETERS = [
     ("expected_command_publishers", 1, "matched brake_command publishers to wait for", (0, 100)),
     ("timing_file", "", "JSON file the plant writes at the end of a run: steps and stepping "
      "wall time, s (kept out of the bag, whose values hold no wall time); empty: none", None),
+    *DIAGNOSTICS_PARAMETERS,
 ]
+
+#: What a running plant takes from ``ros2 param set`` (the rest is read-only: the scenario, the
+#: period, the model and the start-up shape the run): the lockstep watchdog and diagnostics.
+TUNABLE_PARAMETERS = frozenset({"command_timeout_s", "command_resends", "diagnostics_period_s"})
+
+# Counters whose growth during a diagnostics window makes the status WARN.
+_WARN_COUNTERS = ("resends", "rejected_commands", "clipped_commands", "wrong_stamp_commands")
 
 EXIT_RUN_ERROR = 1
 _CLOCK, _WHEEL_STATE, _PLANT_STATE = (codec_for(Clock), codec_for(WheelState),
@@ -81,9 +92,10 @@ class PlantNode(Node):
 
     def __init__(self):
         super().__init__("plant")
-        values = declare_parameters(self, RUN_PARAMETERS + [
+        table = RUN_PARAMETERS + [
             (name, _VEHICLE_DEFAULTS.as_dict()[name], description, value_range)
-            for name, description, value_range in VEHICLE_PARAMETERS])
+            for name, description, value_range in VEHICLE_PARAMETERS]
+        values = declare_parameters(self, table, read_only_except=TUNABLE_PARAMETERS)
         self.exit_code = EXIT_OK
         self.done = Future()
         self.mode = values["mode"]
@@ -99,6 +111,9 @@ class PlantNode(Node):
         self.wheel_pub = self.create_publisher(WheelState, topology.WHEEL_STATE.name, qos)
         self.truth_pub = self.create_publisher(PlantState, topology.PLANT_STATE.name, qos)
         self.status_pub = self.create_publisher(RunStatus, topology.RUN_STATUS.name, qos)
+        self.diagnostics = DiagnosticsPublisher(
+            self, qos, "quarter-car plant", values["diagnostics_period_s"], _WARN_COUNTERS,
+            self.diagnostic_values)
         self.command_sub = subscribe_samples(self, BrakeCommand, topology.BRAKE_COMMAND.name,
                                              self.on_command, qos)
 
@@ -109,7 +124,10 @@ class PlantNode(Node):
         self.clipped_commands = 0
         self.wrong_stamp_commands = 0
         self.notices = NoticeCounter()
-        self.resends = 0
+        self.resends = 0              # of the sample published last
+        self.total_resends = 0
+        self.tuner = ParameterTuner(self, values, table_defaults(table), TUNABLE_PARAMETERS,
+                                    self.retune)
         self.last_progress = time.monotonic()
         self.start_deadline = time.monotonic() + values["start_timeout_s"]
         self.start_timer = self.create_timer(0.005, self.check_matched, clock=steady_clock())
@@ -120,14 +138,31 @@ class PlantNode(Node):
             f"scenario '{self.scenario.name}', {self.mode}, T_s = {self.run.period_ns} ns, "
             f"{values['substeps']} sub-steps; waiting for subscribers and publishers")
 
+    def retune(self, values: dict):
+        """The :data:`~abs_graph.parameters.Retune` of the running plant: the watchdog reads
+        its values at every check, the diagnostics window takes its new period."""
+        def apply():
+            self.values = values
+            self.diagnostics.window.period_s = values["diagnostics_period_s"]
+
+        return apply
+
+    def diagnostic_values(self) -> dict:
+        """The counters of /diagnostics: steps, re-sends, commands refused or changed, and
+        parameter changes."""
+        return {"steps": 0 if self.sample is None else self.sample.step_index + 1,
+                "resends": self.total_resends, "rejected_commands": self.rejected_commands,
+                "clipped_commands": self.clipped_commands,
+                "wrong_stamp_commands": self.wrong_stamp_commands,
+                **self.tuner.diagnostic_values()}
+
     # -- start ------------------------------------------------------------------------------
     def missing_matches(self) -> list[str]:
         """What the start still waits for: on every topic the graph description gives the plant
         a match count for (abs_graph.topology.PLANT), the matched count against that count."""
-        publishers = {self.wheel_pub.topic_name: self.wheel_pub,
-                      self.truth_pub.topic_name: self.truth_pub,
-                      self.clock_pub.topic_name: self.clock_pub,
-                      self.status_pub.topic_name: self.status_pub}
+        publishers = {publisher.topic_name: publisher
+                      for publisher in (self.wheel_pub, self.truth_pub, self.clock_pub,
+                                        self.status_pub, self.diagnostics.publisher)}
         wanted = []
         for topic, parameter in topology.PLANT.publishes.items():
             publisher = publishers[self.resolve_topic_name(topic)]
@@ -177,6 +212,7 @@ class PlantNode(Node):
         self.send_messages()
         self.last_progress = time.monotonic()
         self.resends = 0
+        self.diagnostics.on_output(stamp_ns)
 
     def send_messages(self):
         clock, wheel, truth = self.messages
@@ -240,6 +276,7 @@ class PlantNode(Node):
             return
         if self.resends < self.values["command_resends"]:
             self.resends += 1
+            self.total_resends += 1
             self.get_logger().warning(
                 f"no brake_command for t = {self.sample.time_ns} ns within "
                 f"{self.values['command_timeout_s']} s: re-sending it ({self.resends}/"
@@ -265,6 +302,7 @@ class PlantNode(Node):
         status.reason = reason
         status.detail = detail
         status.sim_time = sim_time_ns * 1e-9
+        self.diagnostics.publish_now(sim_time_ns)
         self.status_pub.publish(status)
         log = self.get_logger().info if exit_code == EXIT_OK else self.get_logger().error
         wall_s = 0.0 if self.stepping_started is None else time.monotonic() - self.stepping_started

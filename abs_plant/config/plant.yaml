@@ -34,6 +34,10 @@ plant:
     expected_command_publishers: 1
     # JSON file the plant writes at the end of a run: steps and stepping wall time, s (kept out of the bag, whose values hold no wall time); empty: none
     timing_file: ""
+    # sim time between two /diagnostics messages, s
+    diagnostics_period_s: 0.1
+    # matched /diagnostics subscribers to wait for as well before the first step (run_stack: 1, the recorder)
+    expected_diagnostics_subscribers: 0
     # quarter-vehicle mass m, kg
     mass_kg: 275.0
     # rolling radius R, m

@@ -86,15 +86,18 @@ PLANT = Node(
     publishes={CLOCK.name: "expected_clock_subscribers",
                WHEEL_STATE.name: "expected_wheel_state_subscribers",
                PLANT_STATE.name: "expected_plant_state_subscribers",
-               RUN_STATUS.name: "expected_run_status_subscribers"},
+               RUN_STATUS.name: "expected_run_status_subscribers",
+               DIAGNOSTICS.name: "expected_diagnostics_subscribers"},
     subscribes={BRAKE_COMMAND.name: "expected_command_publishers"})
 ESTIMATOR = Node(
     "estimator", "abs_estimator", "estimator_node", "config/estimator.yaml",
-    publishes={ROAD_ESTIMATE.name: "expected_subscribers"},
+    publishes={ROAD_ESTIMATE.name: "expected_subscribers",
+               DIAGNOSTICS.name: "expected_diagnostics_subscribers"},
     subscribes={WHEEL_STATE.name: None, RUN_STATUS.name: None})
 MAPPING = Node(
     "mapping", "abs_mapping", "mapping_node", "config/mapping.yaml",
-    publishes={SLIP_REFERENCE.name: "expected_subscribers"},
+    publishes={SLIP_REFERENCE.name: "expected_subscribers",
+               DIAGNOSTICS.name: "expected_diagnostics_subscribers"},
     subscribes={ROAD_ESTIMATE.name: None, WHEEL_STATE.name: None, RUN_STATUS.name: None})
 CONTROLLER = Node(
     "controller", "abs_controller", "controller_node", "config/controller.yaml",
