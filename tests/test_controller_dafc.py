@@ -222,3 +222,42 @@ def test_reset_restores_the_initial_consequents_and_restart_keeps_them():
     assert law.error_estimate is None
     law.reset()
     np.testing.assert_array_equal(law.consequents, law.initial_consequents)
+
+
+def _run(law, errors, dt_s=0.001):
+    return [law.update(e, 20.0, 0.0 if k == 0 else dt_s, 50.0) for k, e in enumerate(errors)]
+
+
+@pytest.mark.unit
+def test_retune_keeps_the_learned_consequents_and_the_error_estimate_on_the_same_rules():
+    errors = [0.02 * math.sin(0.3 * k) for k in range(60)]
+    law = DafcSlipLaw(gains=DafcGains(adaptation_rate_per_s3=1e6))
+    _run(law, errors)
+    learned, estimate = law.consequents.copy(), law.error_estimate.copy()
+    assert not np.allclose(learned, law.initial_consequents)  # it did learn
+    law.retune(DafcGains(adaptation_rate_per_s3=1e6, supervisory_gain_per_s2=50.0))
+    np.testing.assert_array_equal(law.consequents, learned)
+    np.testing.assert_array_equal(law.error_estimate, estimate)
+    assert law.gains.supervisory_gain_per_s2 == 50.0
+
+
+@pytest.mark.unit
+def test_retune_scales_the_consequents_into_a_smaller_bound():
+    law = DafcSlipLaw(gains=DafcGains(adaptation_rate_per_s3=1e6))
+    _run(law, [0.05] * 200)
+    law.retune(DafcGains(adaptation_rate_per_s3=1e6, adaptation_bound_ratio=1.0,
+                         slip_error_gain_per_s2=100.0))
+    assert np.linalg.norm(law.consequents) == pytest.approx(law.adaptation_bound, rel=1e-12)
+
+
+@pytest.mark.unit
+def test_retune_to_another_rule_base_restarts_the_consequents_and_keeps_running():
+    law = DafcSlipLaw(gains=DafcGains(adaptation_rate_per_s3=1e6))
+    _run(law, [0.03] * 50)
+    gains = DafcGains(slip_error_centres=(-0.1, 0.0, 0.1), slip_rate_error_centres=(-2.0, 2.0))
+    law.retune(gains)
+    assert law.consequents.shape == (6,)
+    np.testing.assert_array_equal(law.consequents, law.initial_consequents)
+    # The interval under way integrates without the old rules' basis vector.
+    commands = [law.update(0.03, 20.0, 0.001, 50.0) for _ in range(5)]
+    assert all(math.isfinite(c) for c in commands)

@@ -20,7 +20,7 @@ from support.ros_harness import REPO
 from abs_controller.command_stage import FALLBACK, LATEST, PAIRED
 from abs_controller.controller_node import PARAMETERS
 from abs_controller.lifecycle_controller_node import LIFECYCLE_PARAMETERS
-from abs_controller.laws import build_command_stage
+from abs_controller.laws import build_command_stage, retune_command_stage
 from abs_controller.slip_control import SlipController
 from abs_graph.kinematics import slip_ratio
 
@@ -269,12 +269,6 @@ def test_lifecycle_autostart_answers_at_once(ros_graph):
     assert ros_graph.stop(node) == 0
 
 
-def _call(graph, client, request):
-    future = client.call_async(request)
-    graph.spin_until(future.done, timeout=30, what=f"a response from {client.srv_name}")
-    return future.result()
-
-
 @pytest.mark.graph
 def test_lifecycle_transitions_through_the_change_state_service(ros_graph):
     from lifecycle_msgs.msg import State, Transition
@@ -287,10 +281,10 @@ def test_lifecycle_transitions_through_the_change_state_service(ros_graph):
                          timeout=30, what="the lifecycle services")
 
     def state():
-        return _call(ros_graph, get, GetState.Request()).current_state.id
+        return ros_graph.call(get, GetState.Request()).current_state.id
 
     def transition(transition_id):
-        assert _call(ros_graph, change, ChangeState.Request(
+        assert ros_graph.call(change, ChangeState.Request(
             transition=Transition(id=transition_id))).success
 
     assert state() == State.PRIMARY_STATE_UNCONFIGURED
@@ -313,6 +307,116 @@ def test_lifecycle_transitions_through_the_change_state_service(ros_graph):
     assert len(probe.commands) == 1
     transition(Transition.TRANSITION_CLEANUP)
     assert state() == State.PRIMARY_STATE_UNCONFIGURED
+    assert ros_graph.stop(node) == 0
+
+
+def _pairs(outputs):
+    return [(o.stamp_ns, o.pressure_rate_bar_s) for o in outputs]
+
+
+def omega_near_reference(k: int) -> float:
+    """A wheel whose slip wobbles around reference_of(k): the law acts unsaturated."""
+    return (1.0 - reference_of(k) - 0.003 * math.sin(0.5 * k)) * SPEED_M_S / RADIUS_M
+
+
+def _feed(stage, k, reference):
+    outputs = stage.on_wheel_state(k * MS, omega_near_reference(k), 50.0, SPEED_M_S, 0.0)
+    return outputs + stage.on_slip_reference(k * MS, reference, 0.0)
+
+
+@pytest.mark.graph
+@pytest.mark.parametrize("what", [PLAIN, MANAGED], ids=["plain", "lifecycle"])
+def test_gains_set_while_running_change_the_next_command_as_in_the_retuned_core(ros_graph,
+                                                                                what):
+    node, probe = start(ros_graph, what)
+    change = {"dafc.slip_error_gain_per_s2": 900.0, "dafc.adaptation_rate_per_s3": 2e5,
+              "fallback_slip_ratio": 0.15}
+    retuned, untouched = core(), core()
+    expected, unchanged = [], []
+    for k in range(30):
+        if k == 15:
+            results = ros_graph.set_parameters("controller", change)
+            assert all(r.successful for r in results), [r.reason for r in results]
+            values = dict(DEFAULTS)
+            for name, value in change.items():  # the service sets one parameter at a time
+                values[name] = value
+                retune_command_stage(retuned, values)()
+        # At k = 20 the reference is NaN: the command tracks the (new) fallback slip.
+        reference = math.nan if k == 20 else reference_of(k)
+        probe.exchange(k * MS, omega_near_reference(k), reference)
+        expected += _feed(retuned, k, reference)
+        unchanged += _feed(untouched, k, reference)
+    assert probe.command_pairs() == _pairs(expected)
+    assert _pairs(expected)[:15] == _pairs(unchanged)[:15]
+    assert all(a != b for a, b in zip(_pairs(expected)[15:], _pairs(unchanged)[15:]))
+    assert ros_graph.get_parameters("controller", *change) == list(change.values())
+    probe.status.publish(probe.RunStatus(detail="end"))  # the last /diagnostics, then exit
+    assert node.wait(timeout=30) == 0
+    probe.settle()
+    diagnostics = probe.last_diagnostics()
+    assert diagnostics["parameter_changes"] == "3"   # one set_parameters call per name
+    assert diagnostics["last_parameter_change"] == "fallback_slip_ratio=0.15"
+    assert "parameter change applied: dafc.slip_error_gain_per_s2=900.0" in node.stderr()
+
+
+@pytest.mark.graph
+@pytest.mark.parametrize("what", [PLAIN, MANAGED], ids=["plain", "lifecycle"])
+def test_what_shapes_the_graph_and_bad_values_are_refused_with_a_reason(ros_graph, what):
+    node, probe = start(ros_graph, what)
+    refused = {
+        "controller_type": ("pid", "controller_type"),
+        "lockstep": (False, "lockstep"),
+        "expected_subscribers": (3, "expected_subscribers"),
+        "wheel_radius_m": (0.3, "wheel_radius_m"),
+        "dafc.slip_error_gain_per_s2": (-1.0, "out of range"),
+        "fallback_slip_ratio": ("high", "type"),
+        # Each value is in range, the set is not: the law's own check refuses it.
+        "dafc.slip_error_centres": ([0.1, 0.0, -0.1], "increasing"),
+    }
+    for name, (value, reason) in refused.items():
+        (result,) = ros_graph.set_parameters("controller", {name: value})
+        assert not result.successful, name
+        assert reason in result.reason, (name, result.reason)
+    assert ros_graph.get_parameters("controller", *refused) == [
+        DEFAULTS[name] for name in refused]
+    stage = core()
+    expected = []
+    for k in range(5):  # nothing changed: the commands are the untouched core's
+        probe.exchange(k * MS, omega_near_reference(k), reference_of(k))
+        expected += _feed(stage, k, reference_of(k))
+    assert probe.command_pairs() == _pairs(expected)
+    assert ros_graph.stop(node) == 0
+
+
+@pytest.mark.graph
+def test_the_lifecycle_controller_takes_new_values_from_cleanup_set_configure(ros_graph):
+    from lifecycle_msgs.msg import Transition
+    from lifecycle_msgs.srv import ChangeState
+    node, probe = start(ros_graph, MANAGED)
+    change = ros_graph.node.create_client(ChangeState, "controller/change_state")
+
+    def transition(transition_id):
+        assert ros_graph.call(change, ChangeState.Request(
+            transition=Transition(id=transition_id))).success
+
+    pid = {"controller_type": "pid", "pid.proportional_per_s2": 5000.0}
+    (result,) = ros_graph.set_parameters("controller", {"controller_type": "pid"})
+    assert not result.successful and "clean up" in result.reason  # configured: refused
+    transition(Transition.TRANSITION_DEACTIVATE)
+    transition(Transition.TRANSITION_CLEANUP)
+    results = ros_graph.set_parameters("controller", pid)
+    assert all(r.successful for r in results), [r.reason for r in results]
+    transition(Transition.TRANSITION_CONFIGURE)
+    transition(Transition.TRANSITION_ACTIVATE)
+    probe.wait_connected()
+    stage = core(**pid)
+    expected = []
+    for k in range(10):
+        probe.exchange(k * MS, omega_near_reference(k), reference_of(k))
+        expected += _feed(stage, k, reference_of(k))
+    assert probe.command_pairs() == _pairs(expected)
+    assert _pairs(expected) != _pairs([o for k in range(10)
+                                       for o in _feed(core(), k, reference_of(k))])
     assert ros_graph.stop(node) == 0
 
 

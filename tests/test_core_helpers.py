@@ -89,3 +89,36 @@ def test_the_plant_and_the_observer_pass_their_structures_by_name():
     assert constants.neg_kb == -observer.vehicle.brake_gain_nm_per_bar
     assert all(type(getattr(constants, f)) is (bool if f == "normalise" else float)
                for f in IntervalConstants._fields)
+
+
+@pytest.mark.unit
+def test_diagnostic_window_reports_once_per_period_with_what_grew():
+    from abs_graph.diagnostic_window import DiagnosticWindow
+    window = DiagnosticWindow(0.1, warn_counters=("rejected",))
+    ms = 1_000_000
+    reports = []
+    for k in range(251):
+        values = {"samples": k + 1, "rejected": 1 if k >= 150 else 0, "mode": "lockstep"}
+        report = window.observe(k * ms, values)
+        if report is not None:
+            reports.append(report)
+    assert [r.stamp_ns for r in reports] == [100 * ms, 200 * ms]
+    assert [r.grown for r in reports] == [(), ("rejected",)]
+    assert reports[0].deltas == {"samples": 100, "rejected": 0}  # text values have no delta
+    assert reports[0].rate_hz("samples") == pytest.approx(1000.0, rel=1e-12)
+    final = window.close(250 * ms, {"samples": 251, "rejected": 1, "mode": "lockstep"})
+    assert (final.span_s, final.deltas["samples"]) == (pytest.approx(0.05), 50)
+
+
+@pytest.mark.unit
+def test_diagnostic_window_starts_again_when_the_stamps_go_back_and_takes_a_new_period():
+    from abs_graph.diagnostic_window import DiagnosticWindow
+    window = DiagnosticWindow(0.1, warn_counters=())
+    ms = 1_000_000
+    assert window.observe(50 * ms, {"n": 0}) is None
+    assert window.observe(10 * ms, {"n": 1}) is None     # a looped replay: no report
+    assert window.observe(109 * ms, {"n": 2}) is None    # 99 ms after the new start
+    window.period_s = 0.05
+    assert window.observe(60 * ms + 1, {"n": 3}).span_s == pytest.approx(0.05, abs=1e-9)
+    with pytest.raises(ValueError, match="> 0"):
+        window.period_s = 0.0

@@ -84,6 +84,37 @@ def test_one_estimate_per_sample_with_its_stamp_equal_to_the_offline_core(ros_gr
 
 
 @pytest.mark.graph
+def test_an_adaptation_gain_set_while_running_changes_the_next_estimate_as_in_the_core(
+        ros_graph):
+    from abs_estimator.estimator_node import parameter_table
+    from abs_estimator.observer import ThetaObserver, observer_parameters
+    link = EstimatorLink(ros_graph)
+    samples = dry_samples()
+    change = {"adaptation_gain": 3600.0}
+    retuned, untouched = ThetaObserver(), ThetaObserver()
+    defaults = {row[0]: row[1] for row in parameter_table()}
+    expected, unchanged = [], []
+    for k, (omega, pressure) in enumerate(samples):
+        if k == 100:
+            (result,) = ros_graph.set_parameters("estimator", change)
+            assert result.successful, result.reason
+            retuned.retune(observer_parameters({**defaults, **change}))
+        link.send(k * PERIOD_NS, omega, pressure)
+        dt_s = 0.0 if k == 0 else PERIOD_NS * 1e-9
+        expected.append(retuned.step(omega, pressure, dt_s).theta_hat)
+        unchanged.append(untouched.step(omega, pressure, dt_s).theta_hat)
+    assert [m.theta_hat for m in link.received] == expected
+    # Sample 100 is the first integrated with the new gain: the estimate adapts faster from it.
+    assert expected[:100] == unchanged[:100]
+    assert all(a != b for a, b in zip(expected[100:], unchanged[100:]))
+    for name, value in {"theta_min": 0.5, "substeps": 20, "brake_gain_nm_per_bar": 20.0,
+                        "expected_subscribers": 0}.items():
+        (result,) = ros_graph.set_parameters("estimator", {name: value})
+        assert not result.successful and name in result.reason, (name, result.reason)
+    assert ros_graph.stop(link.process) == 0
+
+
+@pytest.mark.graph
 def test_nan_input_is_answered_with_the_held_estimate_not_valid(ros_graph):
     link = EstimatorLink(ros_graph)
     samples = dry_samples()

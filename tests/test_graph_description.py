@@ -2,7 +2,7 @@
 
 While a run goes on, every topic of the description has exactly the publishers and subscribers
 (by node name) the description lists, nothing else on those topics; the bag then holds exactly
-the recorded topics.  The start-up wiring run_stack hands the nodes is the description's count
+the recorded topics, /diagnostics from every node that publishes it.  The start-up wiring run_stack hands the nodes is the description's count
 of readers and writers (a unit check, below).
 """
 
@@ -61,6 +61,21 @@ def test_live_graph_has_exactly_the_described_endpoints_and_bag(ros_graph, tmp_p
     steps = json.loads((out / "summary.json").read_text())["steps"]
     for topic in topology.per_step_topics():
         assert recorded[resolved(topic.name)] == steps, topic.name
+
+    # /diagnostics from every node that publishes it: a window each 0.1 s of sim time, and the
+    # last one at the end of the run, with the same keys in every message of a node.
+    from rosbags.highlevel import AnyReader
+    statuses: dict[str, list] = {}
+    with AnyReader([out / "bag"]) as reader:
+        connections = [c for c in reader.connections if c.topic == topology.DIAGNOSTICS.name]
+        for connection, _, raw in reader.messages(connections=connections):
+            for status in reader.deserialize(raw, connection.msgtype).status:
+                statuses.setdefault(status.name.split(":")[0], []).append(status)
+    assert set(statuses) == set(topology.publishers_of(topology.DIAGNOSTICS.name))
+    windows = steps // 100  # 1 ms steps, 0.1 s windows
+    for name, received in statuses.items():
+        assert windows <= len(received) <= windows + 2, (name, len(received))
+        assert len({tuple(kv.key for kv in s.values) for s in received}) == 1, name
 
 
 @pytest.mark.unit

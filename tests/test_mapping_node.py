@@ -117,6 +117,29 @@ def test_fallback_while_invalid_and_for_nan_inputs(ros_graph):
 
 
 @pytest.mark.graph
+def test_the_fallback_set_while_running_is_the_next_fallback_and_the_clip_is_read_only(
+        ros_graph):
+    node, probe = _start(ros_graph)
+    probe.send_wheel(0, 80.0)
+    probe.send_estimate(0, math.nan)
+    probe.wait_for(1, "the first reference")
+    (result,) = ros_graph.set_parameters("mapping", {"fallback_slip_ratio": 0.04})
+    assert result.successful, result.reason
+    probe.send_wheel(1 * MS, 80.0)
+    probe.send_estimate(1 * MS, math.nan)
+    probe.wait_for(2, "the second reference")
+    assert [slip for _, slip in probe.references()] == [SETTINGS.fallback_slip_ratio, 0.04]
+    refused = {"fallback_slip_ratio": (0.95, "clip range"),   # above slip_ratio_max 0.9
+               "slip_ratio_max": (0.5, "slip_ratio_max"),
+               "weights_file": ("/tmp/other.npz", "weights_file")}
+    for name, (value, reason) in refused.items():
+        (result,) = ros_graph.set_parameters("mapping", {name: value})
+        assert not result.successful and reason in result.reason, (name, result.reason)
+    assert ros_graph.get_parameters("mapping", "fallback_slip_ratio") == [0.04]
+    assert ros_graph.stop(node) == 0
+
+
+@pytest.mark.graph
 def test_run_status_ends_the_node_with_exit_code_0(ros_graph):
     node, probe = _start(ros_graph)
     node.expected_exit = True

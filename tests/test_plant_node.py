@@ -152,6 +152,31 @@ def test_silent_controller_gets_resends_then_the_run_ends_naming_the_topic(ros_g
 
 
 @pytest.mark.graph
+def test_the_watchdog_set_while_running_takes_effect_and_the_run_shape_is_read_only(ros_graph):
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+    _, diagnostics = ros_graph.collect(DiagnosticArray, "/diagnostics")
+    probe = ProbeController(ros_graph, "expected_command_publishers:=0")
+    probe.plant.expected_exit = True
+    for name, value in {"scenario": "ice", "period_s": 0.002, "substeps": 5, "mass_kg": 300.0,
+                        "expected_wheel_state_subscribers": 0}.items():
+        (result,) = ros_graph.set_parameters("plant", {name: value})
+        assert not result.successful and name in result.reason, (name, result.reason)
+    # t_0 is out and waits for its command (2 s by default): from now on 0.2 s, one re-send.
+    results = ros_graph.set_parameters("plant", {"command_timeout_s": 0.2, "command_resends": 1})
+    assert all(r.successful for r in results), [r.reason for r in results]
+    ros_graph.spin_until(lambda: bool(probe.status), timeout=10.0, what="run_status")
+    assert probe.plant.wait(10.0) == 1
+    assert "after 1 re-sends" in probe.status[0].detail
+    assert [stamp_ns(m) for m in probe.wheel] == [0, 0]
+    ros_graph.spin_until(lambda: bool(diagnostics), timeout=10.0, what="/diagnostics")
+    (status,) = diagnostics[-1].status
+    values = {kv.key: kv.value for kv in status.values}
+    assert status.name == "plant: quarter-car plant"
+    assert status.level == DiagnosticStatus.WARN and "resends" in status.message
+    assert (values["resends"], values["parameter_changes"]) == ("1", "2")
+
+
+@pytest.mark.graph
 def test_free_running_steps_on_its_own_holding_the_last_command(ros_graph):
     from abs_msgs.msg import RunStatus
     probe = ProbeController(ros_graph, "mode:=free_running", "real_time_factor:=2.0",

@@ -337,6 +337,38 @@ class RosGraph:
         sub = self.node.create_subscription(msg_type, topic, received.append, qos or graph_qos())
         return sub, received
 
+    def call(self, client, request, timeout: float = 30.0):
+        """Call a service through the probe (waiting for it first) and return the response."""
+        self.spin_until(client.service_is_ready, timeout, f'the service {client.srv_name}')
+        future = client.call_async(request)
+        self.spin_until(future.done, timeout, f'a response from {client.srv_name}')
+        return future.result()
+
+    def set_parameters(self, node_name: str, values: dict) -> list:
+        """``ros2 param set`` through the node's ``set_parameters`` service: one request with
+        every name -> value of ``values``; returns the SetParametersResult of each, in order."""
+        from rcl_interfaces.srv import SetParameters
+        from rclpy.parameter import Parameter
+        client = self.node.create_client(SetParameters, f'{node_name}/set_parameters')
+        try:
+            request = SetParameters.Request(parameters=[
+                Parameter(name, value=value).to_parameter_msg()
+                for name, value in values.items()])
+            return list(self.call(client, request).results)
+        finally:
+            self.node.destroy_client(client)
+
+    def get_parameters(self, node_name: str, *names: str) -> list:
+        """The current values of ``names`` on a node (``get_parameters`` service), in order."""
+        from rcl_interfaces.srv import GetParameters
+        from rclpy.parameter import parameter_value_to_python
+        client = self.node.create_client(GetParameters, f'{node_name}/get_parameters')
+        try:
+            response = self.call(client, GetParameters.Request(names=list(names)))
+            return [parameter_value_to_python(value) for value in response.values]
+        finally:
+            self.node.destroy_client(client)
+
     def close(self) -> None:
         """Stop every process, then destroy the probe and its context."""
         try:
