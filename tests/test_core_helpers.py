@@ -99,7 +99,7 @@ def test_diagnostic_window_reports_once_per_period_with_what_grew():
     reports = []
     for k in range(251):
         values = {"samples": k + 1, "rejected": 1 if k >= 150 else 0, "mode": "lockstep"}
-        report = window.observe(k * ms, values)
+        report = window.observe(k * ms, lambda: values)
         if report is not None:
             reports.append(report)
     assert [r.stamp_ns for r in reports] == [100 * ms, 200 * ms]
@@ -115,10 +115,10 @@ def test_diagnostic_window_starts_again_when_the_stamps_go_back_and_takes_a_new_
     from abs_graph.diagnostic_window import DiagnosticWindow
     window = DiagnosticWindow(0.1, warn_counters=())
     ms = 1_000_000
-    assert window.observe(50 * ms, {"n": 0}) is None
-    assert window.observe(10 * ms, {"n": 1}) is None     # a looped replay: no report
-    assert window.observe(109 * ms, {"n": 2}) is None    # 99 ms after the new start
+    assert window.observe(50 * ms, lambda: {"n": 0}) is None
+    assert window.observe(10 * ms, lambda: {"n": 1}) is None     # a looped replay: no report
+    assert window.observe(109 * ms, lambda: {"n": 2}) is None    # 99 ms after the new start
     window.period_s = 0.05
-    assert window.observe(60 * ms + 1, {"n": 3}).span_s == pytest.approx(0.05, abs=1e-9)
+    assert window.observe(60 * ms + 1, lambda: {"n": 3}).span_s == pytest.approx(0.05, abs=1e-9)
     with pytest.raises(ValueError, match="> 0"):
         window.period_s = 0.0

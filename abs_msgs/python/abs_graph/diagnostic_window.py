@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Mapping, Sequence
+from typing import Callable, Mapping, Sequence
 
 from abs_graph.timebase import interval_s
 
@@ -25,12 +25,14 @@ class WindowReport:
             closed at its first stamp).
         grown: the warning counters that grew in the window, in the order they were declared.
         deltas: growth of every numeric value in the window (name -> increase).
+        values: the node's values at ``stamp_ns``.
     """
 
     stamp_ns: int
     span_s: float
     grown: tuple[str, ...]
     deltas: Mapping[str, float]
+    values: Mapping[str, object]
 
     def rate_hz(self, name: str) -> float:
         """Growth of ``name`` per second of sim time in the window (0 for an empty span)."""
@@ -66,13 +68,16 @@ class DiagnosticWindow:
             raise ValueError(f"diagnostics period must be > 0 s, got {value}")
         self._period_ns = round(value * 1e9)
 
-    def observe(self, stamp_ns: int, values: Mapping[str, object]) -> WindowReport | None:
-        """A published output stamped ``stamp_ns`` with the node's ``values`` after it."""
+    def observe(self, stamp_ns: int,
+                values: Callable[[], Mapping[str, object]]) -> WindowReport | None:
+        """A published output stamped ``stamp_ns``; ``values()`` returns the node's counters
+        after it and is called only when a window starts or closes (once per window, not per
+        sample)."""
         if self._start is None or stamp_ns < self._start[0]:
-            self._start = (stamp_ns, dict(values))
+            self._start = (stamp_ns, dict(values()))
             return None
         if stamp_ns - self._start[0] >= self._period_ns:
-            return self.close(stamp_ns, values)
+            return self.close(stamp_ns, values())
         return None
 
     def close(self, stamp_ns: int, values: Mapping[str, object]) -> WindowReport:
@@ -82,7 +87,8 @@ class DiagnosticWindow:
                   if _numeric(value)}
         grown = tuple(name for name in self.warn_counters if deltas.get(name, 0) > 0)
         self._start = (stamp_ns, dict(values))
-        return WindowReport(stamp_ns, interval_s(stamp_ns, start_stamp), grown, deltas)
+        return WindowReport(stamp_ns, interval_s(stamp_ns, start_stamp), grown, deltas,
+                            dict(values))
 
 
 def _numeric(value) -> bool:

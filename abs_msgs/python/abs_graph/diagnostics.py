@@ -61,20 +61,18 @@ class DiagnosticsPublisher:
     def on_output(self, stamp_ns: int) -> None:
         """The node published an output stamped ``stamp_ns``: publish if the window is over."""
         self.last_stamp_ns = stamp_ns
-        values = self.values()
-        report = self.window.observe(stamp_ns, values)
+        report = self.window.observe(stamp_ns, self.values)
         if report is not None:
-            self._publish(report, values)
+            self._publish(report)
 
     def publish_now(self, stamp_ns: int | None = None) -> None:
         """Publish the window under way at once (at the end of a run), stamped ``stamp_ns``
         (default: the last output's stamp, 0 before any)."""
         if stamp_ns is None:
             stamp_ns = self.last_stamp_ns or 0
-        values = self.values()
-        self._publish(self.window.close(stamp_ns, values), values)
+        self._publish(self.window.close(stamp_ns, self.values()))
 
-    def _publish(self, report: WindowReport, values: Mapping[str, object]) -> None:
+    def _publish(self, report: WindowReport) -> None:
         status = DiagnosticStatus()
         status.name = f"{self.node.get_name()}: {self.title}"
         status.hardware_id = self.node.get_fully_qualified_name()
@@ -83,7 +81,7 @@ class DiagnosticsPublisher:
                           if report.grown else "ok")
         pairs = {**self.leading,
                  **{key: report.rate_hz(counter) for counter, key in self.rates.items()},
-                 **values}
+                 **report.values}
         status.values = [KeyValue(key=key, value=format_value(value))
                          for key, value in pairs.items()]
         array = DiagnosticArray()
