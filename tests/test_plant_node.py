@@ -161,7 +161,7 @@ def test_the_watchdog_set_while_running_takes_effect_and_the_run_shape_is_read_o
                         "expected_wheel_state_subscribers": 0}.items():
         (result,) = ros_graph.set_parameters("plant", {name: value})
         assert not result.successful and name in result.reason, (name, result.reason)
-    # t_0 is out and waits for its command (2 s by default): from now on 0.2 s, one re-send.
+    # t_0 is out and waits for its command (1.5 s by default): from now on 0.2 s, one re-send.
     results = ros_graph.set_parameters("plant", {"command_timeout_s": 0.2, "command_resends": 1})
     assert all(r.successful for r in results), [r.reason for r in results]
     ros_graph.spin_until(lambda: bool(probe.status), timeout=10.0, what="run_status")

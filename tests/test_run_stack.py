@@ -1,6 +1,7 @@
 """scripts/run_stack.sh end to end: the bag, the summary, determinism, faults and bad input.
 
-Each test runs the real graph (five processes) on its own ROS_DOMAIN_ID."""
+Each test runs the real graph (five processes) on a ROS_DOMAIN_ID of this module's own (the
+module's runs one after the other; a test that runs two stacks at once leases its own)."""
 
 from __future__ import annotations
 
@@ -24,6 +25,26 @@ RUN_STACK = REPO / "scripts" / "run_stack.sh"
 PER_STEP_TOPICS = ["/clock", "/wheel_state", "/plant_state", "/road_estimate",
                    "/slip_reference", "/brake_command"]
 NODES = ["plant", "estimator", "mapping", "controller", "recorder"]
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _module_domain():
+    """A leased ROS_DOMAIN_ID and LOCALHOST discovery for the runs of this module (the
+    module-scoped dry run included)."""
+    from support.ros_harness import DomainLease
+    lease = DomainLease.acquire()
+    saved = {name: os.environ.get(name)
+             for name in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")}
+    os.environ.update(ROS_DOMAIN_ID=str(lease.domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    try:
+        yield lease.domain_id
+    finally:
+        for name, value in saved.items():
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value
+        lease.release()
 
 
 def start_stack(out: Path, *args: str, preexec_fn=None) -> subprocess.Popen:
@@ -144,11 +165,45 @@ def test_two_runs_give_identical_decoded_messages(dry_run, tmp_path):
     second = tmp_path / "again"
     result = run_stack(second, "dry", "--no-plots")
     assert result.returncode == 0, result.stderr
-    first_messages = decoded_messages(out / "bag")
-    second_messages = decoded_messages(second / "bag")
-    assert first_messages.keys() == second_messages.keys()
-    for topic in first_messages:
-        assert first_messages[topic] == second_messages[topic], topic
+    assert_same_messages(decoded_messages(out / "bag"), decoded_messages(second / "bag"))
+
+
+def assert_same_messages(first: dict[str, list], second: dict[str, list]) -> None:
+    """Equal decoded messages on every topic, in bag order -- except /diagnostics, whose
+    messages of different nodes with one stamp share a log time (any order among them)."""
+    assert first.keys() == second.keys()
+    for topic in first:
+        if topic == "/diagnostics":
+            assert sorted(first[topic], key=repr) == sorted(second[topic], key=repr)
+        else:
+            assert first[topic] == second[topic], topic
+
+
+@pytest.mark.slow
+def test_the_graph_split_in_two_run_stacks_records_what_one_records(dry_run, tmp_path):
+    vehicle = start_stack(tmp_path / "vehicle", "dry", "--no-plots", "--only", "plant,recorder")
+    abs_side = start_stack(tmp_path / "abs", "dry", "--only", "controller,mapping,estimator")
+    try:
+        _, vehicle_err = vehicle.communicate(timeout=240)
+        abs_out, abs_err = abs_side.communicate(timeout=60)
+    finally:
+        for stack in (vehicle, abs_side):
+            if stack.poll() is None:
+                os.killpg(stack.pid, signal.SIGKILL)
+    assert (vehicle.returncode, abs_side.returncode) == (0, 0), vehicle_err + abs_err
+    assert "estimator, mapping, controller ended" not in abs_out  # start order, as given none
+    assert "controller, mapping, estimator ended" in abs_out
+    assert not (tmp_path / "abs" / "bag").exists() and not (tmp_path / "abs" / "summary.json").exists()
+    out, _ = dry_run
+    assert_same_messages(decoded_messages(out / "bag"), decoded_messages(tmp_path / "vehicle" / "bag"))
+
+
+@pytest.mark.graph
+def test_only_with_an_unknown_node_exits_2_naming_the_nodes(tmp_path):
+    result = run_stack(tmp_path / "run", "dry", "--only", "plant,brakes", timeout=60)
+    assert result.returncode == 2
+    assert "brakes" in result.stderr and "estimator" in result.stderr
+    assert not (tmp_path / "run").exists()
 
 
 def wait_for_clock_start(out: Path, timeout: float = 60.0) -> None:

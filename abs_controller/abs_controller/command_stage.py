@@ -51,7 +51,7 @@ class PairingSettings:
     Attributes:
         lockstep: wait for the reference of the same stamp (True) or use what is there (False).
         reference_wait_s: lockstep: wall time a wheel_state waits for its reference, s.  1 s is
-            far above the few milliseconds a healthy graph needs and below the plant's 2 s
+            far above the few milliseconds a healthy graph needs and below the plant's 1.5 s
             command timeout, so a dead mapping node slows the loop down but never stops it.
         reference_max_age_s: a reference older than this (by stamps) than the wheel_state is not
             used; the fallback slip is tracked instead, s.  20 ms is 20 samples of the pinned

@@ -13,7 +13,8 @@ Ctrl-C / SIGTERM, through ``abs_graph.spin.run_node``).  The inputs are subscrib
 TUNABLE_PARAMETERS from the next command on; the others are read-only
 (``abs_graph.parameters``).  Interface: README.md.
 
-Exit codes: 0 after run_status or a signal, 2 for a bad parameter.
+Exit codes: 0 after run_status or a signal, 1 when the inputs stopped for ``input_timeout_s``
+(``abs_graph.watchdog``), 2 for a bad parameter.
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ from abs_graph.gating import (EXPECTED_SUBSCRIBERS_DESCRIPTION, steady_clock,
                               subscribe_when_matched)
 from abs_graph.parameters import ParameterTuner, declare_parameters, table_defaults
 from abs_graph.spin import EXIT_OK, run_node
+from abs_graph.watchdog import INPUT_TIMEOUT_PARAMETER, InputWatchdog
 from abs_graph.wire import codec_for, subscribe_samples
 from abs_msgs.msg import BrakeCommand, RunStatus, SlipReference, WheelState
 from abs_controller.baselines import DEFAULT_HYSTERESIS_SLIP, PidGains
@@ -79,6 +81,7 @@ PARAMETERS = [
      "pressure a positive command counts as saturated, bar", (1.0, 1000.0)),
     ("expected_subscribers", 1, "brake_command: " + EXPECTED_SUBSCRIBERS_DESCRIPTION, (0, 100)),
     *DIAGNOSTICS_PARAMETERS,
+    INPUT_TIMEOUT_PARAMETER,
     ("dafc.slip_error_gain_per_s2", _DAFC.slip_error_gain_per_s2, "DAFC k2 of K_c, 1/s^2",
      (1e-3, 1e7)),
     ("dafc.slip_rate_error_gain_per_s", _DAFC.slip_rate_error_gain_per_s,
@@ -207,11 +210,15 @@ class ControllerNode(Node):
         # The lockstep wait is wall time whatever use_sim_time says (sim time stops with the plant).
         self.create_timer(WAIT_TIMER_PERIOD_S, self.shell.on_wait_timer, clock=steady_clock())
 
+        watchdog = InputWatchdog(self, values["input_timeout_s"], self.done)
+
         def subscribe_inputs():
-            subscribe_samples(self, WheelState, topology.WHEEL_STATE.name, self.shell.on_wheel_state,
+            subscribe_samples(self, WheelState, topology.WHEEL_STATE.name,
+                              watchdog.watch(topology.WHEEL_STATE.name, self.shell.on_wheel_state),
                               qos)
             subscribe_samples(self, SlipReference, topology.SLIP_REFERENCE.name,
-                              self.shell.on_slip_reference, qos)
+                              watchdog.watch(topology.SLIP_REFERENCE.name,
+                                             self.shell.on_slip_reference), qos)
 
         # No first command (or /diagnostics) lost to discovery: the inputs come once both
         # outputs are matched.

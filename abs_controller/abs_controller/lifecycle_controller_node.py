@@ -7,7 +7,8 @@ states arriving while inactive are not answered), ``on_cleanup`` destroys them. 
 ``autostart`` (default true) it configures and activates itself at start; otherwise drive it
 through its ``<node>/change_state`` service.  ``run_status`` ends the process in any state.
 
-Exit codes: 0 after run_status or a signal, 2 for a bad parameter.
+Exit codes: 0 after run_status or a signal, 1 when the inputs stopped for ``input_timeout_s``
+(``abs_graph.watchdog``; a configured node), 2 for a bad parameter.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from abs_graph.parameters import (ParameterTuner, declare_parameters, python_val
 from abs_graph.qos import graph_qos
 from abs_graph.gating import steady_clock, subscribe_when_matched
 from abs_graph.spin import EXIT_OK, run_node
+from abs_graph.watchdog import InputWatchdog
 from abs_graph.wire import subscribe_samples
 from abs_msgs.msg import BrakeCommand, RunStatus, SlipReference, WheelState
 from abs_controller.controller_node import (NODE_NAME, PARAMETERS, TUNABLE_PARAMETERS,
@@ -81,12 +83,13 @@ class LifecycleControllerNode(LifecycleNode):
         self.tuner.values = values
         self.tuner.tunable, self.tuner.retune = TUNABLE_PARAMETERS, shell.retune
         self.tuner.fixed_reason = CONFIGURED_REASON
+        watchdog = InputWatchdog(self, values["input_timeout_s"], self.done)
         self._entities = [
             ("publisher", command_pub), ("publisher", shell.diagnostics.publisher),
             ("timer", self.create_timer(WAIT_TIMER_PERIOD_S,
                                         self._when_active(shell.on_wait_timer),
                                         clock=steady_clock())),
-        ]
+        ] + ([("timer", watchdog.timer)] if watchdog.timer is not None else [])
 
         def subscribe_inputs():
             if self.shell is not shell:
@@ -94,10 +97,12 @@ class LifecycleControllerNode(LifecycleNode):
             self._entities += [
                 ("subscription", subscribe_samples(
                     self, WheelState, topology.WHEEL_STATE.name,
-                    self._when_active(shell.on_wheel_state), qos)),
+                    watchdog.watch(topology.WHEEL_STATE.name,
+                                   self._when_active(shell.on_wheel_state)), qos)),
                 ("subscription", subscribe_samples(
                     self, SlipReference, topology.SLIP_REFERENCE.name,
-                    self._when_active(shell.on_slip_reference), qos)),
+                    watchdog.watch(topology.SLIP_REFERENCE.name,
+                                   self._when_active(shell.on_slip_reference)), qos)),
             ]
 
         subscribe_when_matched(

@@ -19,6 +19,7 @@ controller:
     diagnostics_period_s: 0.1
     expected_subscribers: 1     # brake_command readers to wait for before subscribing to the inputs (run_stack: 2)
     expected_diagnostics_subscribers: 0   # /diagnostics readers to wait for as well (run_stack: 1, the recorder)
+    input_timeout_s: 0.0        # wall time without input (after the first) that ends the node with exit 1; run_stack: 5; 0 = never
     autostart: true             # lifecycle_controller_node only (ignored by controller_node)
     dafc:
       slip_error_gain_per_s2: 3600.0

@@ -9,7 +9,8 @@ once, and published on ``/diagnostics`` every ``diagnostics_period_s`` of sim ti
 are subscribed once ``road_estimate`` and ``/diagnostics`` have their expected readers.
 ``ros2 param set`` changes the TUNABLE_PARAMETERS from the next sample on; the others are
 read-only.  On ``run_status`` the node publishes its last diagnostics, logs its counters and
-exits 0.
+exits 0; with ``input_timeout_s`` > 0 it exits 1 once its input stopped for that long
+(``abs_graph.watchdog``).
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ from abs_graph.parameters import ParameterTuner, declare_parameters, table_defau
 from abs_graph.gating import EXPECTED_SUBSCRIBERS_DESCRIPTION, subscribe_when_matched
 from abs_graph.spin import EXIT_OK, run_node
 from abs_graph.timebase import interval_s
+from abs_graph.watchdog import INPUT_TIMEOUT_PARAMETER, InputWatchdog
 from abs_graph.wire import codec_for, subscribe_samples
 from abs_msgs.msg import RoadEstimate, RunStatus, WheelState
 from abs_estimator.observer import ObserverParameters, build_observer, observer_parameters
@@ -91,7 +93,7 @@ def parameter_table():
             + [(name, vehicle_defaults[name], text, value_range)
                for name, text, value_range in VEHICLE_PARAMETERS]
             + [("expected_subscribers", 1, EXPECTED_SUBSCRIBERS_DESCRIPTION, (0, 100)),
-               *DIAGNOSTICS_PARAMETERS])
+               *DIAGNOSTICS_PARAMETERS, INPUT_TIMEOUT_PARAMETER])
 
 
 #: What a running estimator takes from ``ros2 param set`` (the rest is read-only): the
@@ -127,11 +129,13 @@ class EstimatorNode(Node):
             self, qos, "road estimate", values["diagnostics_period_s"], _WARN_COUNTERS,
             self.diagnostic_values, rates={"estimates": "estimate_rate_hz_sim"})
         self.create_subscription(RunStatus, topology.RUN_STATUS.name, self.on_run_status, qos)
+        watchdog = InputWatchdog(self, values["input_timeout_s"], self.done)
         subscribe_when_matched(
             self, [(self.estimate_pub, values["expected_subscribers"]),
                    (self.diagnostics.publisher, values["expected_diagnostics_subscribers"])],
-            lambda: subscribe_samples(self, WheelState, topology.WHEEL_STATE.name,
-                                      self.on_wheel_state, qos))
+            lambda: subscribe_samples(
+                self, WheelState, topology.WHEEL_STATE.name,
+                watchdog.watch(topology.WHEEL_STATE.name, self.on_wheel_state), qos))
         params, vehicle = self.observer.params, self.observer.vehicle
         self.get_logger().info(
             f"theta observer: gamma = {params.adaptation_gain:g}, "

@@ -10,6 +10,9 @@ estimator:
     # (run_stack sets 1, the recorder)
     diagnostics_period_s: 0.1
     expected_diagnostics_subscribers: 0
+    # wall time without input (after the first) that ends the node with exit 1, s
+    # (run_stack sets 5; 0: never)
+    input_timeout_s: 0.0
     # observer
     period_s: 0.001
     substeps: 10

@@ -6,7 +6,8 @@ same stamp; every decision (pairing, fallback, clamping, clipping, duplicates, r
 :class:`abs_mapping.slip_reference.SlipReferenceStage`, this module only converts messages and
 parameters.  Its counters go to ``/diagnostics`` every ``diagnostics_period_s`` of sim time;
 ``ros2 param set`` changes the TUNABLE_PARAMETERS from the next reference on (the others are
-read-only).  Exits 0 after ``run_status`` or on SIGINT/SIGTERM.
+read-only).  Exits 0 after ``run_status`` or on SIGINT/SIGTERM, 1 once its inputs stopped for
+``input_timeout_s`` (> 0; ``abs_graph.watchdog``).
 
 At start-up the weights file (parameter ``weights_file``, default: the one shipped in the
 package) is validated against the plant parameters the surface depends on (``wheel_radius_m``
@@ -29,6 +30,7 @@ from abs_graph.qos import graph_qos
 from abs_graph.gating import EXPECTED_SUBSCRIBERS_DESCRIPTION, subscribe_when_matched
 from abs_graph.parameters import ParameterTuner, declare_parameters, table_defaults
 from abs_graph.spin import EXIT_OK, run_node
+from abs_graph.watchdog import INPUT_TIMEOUT_PARAMETER, InputWatchdog
 from abs_graph.wire import codec_for, subscribe_samples
 from abs_mapping.mapping_net import WeightsFileError, shipped_weights_path, surface_parameters
 from abs_mapping.slip_reference import (COUNTED_KINDS, MAPPED, NON_FINITE_INPUT,
@@ -61,6 +63,7 @@ NODE_PARAMETERS = [
     ("pairing_buffer_size", _SETTINGS.buffer_size, "stamps held while pairing road_estimate "
      "with wheel_state (count; the lockstep needs 1)", (1, 10000)),
     *DIAGNOSTICS_PARAMETERS,
+    INPUT_TIMEOUT_PARAMETER,
 ]
 
 #: What a running mapping node takes from ``ros2 param set`` (the rest is read-only).
@@ -104,9 +107,13 @@ class MappingNode(Node):
             self.diagnostic_values, rates={MAPPED: "mapped_rate_hz_sim"})
         self.create_subscription(RunStatus, topology.RUN_STATUS.name, self.on_run_status, qos)
 
+        watchdog = InputWatchdog(self, values["input_timeout_s"], self.done)
+
         def subscribe_inputs():
-            subscribe_samples(self, WheelState, topology.WHEEL_STATE.name, self.on_wheel_state, qos)
-            subscribe_samples(self, RoadEstimate, topology.ROAD_ESTIMATE.name, self.on_road_estimate,
+            subscribe_samples(self, WheelState, topology.WHEEL_STATE.name,
+                              watchdog.watch(topology.WHEEL_STATE.name, self.on_wheel_state), qos)
+            subscribe_samples(self, RoadEstimate, topology.ROAD_ESTIMATE.name,
+                              watchdog.watch(topology.ROAD_ESTIMATE.name, self.on_road_estimate),
                               qos)
 
         subscribe_when_matched(

@@ -14,3 +14,4 @@ mapping:
     pairing_buffer_size: 32     # stamps held while pairing road_estimate with wheel_state
     diagnostics_period_s: 0.1   # sim time between two /diagnostics messages, s
     expected_diagnostics_subscribers: 0   # /diagnostics readers to wait for as well (run_stack: 1, the recorder)
+    input_timeout_s: 0.0        # wall time without input (after the first) that ends the node with exit 1; run_stack: 5; 0 = never

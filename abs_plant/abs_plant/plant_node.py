@@ -37,7 +37,7 @@ from abs_graph.notices import NoticeCounter
 from abs_graph.gating import steady_clock
 from abs_graph.qos import graph_qos
 from abs_graph.parameters import ParameterTuner, declare_parameters, table_defaults
-from abs_graph.spin import EXIT_OK, run_node
+from abs_graph.spin import EXIT_OK, LOST_PEER_ACK_TIMEOUT_S, run_node
 from abs_graph.wire import codec_for, subscribe_samples
 from abs_msgs.msg import BrakeCommand, PlantState, RunStatus, WheelState
 from abs_plant.quarter_car import VEHICLE_PARAMETERS, VehicleParameters
@@ -56,7 +56,7 @@ RUN_PARAMETERS = [
     ("mode", "lockstep", "lockstep (wait for the command of every sample) or free_running "
      "(step on a wall timer, holding the latest command)", None),
     ("real_time_factor", 1.0, "free-running mode: sim seconds per wall second", (0.01, 100.0)),
-    ("command_timeout_s", 2.0, "lockstep: wall time to wait for the brake_command of a sample "
+    ("command_timeout_s", 1.5, "lockstep: wall time to wait for the brake_command of a sample "
      "before re-sending it, s", (0.01, 600.0)),
     ("command_resends", 3, "lockstep: re-sends of a sample before the run ends with an error",
      (0, 100)),
@@ -284,6 +284,9 @@ class PlantNode(Node):
             self.send_messages()
             self.last_progress = time.monotonic()
             return
+        # The controller's side is silent (dead, or the link to it is down): its readers will
+        # not acknowledge the last messages; the recorder here needs far less than this.
+        self.exit_ack_timeout_s = LOST_PEER_ACK_TIMEOUT_S
         self.finish(RunStatus.REASON_ERROR,
                     f"no {topology.BRAKE_COMMAND.name} for t = {self.sample.time_ns} ns after "
                     f"{self.resends} re-sends (matched {topology.BRAKE_COMMAND.name} publishers: "

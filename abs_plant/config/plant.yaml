@@ -17,7 +17,7 @@ plant:
     # free-running mode: sim seconds per wall second
     real_time_factor: 1.0
     # lockstep: wall time to wait for the brake_command of a sample before re-sending it, s
-    command_timeout_s: 2.0
+    command_timeout_s: 1.5
     # lockstep: re-sends of a sample before the run ends with an error
     command_resends: 3
     # wall time to wait for the expected subscribers and publishers before the first step, s

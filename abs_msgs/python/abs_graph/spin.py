@@ -45,6 +45,10 @@ SPIN_SLICE_S = 0.1
 #: Longest a node waits at exit for its subscribers to acknowledge what it published, s (all
 #: publishers together; a subscriber that died is only unmatched after its lease expires).
 ACK_TIMEOUT_S = 2.0
+#: The same for a node that ends because a peer went silent (it sets ``exit_ack_timeout_s``):
+#: the silent side's readers will never acknowledge, and the live ones (a recorder on the same
+#: host) need milliseconds, s.
+LOST_PEER_ACK_TIMEOUT_S = 0.5
 #: Longest destroy_node + rclpy shutdown may take before the process is ended (exit code 1), s.
 TEARDOWN_TIMEOUT_S = 10.0
 
@@ -81,7 +85,8 @@ def run_node(create_node: Callable[[], object], args=None, name: str = "node",
 
     Args:
         create_node: builds the node (after rclpy.init); the node has a ``done`` Future whose
-            result is the process exit code.
+            result is the process exit code, and may set ``exit_ack_timeout_s`` (default
+            ACK_TIMEOUT_S) for how long its readers get to acknowledge at the end.
         args: argv for rclpy.init (``--ros-args ...``).
         name: prefix of the one-line error printed for bad input.
         bad_input: exceptions of create_node that mean bad parameters or files: printed in one
@@ -96,7 +101,7 @@ def run_node(create_node: Callable[[], object], args=None, name: str = "node",
             if not node.done.done():
                 return EXIT_OK  # stopped by a signal: the run is torn down, nobody waits for it
             # An orderly end: a reader that lags may still lack the last messages.
-            wait_for_acknowledgements(node)
+            wait_for_acknowledgements(node, getattr(node, "exit_ack_timeout_s", ACK_TIMEOUT_S))
             return int(node.done.result())
         except bad_input as error:
             print(f"{name}: {error}", file=sys.stderr)

@@ -51,6 +51,12 @@ def load_user_parameters(path: Path) -> dict:
     return parameters
 
 
+#: A run's input watchdog (abs_graph.watchdog), s: a node downstream of the plant that hears
+#: nothing for this long after its first input ends with exit code 1.  Above the plant's 2 s
+#: command time-out, after which a live plant re-sends its sample; low enough that the ABS side
+#: of a graph split across hosts ends well within 10 s of losing the link.
+RUN_INPUT_TIMEOUT_S = 5.0
+
 #: Files in the run folder that nodes write: (node, parameter) -> file name.  They hold wall-time
 #: figures, so they stay out of the bag, whose values are sim-time only.
 RUN_FILES = {("plant", "timing_file"): "plant_timing.json",
@@ -60,13 +66,18 @@ RUN_FILES = {("plant", "timing_file"): "plant_timing.json",
 def run_parameters(scenario_file: Path, user: dict, run_folder: Path | None = None) -> dict:
     """The one parameter file of the run (see the module docstring): for every node of the
     graph its shipped defaults, the start-up match counts of :func:`abs_graph.topology.
-    start_up_wiring`, the scenario (and, given the run folder, the :data:`RUN_FILES` in it),
-    then the user's file."""
+    start_up_wiring`, the scenario, the input watchdog (:data:`RUN_INPUT_TIMEOUT_S`) and,
+    given the run folder, the :data:`RUN_FILES` in it, then the user's file.  Every node of the
+    graph is in it, also when run_stack starts only some (``--only``): the others run elsewhere
+    and the match counts include them."""
     wiring = topology.start_up_wiring()
     sections = {}
     for node in topology.NODES:
         sections[node.name] = _merge(shipped_parameters(node), wiring[node.name])
     sections["plant"]["scenario"] = str(scenario_file)
+    for values in sections.values():
+        if "input_timeout_s" in values:
+            values["input_timeout_s"] = RUN_INPUT_TIMEOUT_S
     if run_folder is not None:
         for (node, parameter), name in RUN_FILES.items():
             sections[node][parameter] = str(run_folder / name)

@@ -91,6 +91,15 @@ class NodeProcess:
                                           stderr=subprocess.STDOUT, env=env,
                                           start_new_session=True, preexec_fn=self.preexec)
 
+    def last_error(self) -> str | None:
+        """The last ``[ERROR]`` line of its log (what a node says as it fails), or None."""
+        try:
+            lines = self.log_path.read_text(errors="replace").splitlines()
+        except OSError:
+            return None
+        errors = [line for line in lines if "[ERROR]" in line]
+        return errors[-1].split("]: ", 1)[-1] if errors else None
+
     def stop(self) -> None:
         """SIGINT to the group, then SIGTERM, then SIGKILL; returns when it is gone."""
         for sig, wait_s in STOP_SIGNALS:

@@ -2,6 +2,7 @@
 
     scripts/run_stack.sh SCENARIO [--out DIR] [--no-plots] [--ros-args-file YAML]
                                   [--cpu-wakeup-latency-us {US|off}] [--realtime-priority {1-99|off}]
+                                  [--only NODES] [--discovery {localhost|subnet}]
 
 SCENARIO is a shipped name or a scenario file.  Every node gets the same parameter file,
 DIR/params.yaml: the shipped defaults of each node, the run's wiring (start-up match counts, the
@@ -20,6 +21,14 @@ DIR (default runs/<timestamp>-<scenario>/) gets bag/ (rosbag2, MCAP), summary.js
 logs/<node>.log, params.yaml, scenario.yaml and the wall-time files of
 :data:`abs_stack.parameter_file.RUN_FILES` (the plant's stepping time, the recorder's progress).
 On a terminal, one status line per wall second says how far the run is (:mod:`abs_stack.progress`).
+
+Two hosts (docs/two_hosts.md): ``--only`` starts some of the nodes, e.g. ``plant,recorder`` on
+the vehicle side and ``estimator,mapping,controller`` on the ABS side; each side waits for the
+other's endpoints through the same start-up counts (they count every node of the graph).
+Discovery stays on this machine (``--discovery localhost``, the default) unless
+``--discovery subnet`` is given; ``ROS_STATIC_PEERS`` and ``ROS_DOMAIN_ID`` pass through from
+the environment.  The side with the recorder writes the bag and the summary; a side without the
+plant ends when its nodes have (on run_status, or 1 from their input watchdog).
 Exit codes: 0 run completed; 1 a node failed (named on stderr), 2 bad input (scenario, parameter
 file, output folder), 130/143 interrupted.
 """
@@ -95,7 +104,31 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
                         "at this priority and the recorder one below (needs root, CAP_SYS_NICE or "
                         "RLIMIT_RTPRIO; without, they run at the normal policy and summary.json "
                         "says so; default %(default)s); 'off': the normal policy")
+    parser.add_argument("--only", type=only_argument, metavar="NODES",
+                        default=tuple(n.name for n in topology.NODES),
+                        help="comma-separated nodes to start here (default: all of "
+                        f"{','.join(n.name for n in topology.NODES)}); the others run on "
+                        "another host")
+    parser.add_argument("--discovery", choices=tuple(DISCOVERY_RANGES), default="localhost",
+                        help="DDS discovery range of the nodes: localhost (default; nothing "
+                        "leaves this machine) or subnet (the other side is on the network; "
+                        "ROS_STATIC_PEERS from the environment is passed on too)")
     return parser.parse_args(argv)
+
+
+#: --discovery -> ROS_AUTOMATIC_DISCOVERY_RANGE of the nodes.
+DISCOVERY_RANGES = {"localhost": "LOCALHOST", "subnet": "SUBNET"}
+
+
+def only_argument(text: str) -> tuple[str, ...]:
+    """``--only``: node names of the graph, comma-separated, in start order."""
+    names = [name.strip() for name in text.split(",") if name.strip()]
+    unknown = [name for name in names if name not in topology.NODES_BY_NAME]
+    if unknown or not names:
+        raise argparse.ArgumentTypeError(
+            f"unknown node(s) {', '.join(unknown) or '(none given)'}; the nodes are "
+            f"{', '.join(n.name for n in topology.NODES)}")
+    return tuple(n.name for n in topology.NODES if n.name in names)
 
 
 def prepare_out_dir(out: Path | None, scenario_name: str) -> Path:
@@ -122,13 +155,17 @@ def runs_folder() -> Path:
 
 
 def node_processes(out: Path, params_file: Path,
-                   realtime_priority: int | None = DEFAULT_PRIORITY) -> list[NodeProcess]:
-    """Every node of the graph in start order (:data:`abs_graph.topology.NODES`); the lockstep
-    nodes start under SCHED_FIFO at ``realtime_priority`` (None: the normal policy), the
-    recorder one below (:func:`abs_stack.realtime.recorder_priority`)."""
+                   realtime_priority: int | None = DEFAULT_PRIORITY,
+                   only: tuple[str, ...] | None = None) -> list[NodeProcess]:
+    """The nodes named in ``only`` (default: every node of the graph), in start order
+    (:data:`abs_graph.topology.NODES`); the lockstep nodes start under SCHED_FIFO at
+    ``realtime_priority`` (None: the normal policy), the recorder one below
+    (:func:`abs_stack.realtime.recorder_priority`)."""
     ros_args = ["--ros-args", "--params-file", str(params_file)]
     processes = []
     for node in topology.NODES:
+        if only is not None and node.name not in only:
+            continue
         try:
             executable = node_executable(node)
         except NodeNotInstalled as error:
@@ -146,28 +183,34 @@ def scheduling_record(processes: list[NodeProcess], priority: int | None) -> dic
     policies = {p.name: p.policy for p in processes}
     nodes = {name: policy for name, policy in policies.items()
              if topology.NODES_BY_NAME[name].lockstep}
+    description = describe_scheduling(priority, nodes)
+    if "recorder" in policies:
+        description += f"; recorder at {policies['recorder']}"
     return {"requested": priority, "policies": policies,
             "held": priority is not None and not missed_realtime(priority, nodes),
-            "description": f"{describe_scheduling(priority, nodes)}; recorder at "
-                           f"{policies['recorder']}"}
+            "description": description}
 
 
 def supervise(processes: list[NodeProcess],
               stop: StopFlag | threading.Event | None = None,
-              progress: Callable[[], None] | None = None) -> RunResult | None:
-    """Start every process, wait for the plant to end the run, then for the others to exit.
+              progress: Callable[[], None] | None = None,
+              env: dict | None = None) -> RunResult | None:
+    """Start every process (with ``env``, default this process's), wait for the plant to end
+    the run, then for the others to exit.  Without the plant (it runs on another host) the run
+    ends when every node has exited.
 
-    A node that exits before the plant has ended the run is a failure: the others are stopped
-    at once (the recorder last, so it closes the bag after everything it can still get).
-    Returns None, leaving the nodes running, as soon as ``stop`` is set (a signal).
-    ``progress`` is called every poll while the run goes on (a :class:`ProgressPrinter`)."""
+    A node that exits before the plant has ended the run, or with a code other than 0, is a
+    failure: the others are stopped at once (the recorder last, so it closes the bag after
+    everything it can still get).  Returns None, leaving the nodes running, as soon as
+    ``stop`` is set (a signal).  ``progress`` is called every poll while the run goes on (a
+    :class:`ProgressPrinter`)."""
     stop = stop or threading.Event()
     by_name = {p.name: p for p in processes}
-    env = dict(os.environ)
+    env = dict(os.environ) if env is None else env
     for process in processes:
         process.start(env)
         process.policy = policy_of(process.popen.pid)
-    plant = by_name["plant"]
+    plant = by_name.get("plant")
     failure = None
     plant_done_at = None
     while True:
@@ -180,14 +223,18 @@ def supervise(processes: list[NodeProcess],
             # Nodes exit 0 on run_status (which may reach them before the plant has exited);
             # anything else -- a crash, a kill -- is a failure.
             if code not in (None, 0) and process.name != "plant":
-                failure = f"node '{process.name}' exited with code {code} during the run"
+                failure = _exited(process, code, "during the run")
                 break
         if failure:
             break
+        if plant is None:
+            if all(p.popen.poll() is not None for p in processes):
+                break
+            continue
         plant_code = plant.popen.poll()
         if plant_code is not None and plant_done_at is None:
             if plant_code != 0:
-                failure = f"node 'plant' exited with code {plant_code}"
+                failure = _exited(plant, plant_code)
                 break
             plant_done_at = time.monotonic()
         if plant_done_at is not None:
@@ -202,11 +249,24 @@ def supervise(processes: list[NodeProcess],
     return RunResult(EXIT_NODE_FAILED if failure else EXIT_OK, failure)
 
 
+def _exited(process: NodeProcess, code: int, when: str = "") -> str:
+    """What a failed node did: its exit code and its last error line."""
+    said = process.last_error()
+    return (f"node '{process.name}' exited with code {code}{' ' + when if when else ''}"
+            + (f": {said}" if said else ""))
+
+
 def stop_all(processes: list[NodeProcess]) -> None:
     """Stop the nodes (recorder last: it drains and closes the bag on SIGINT)."""
     for process in sorted(processes, key=lambda p: p.name == "recorder"):
         if process.popen is not None:
             process.stop()
+
+
+def node_environment(discovery: str) -> dict[str, str]:
+    """The nodes' environment: this process's, with the discovery range of ``--discovery``
+    (``ROS_STATIC_PEERS``, ``ROS_DOMAIN_ID`` and the rest pass through)."""
+    return {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": DISCOVERY_RANGES[discovery]}
 
 
 def stepping_wall_time(timing_file: Path) -> float | None:
@@ -259,7 +319,7 @@ def main(argv: list[str] | None = None) -> int:
     params_file.write_text(yaml.safe_dump(run_parameters(scenario_file, user, out),
                                           sort_keys=False))
     try:
-        processes = node_processes(out, params_file, args.realtime_priority)
+        processes = node_processes(out, params_file, args.realtime_priority, args.only)
     except UsageError as error:
         print(f"run_stack: {error}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -269,8 +329,8 @@ def main(argv: list[str] | None = None) -> int:
         with SignalStop() as signals, cpu_wakeup_latency(args.cpu_wakeup_latency_us) as latency:
             # One status line per wall second on a terminal; nothing extra in a pipe or a log.
             progress = ProgressPrinter(out / RUN_FILES["recorder", "progress_file"], sys.stdout) \
-                if sys.stdout.isatty() else None
-            result = supervise(processes, signals.event, progress)
+                if sys.stdout.isatty() and "recorder" in args.only else None
+            result = supervise(processes, signals.event, progress, node_environment(args.discovery))
             interrupted = result is None
             if interrupted:
                 stop_all(processes)
@@ -283,6 +343,11 @@ def main(argv: list[str] | None = None) -> int:
     result.stepping_wall_s = stepping_wall_time(out / RUN_FILES["plant", "timing_file"])
     if result.failure:
         print(f"run_stack: {result.failure}; logs in {out / 'logs'}", file=sys.stderr)
+    if "recorder" not in args.only:
+        # The bag and the summary are the recording side's.
+        print(f"run_stack: {', '.join(args.only)} "
+              f"{'ended' if result.exit_code == EXIT_OK else 'failed'}; run folder: {out}")
+        return result.exit_code
     bag = out / "bag"
     if not (bag / "metadata.yaml").exists():
         if not any(bag.glob("*.mcap")):
