@@ -24,15 +24,13 @@ from pathlib import Path
 
 import pytest
 
-from support.ros_harness import REPO, DomainLease, ros_env
+from support.recorded_runs import RUN_STEPS, bag_counts, record_full_stack_run
+from support.ros_harness import REPO
 
 REPLAY = REPO / "scripts" / "replay.sh"
-RUN_STACK = REPO / "scripts" / "run_stack.sh"
 ESTIMATOR = ("abs_estimator", "estimator_node")
 ESTIMATOR_YAML = REPO / "abs_estimator" / "config" / "estimator.yaml"
 PERIOD_NS = 1_000_000
-#: Steps of the full-stack run the re-simulation tests compare against (plant time_limit_s 0.5).
-RUN_STEPS = 501
 ANSWER_TOPICS = ("/road_estimate", "/slip_reference", "/brake_command")
 
 
@@ -330,35 +328,8 @@ def test_gaps_in_the_fed_wheel_state_are_found():
 @pytest.fixture(scope="module")
 def full_stack_run(tmp_path_factory):
     """A complete recording of the whole graph by run_stack.sh (dry, 0.5 s of sim time), on a
-    domain of its own.
-
-    Exactly-zero differences need every sample of the run in the bag: a lost wheel_state gives
-    the re-simulated nodes a gap the original nodes never saw.  The recorder does lose samples
-    when the machine is overloaded (seen here: 23 consecutive steps of every topic at 183
-    steps/s, with its "topics are short" warning); that is the recorder's business
-    (tests/test_run_stack.py), so a short recording is made again, at most three times.
-    """
-    folder = tmp_path_factory.mktemp("full_stack")
-    limits = folder / "limits.yaml"
-    limits.write_text("plant:\n  ros__parameters:\n    time_limit_s: 0.5\n")
-    short = []
-    for attempt in range(3):
-        run = folder / f"run{attempt}"
-        lease = DomainLease.acquire()
-        try:
-            result = subprocess.run(
-                [str(RUN_STACK), "dry", "--out", str(run), "--no-plots", "--ros-args-file",
-                 str(limits)], capture_output=True, text=True, timeout=180,
-                env=ros_env(lease.domain_id, folder / "ros_log"), stdin=subprocess.DEVNULL)
-        finally:
-            lease.release()
-        assert result.returncode == 0, result.stdout + result.stderr
-        assert json.loads((run / "summary.json").read_text())["steps"] == RUN_STEPS
-        counts = bag_counts(run / "bag")
-        if all(counts[topic] == RUN_STEPS for topic in ("/wheel_state",) + ANSWER_TOPICS):
-            return run
-        short.append(counts)
-    pytest.fail(f"three recordings of {RUN_STEPS} steps were all short: {short}")
+    domain of its own (support.recorded_runs: made again if the recorder lost samples)."""
+    return record_full_stack_run(tmp_path_factory.mktemp("full_stack"))
 
 
 @pytest.fixture(scope="module")
@@ -383,12 +354,6 @@ def gone(pid: int) -> bool:
     except (FileNotFoundError, ProcessLookupError):
         return True
     return state == "Z"
-
-
-def bag_counts(bag: Path) -> dict[str, int]:
-    from rosbags.highlevel import AnyReader
-    with AnyReader([bag]) as reader:
-        return {c.topic: c.msgcount for c in reader.connections}
 
 
 @pytest.mark.slow
