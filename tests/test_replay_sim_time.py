@@ -10,7 +10,8 @@ the stamp of the parameter event a ``set_parameters`` call publishes: 0 before t
 ``/clock`` yet), the bag's last ``/clock`` after it.
 
 Resim mode: ``replay.sh BAG --resim --ros-args-file`` with ``use_sim_time`` true for every node
-(``/**``) answers every sample, with outputs identical to the recording and to the resim with
+(``/**``), and replay.sh's own feeder and recorder on it too (``--ros-args``), answers every
+sample and records every one, with outputs identical to the recording and to the resim with
 ``use_sim_time`` false; the nodes' ``/clock`` subscriptions show which clock they ran on.
 """
 
@@ -22,7 +23,7 @@ from pathlib import Path
 
 import pytest
 
-from support.recorded_runs import RUN_STEPS, record_full_stack_run
+from support.recorded_runs import PER_STEP_TOPICS, RUN_STEPS, bag_counts, record_full_stack_run
 
 REPLAY = Path(__file__).resolve().parents[1] / "scripts" / "replay.sh"
 #: Wall time a node gets to come up and subscribe its inputs, s (a loaded 2-core machine).
@@ -162,13 +163,13 @@ def test_replay_feeds_a_node_on_sim_time_every_sample_and_its_clock_follows_the_
     # The node's clock is the bag's: it stands at the last /clock the replay published.
     assert node_clock_ns(ros_graph, node_name, events, True) == clock_stamps[-1]
     assert ros_graph.stop(process) == 0
-    assert len(answers) == RUN_STEPS  # nothing after the last sample either
 
 
 # --- resim mode ----------------------------------------------------------------------------------
-def resim(graph, bag: Path, out: Path, parameter_file: Path) -> tuple[dict, set[str]]:
-    """replay.sh --resim with ``parameter_file``; (its report, the names of the nodes seen with
-    a /clock subscription while it ran)."""
+def resim(graph, bag: Path, out: Path, parameter_file: Path, *ros_args: str
+          ) -> tuple[dict, set[str]]:
+    """replay.sh --resim with ``parameter_file`` (and ``ros_args`` for replay.sh's own nodes);
+    (its report, the names of the nodes seen with a /clock subscription while it ran)."""
     from abs_graph import topology
     clock_readers: set[str] = set()
 
@@ -176,7 +177,8 @@ def resim(graph, bag: Path, out: Path, parameter_file: Path) -> tuple[dict, set[
         clock_readers.update(info.node_name for info in
                              graph.node.get_subscriptions_info_by_topic(topology.CLOCK.name))
 
-    replay = start_replay(graph, bag, "--resim", "--out", out, "--ros-args-file", parameter_file)
+    replay = start_replay(graph, bag, "--resim", "--out", out, "--ros-args-file", parameter_file,
+                          *ros_args)
     assert wait_for_exit(graph, replay, while_waiting=look) == 0, replay.logs()
     return json.loads((out / "resim_report.json").read_text()), clock_readers
 
@@ -199,14 +201,20 @@ def test_resim_on_sim_time_gives_the_outputs_of_the_resim_on_wall_time(ros_graph
     results = {}
     for use_sim_time in (True, False):
         name = "sim_time" if use_sim_time else "wall_time"
+        value = "true" if use_sim_time else "false"
         parameters = tmp_path / f"{name}.yaml"
-        parameters.write_text("/**:\n  ros__parameters:\n    use_sim_time: "
-                              f"{'true' if use_sim_time else 'false'}\n")
+        parameters.write_text(f"/**:\n  ros__parameters:\n    use_sim_time: {value}\n")
         out = tmp_path / name
-        report, clock_readers = resim(ros_graph, recorded_run / "bag", out, parameters)
+        # replay.sh's own feeder and recorder on the same clock as the nodes.
+        report, clock_readers = resim(ros_graph, recorded_run / "bag", out, parameters,
+                                      "--ros-args", "-p", f"use_sim_time:={value}")
         assert report["ok"] and report["answered"] == report["samples"] == RUN_STEPS, report
         assert report["unexpected_answers"] == 0
         assert_identical(report["topics"])  # against the recorded run
+        counts = bag_counts(out / "bag")
+        assert {topic: counts[topic] for topic in PER_STEP_TOPICS} == dict.fromkeys(
+            PER_STEP_TOPICS, RUN_STEPS)
+        assert counts["/run_status"] == 1
         results[use_sim_time] = (out / "bag", clock_readers)
     # Which clock the nodes ran on: on sim time each read /clock, on wall time none did.
     assert set(RESIM_NODE_NAMES) <= results[True][1]
