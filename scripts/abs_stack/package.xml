@@ -31,6 +31,7 @@
   <test_depend>python3-hypothesis</test_depend>
   <test_depend>python3-mcap-ros2-support</test_depend>
   <test_depend>diagnostic_msgs</test_depend>
+  <test_depend>rcl_interfaces</test_depend>
 
   <export>
     <build_type>ament_python</build_type>
