@@ -24,8 +24,9 @@ from pathlib import Path
 import pytest
 
 from support.recorded_runs import PER_STEP_TOPICS, RUN_STEPS, bag_counts, record_full_stack_run
+from support.ros_harness import REPO
 
-REPLAY = Path(__file__).resolve().parents[1] / "scripts" / "replay.sh"
+REPLAY = REPO / "scripts" / "replay.sh"
 #: Wall time a node gets to come up and subscribe its inputs, s (a loaded 2-core machine).
 START_TIMEOUT_S = 30.0
 #: Wall time for the replayed answers to arrive after the replay exited, s.
