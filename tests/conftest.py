@@ -1,41 +1,21 @@
-"""Shared fixtures and the test tiers. Graph tests use ``ros_graph``; see tests/support/ros_harness.py
+"""Shared fixtures of tests/: graph tests use ``ros_graph``; see tests/support/ros_harness.py
 and README.md (Tests).
 
-Tiers: every test carries exactly one of the markers ``unit`` (starts no process and no rclpy
-context), ``graph`` (starts node processes, a subprocess or an rclpy context) and ``slow``
-(longer runs and benchmarks in miniature), registered in pytest.ini; collection fails naming
-every test with none or more than one.  ``scripts/test.sh -m unit`` runs the quick tier; plain
-``scripts/test.sh`` (and CI) runs everything.
+Tiers: every test carries exactly one of the markers ``unit``, ``graph`` and ``slow``; the
+check lives in the repository's root conftest.py, so it covers the packages' test/ folders too.
+``scripts/test.sh -m unit`` runs the quick tier; plain ``scripts/test.sh`` (and CI) runs
+everything.
 
-Shared helpers live in ``tests/support/`` (``from support.<module> import ...``), never in a
-test module.  ROS-free tests (the pure-Python cores) need nothing from here: the harness is
-imported only by the fixtures that use it.  Fixtures that need ROS fail -- they never skip --
-when rclpy or the overlay is missing: run the suite with scripts/test.sh, which sets up and
-sources scripts/env.sh first.
+Shared helpers live in ``tests/support/`` (``from support.<module> import ...``; pytest puts
+the folder of this conftest.py on the path), never in a test module.  ROS-free tests (the
+pure-Python cores) need nothing from here: the harness is imported only by the fixtures that use
+it.  Fixtures that need ROS fail -- they never skip -- when rclpy or the overlay is missing: run
+the suite with scripts/test.sh, which sets up and sources scripts/env.sh first.
 """
 
 from __future__ import annotations
 
 import pytest
-
-TIERS = ('unit', 'graph', 'slow')
-
-
-@pytest.hookimpl(tryfirst=True)
-def pytest_collection_modifyitems(config, items):
-    """Fail the collection for every test without exactly one tier marker.
-
-    tryfirst: before ``-m`` / ``-k`` deselect anything, so ``-m unit`` finds an unmarked graph
-    test too."""
-    wrong = []
-    for item in items:
-        tiers = sorted({mark.name for mark in item.iter_markers() if mark.name in TIERS})
-        if len(tiers) != 1:
-            wrong.append(f'  {item.nodeid}: {", ".join(tiers) if tiers else "no tier marker"}')
-    if wrong:
-        raise pytest.UsageError(
-            f'{len(wrong)} test(s) without exactly one of the markers {", ".join(TIERS)} '
-            '(see pytest.ini and tests/conftest.py):\n' + '\n'.join(wrong))
 
 
 @pytest.hookimpl(hookwrapper=True, tryfirst=True)
