@@ -19,6 +19,7 @@ setup(
         ('share/' + package_name + '/config', glob('config/*.yaml')),
     ],
     install_requires=['setuptools'],
+    tests_require=['pytest'],  # colcon test runs pytest (in test/) only when this names it
     zip_safe=False,
     maintainer='ABS stack maintainers',
     maintainer_email='maintainers@users.noreply.github.com',

@@ -16,8 +16,10 @@
 #   3. scripts/fix_wheel_cmake.py (idempotent, runs every time: it is cheap, and a wheel
 #      installed by hand may have brought back a hard-coded /opt/python path).
 #   4. colcon build in ros2_ws/ (ros2_ws/src/ holds committed relative symlinks to the packages
-#      at the repo root). Stamp ros2_ws/build/.abs_sources.sha256 = sha256 of every file of the
-#      packages (contents and names), the symlinks, the pip stamp and this script.
+#      at the repo root), with BUILD_TESTING=ON so that `colcon test` finds abs_msgs's tests
+#      (ament_add_pytest_test; nothing of test/ is installed). Stamp
+#      ros2_ws/build/.abs_sources.sha256 = sha256 of every file of the packages (contents and
+#      names), the symlinks, the pip stamp and this script.
 #   5. smoke import of abs_msgs.msg, abs_graph and abs_stack through scripts/env.sh.
 # Logs: .cache/setup/*.log (git-ignored). A lock (.cache/setup.lock) serialises concurrent runs.
 #
@@ -204,7 +206,7 @@ if [[ "$FORCE" == 1 || ! -f "$BUILD_STAMP" || ! -f "$WS/install/setup.bash" \
   start=$SECONDS
   ( cd "$WS" && run_logged colcon_build "colcon build" \
       colcon build --event-handlers console_direct+ \
-        --cmake-args -DBUILD_TESTING=OFF -DPython3_EXECUTABLE="$PY" -DPYTHON_EXECUTABLE="$PY" )
+        --cmake-args -DBUILD_TESTING=ON -DPython3_EXECUTABLE="$PY" -DPYTHON_EXECUTABLE="$PY" )
   echo "$SOURCES_HASH" >"$BUILD_STAMP"
   say "colcon build done in $((SECONDS - start)) s"
 fi
