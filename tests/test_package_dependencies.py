@@ -1,10 +1,12 @@
 """Every package.xml declares exactly what its package's code imports (exec_depend), and what its
 tests import beyond that (test_depend): read from the code with ast, not from a list kept by hand.
 
-A package's tests are the files of tests/ named after it (test_plant_*.py belong to abs_plant,
-...; see TEST_FILES), except those that import abs_stack: they run the cores through the stack's
-library, so they are abs_stack's, as is every other test file.  Imports of the shared
-tests/support package and of pytest's conftest are not a package's.
+A package's tests are the files of its own test/ folder (what colcon test runs: its unit tests
+and its flake8 / pep257 tests), plus the files of tests/ named after it (test_plant_*.py belong
+to abs_plant, ...; see TEST_FILES), except those that import abs_stack: they run the cores
+through the stack's library, so they are abs_stack's, as is every other file of tests/.  Imports
+of the shared tests/support package and of pytest's conftest are not a package's; a test
+dependency that CMakeLists.txt finds (ament_cmake_pytest) is one without an import.
 """
 
 from __future__ import annotations
@@ -30,9 +32,9 @@ PACKAGES = {
     "abs_controller": (REPO / "abs_controller", [REPO / "abs_controller" / "abs_controller"]),
     "abs_stack": (REPO / "scripts" / "abs_stack", [REPO / "scripts" / "abs_stack" / "abs_stack"]),
 }
-#: Test files of each package (glob patterns under tests/).
+#: Test files of each package in tests/ (glob patterns), besides those of its test/ folder.
 TEST_FILES = {
-    "abs_msgs": ["test_messages_*.py", "test_wire.py", "test_signal_stop.py"],
+    "abs_msgs": ["test_messages_*.py", "test_signal_stop.py"],
     "abs_plant": ["test_plant_*.py"],
     "abs_estimator": ["test_estimator_*.py"],
     "abs_mapping": ["test_mapping_*.py"],
@@ -105,6 +107,11 @@ def test_exec_depends_are_exactly_the_imports(package):
     assert exec_depends - imports == set(), f"{package} declares them but imports none of them"
 
 
+def own_test_folder_files(package: str) -> list[Path]:
+    """The test files in ``package``'s own test/ folder."""
+    return sorted((PACKAGES[package][0] / "test").glob("test_*.py"))
+
+
 def owned_test_files(package: str) -> list[Path]:
     """The test files of ``package`` (see the module docstring)."""
     every = sorted((REPO / "tests").glob("test_*.py"))
@@ -113,7 +120,13 @@ def owned_test_files(package: str) -> list[Path]:
         name_owner = next((p for p, patterns in TEST_FILES.items()
                            if any(path.match(pattern) for pattern in patterns)), TOP_PACKAGE)
         owner[path] = TOP_PACKAGE if TOP_PACKAGE in imported_modules([path]) else name_owner
-    return [path for path in every if owner[path] == package]
+    return own_test_folder_files(package) + [path for path in every if owner[path] == package]
+
+
+def cmake_packages(folder: Path) -> set[str]:
+    """The packages the CMakeLists.txt in ``folder`` finds (none without one)."""
+    path = folder / "CMakeLists.txt"
+    return set(re.findall(r"find_package\((\w+)", path.read_text())) if path.exists() else set()
 
 
 @pytest.mark.parametrize("package", sorted(PACKAGES))
@@ -125,8 +138,20 @@ def test_test_depends_are_exactly_the_tests_imports(package):
     test_depends = declared(package, "test_depend") - runtime
     assert imports - runtime - test_depends == set(), \
         f"tests of {package} import them but its package.xml declares them nowhere"
-    assert test_depends - imports == set(), \
+    assert test_depends - imports - cmake_packages(PACKAGES[package][0]) == set(), \
         f"{package} test_depends on them but no test imports them"
+
+
+@pytest.mark.parametrize("package", sorted(PACKAGES))
+def test_each_package_runs_its_lint_tests(package):
+    """colcon test runs a package's test/: it holds the flake8 and pep257 tests, and none of its
+    files imports abs_stack (a test through the stack's library belongs in tests/)."""
+    names = {path.name for path in own_test_folder_files(package)}
+    short = package.removeprefix("abs_")
+    assert {f"test_{short}_flake8.py", f"test_{short}_pep257.py"} <= names
+    if package != TOP_PACKAGE:
+        assert [path.name for path in own_test_folder_files(package)
+                if TOP_PACKAGE in imported_modules([path])] == []
 
 
 def test_the_dependency_check_sees_a_missing_declaration(tmp_path):
