@@ -131,7 +131,8 @@ class SlipLaw(Protocol):
 
     def restart(self) -> None:
         """Forget the error history (observer, integrators, filters) but keep what was learned;
-        used after a gap in time or a low-speed phase."""
+        used after a gap in time or a low-speed phase.
+        """
 
     @property
     def saturated(self) -> bool:

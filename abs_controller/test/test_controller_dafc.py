@@ -1,5 +1,6 @@
 """Unit behaviour of the DAFC core (abs_controller.dafc): gains, fuzzy basis, linear-law start,
-observer discretisation, projection, adaptation freeze, input-gain scaling."""
+observer discretisation, projection, adaptation freeze, input-gain scaling.
+"""
 
 from __future__ import annotations
 
@@ -60,7 +61,8 @@ def test_fuzzy_basis_uses_product_inference_and_centre_average():
 
 def test_initial_consequents_reproduce_the_linear_law_inside_the_grid():
     """Consequents start at K_c^T e at the rule centres; the fuzzy output is then K_c^T e_hat
-    within 1 % anywhere inside the grid, and stays at its edge value outside it."""
+    within 1 % anywhere inside the grid, and stays at its edge value outside it.
+    """
     law = DafcSlipLaw()
     np.testing.assert_allclose(law.initial_consequents,
                                law.basis.rule_centres() @ law.feedback_gain)
@@ -87,7 +89,8 @@ def test_positive_slip_error_raises_pressure_and_negative_releases():
 
 def test_command_scales_with_the_inverse_input_gain():
     """u = (1/b(v)) * (slip acceleration): for the same error history the command is
-    proportional to I*v/(R*K_b), the only vehicle dependence of the law."""
+    proportional to I*v/(R*K_b), the only vehicle dependence of the law.
+    """
     pinned = VehicleConstants()
     other = VehicleConstants(wheel_radius_m=0.31, brake_gain_nm_per_bar=15.0,
                              wheel_inertia_kg_m2=1.2)
@@ -112,7 +115,8 @@ def test_command_scales_with_the_inverse_input_gain():
 
 def test_observer_update_is_exact_for_any_time_step():
     """Without adaptation the observer is linear with constant matrices, propagated exactly:
-    ten 1 ms steps and one 10 ms step of a held error give the same estimate."""
+    ten 1 ms steps and one 10 ms step of a held error give the same estimate.
+    """
     gains = DafcGains(adaptation_rate_per_s3=0.0, supervisory_gain_per_s2=0.0)
     fine, coarse = DafcSlipLaw(gains=gains, limits=UNLIMITED), DafcSlipLaw(gains=gains,
                                                                          limits=UNLIMITED)
@@ -162,7 +166,8 @@ def test_projection_removes_the_outward_component_on_the_boundary():
 
 def test_adaptation_pushed_outward_reaches_the_bound_and_never_exceeds_it():
     """A held error the model cannot explain (no plant: the error never decays) drives the
-    consequents steadily; the norm climbs to M and stays on it, sample after sample."""
+    consequents steadily; the norm climbs to M and stays on it, sample after sample.
+    """
     law = DafcSlipLaw(limits=UNLIMITED, gains=DafcGains(adaptation_bound_ratio=1.02))
     law.update(0.06, 20.0, 0.0, math.nan)
     norms = []

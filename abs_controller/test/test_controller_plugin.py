@@ -145,7 +145,8 @@ def test_adaptation_bounded_on_another_vehicle(plugin_runs, tyre_name, period_ns
 def test_adaptation_learns_an_unmodelled_load():
     """A leaking brake line (tau = 0.5 s) needs a steady pressure rate the linear law does not
     give: the adaptation learns it within the stop and cuts the tracking error at least in half
-    (kappa = 0 is the same controller with its rule consequents frozen)."""
+    (kappa = 0 is the same controller with its rule consequents frozen).
+    """
     car = OtherCar(brake_leak_time_constant_s=0.5)
     frozen = tracking_rms(brake_other_car(SlipController(law_for(car, adaptation_rate_per_s3=0.0)),
                                           TYRES["burckhardt_dry_asphalt"], car, 5_000_000))
@@ -157,7 +158,8 @@ def test_adaptation_learns_an_unmodelled_load():
 
 def main() -> None:
     """Print the measured numbers (the tests assert them):
-    ``python tests/test_controller_plugin.py`` after ``. scripts/env.sh``."""
+    ``python tests/test_controller_plugin.py`` after ``. scripts/env.sh``.
+    """
     car = OtherCar()
     for tyre_name, period_ns in CASES:
         law = law_for(car)

@@ -60,7 +60,8 @@ class OfflineRun:
     def settling_time_s(self, segment: int, tolerance: float,
                         min_speed_m_s: float = MIN_SPEED_M_S) -> float:
         """Time from the start of ``segment`` after which the relative error stays within
-        ``tolerance`` for every sample of the segment with v > min_speed (inf: never)."""
+        ``tolerance`` for every sample of the segment with v > min_speed (inf: never).
+        """
         start, end = self.segments()[segment]
         time = self.trajectory.time_s
         inside = ((time >= start) & (time <= end)

@@ -1,6 +1,7 @@
 """Bad input to the theta observer (issue 4): NaN/inf or implausible omega or pressure, a bad
 dt, a gap of several periods, a gap too long to bridge.  A bad sample is rejected (the held
-estimate with valid = False), counted, and never reaches the state; the state is never NaN."""
+estimate with valid = False), counted, and never reaches the state; the state is never NaN.
+"""
 
 from __future__ import annotations
 
@@ -25,7 +26,8 @@ def dry_run():
 
 def feed(observer, trajectory, corrupt=None, drop=()):
     """Step through a trajectory; ``corrupt(k, omega, pressure, dt)`` may change a sample;
-    samples in ``drop`` are never sent (the next one carries the whole gap)."""
+    samples in ``drop`` are never sent (the next one carries the whole gap).
+    """
     outputs = {}
     last_time = None
     for k, (time, omega, pressure) in enumerate(zip(trajectory.time_s,

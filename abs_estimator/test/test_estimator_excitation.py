@@ -1,6 +1,7 @@
 """Excitation handling of the theta observer (issue 4): theta is not observable while the
 relative velocity is small (free rolling, standstill) or the wheel is locked, so the adaptation
-freezes there; `valid` comes from the observer's own excited time and output residual only."""
+freezes there; `valid` comes from the observer's own excited time and output residual only.
+"""
 
 from __future__ import annotations
 

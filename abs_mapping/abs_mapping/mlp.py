@@ -60,6 +60,7 @@ def forward(net: NetworkWeights, inputs: np.ndarray) -> list:
 
     Args:
         inputs: array (n, layer_sizes[0]).
+
     Returns:
         list ``[inputs, hidden_1, ..., output]``; hidden layers are tanh outputs, the last is
         the linear output (n, layer_sizes[-1]).
@@ -78,6 +79,7 @@ def backward(net: NetworkWeights, activations: list, output_gradient: np.ndarray
     Args:
         activations: the list returned by :func:`forward` for the batch.
         output_gradient: d loss / d output, shaped like the output (n, layer_sizes[-1]).
+
     Returns:
         NetworkWeights holding the gradients (same shapes as ``net``).
     """
@@ -133,6 +135,7 @@ def fit_least_squares(net: NetworkWeights, inputs: np.ndarray, targets: np.ndarr
     Args:
         inputs: (n, layer_sizes[0]) normalised inputs.
         targets: (n, layer_sizes[-1]) normalised targets.
+
     Returns:
         mean squared error before each update, shape (iterations,); ``net`` is updated in place.
     """

@@ -84,6 +84,7 @@ def mu_at_wheel_speed(slip_ratio, omega_rad_s, theta, params: VehicleParameters,
         omega_rad_s: wheel speed omega > 0, rad/s (broadcast with slip_ratio).
         theta: road parameter.
         model: "lumped" or "distributed".
+
     Returns:
         (mu, vehicle_speed_m_s): arrays of the broadcast shape.
     """
@@ -100,6 +101,7 @@ def peak_on_locus(theta, vehicle_speed_m_s, params: VehicleParameters, model: st
     Args:
         theta: road parameter(s), broadcast with vehicle_speed_m_s.
         vehicle_speed_m_s: v > 0, m/s.
+
     Returns:
         (slip_ratio, mu, omega_rad_s) arrays of the broadcast shape, with
         omega = (1 - lambda*)*v/R.
@@ -136,6 +138,7 @@ def optimal_slip_at_wheel_speed(theta, omega_rad_s, params: VehicleParameters,
         theta: road parameter(s), broadcast with omega_rad_s.
         omega_rad_s: wheel speed(s), rad/s.
         speed_tolerance_m_s: bisection tolerance on the locus speed, m/s.
+
     Returns:
         (slip_ratio, mu, vehicle_speed_m_s): lambda*, mu* and the locus speed v, arrays of the
         broadcast shape.  On the plateau omega = 0 where lambda* = 1 (dry road near the bottom

@@ -140,7 +140,8 @@ def test_a_stamp_reset_starts_a_new_phase():
 
 def test_optimal_slip_falls_with_theta_at_every_speed():
     """Why a falling estimate gives a safe reference: theta_hat >= theta means lambda*(theta_hat,
-    v) <= lambda*(theta, v), on the plant's surface and on the net's loop fixed point."""
+    v) <= lambda*(theta, v), on the plant's surface and on the net's loop fixed point.
+    """
     thetas = np.geomspace(0.3, 12.0, 80)[:, None]
     speeds = np.linspace(3.5, 45.0, 40)[None, :]
     slip, _, _ = peak_on_locus(thetas, speeds, VehicleParameters())

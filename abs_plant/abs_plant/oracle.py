@@ -34,7 +34,8 @@ def _optimal_slip_on_grid(theta: float, max_speed_m_s: float, speed_step_m_s: fl
     """lambda*(theta, v) on :func:`_speed_grid`, read-only.
 
     Cached: the peak search takes 11-26 ms per theta (v0 10-40 m/s), and a sweep builds tables
-    for the same (theta, v0) pairs again and again (bench_sweep: 924 grids, 105 different)."""
+    for the same (theta, v0) pairs again and again (bench_sweep: 924 grids, 105 different).
+    """
     slip, _ = optimal_slip(theta, _speed_grid(max_speed_m_s, speed_step_m_s), tire)
     slip.flags.writeable = False
     return slip

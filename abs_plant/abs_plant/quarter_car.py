@@ -71,7 +71,8 @@ class VehicleParameters:
 
     def with_values_from(self, values: dict) -> "VehicleParameters":
         """Copy with the fields that ``values`` names (as_dict() names; other keys, e.g. a
-        node's own parameters, are ignored) -- how every node reads its vehicle parameters."""
+        node's own parameters, are ignored) -- how every node reads its vehicle parameters.
+        """
         return self.with_overrides(**{name: values[name] for name in self.as_dict()
                                       if name in values})
 
@@ -195,7 +196,8 @@ PlantConstants = namedtuple("PlantConstants", [
 
 def plant_constants(params: VehicleParameters) -> PlantConstants:
     """The :class:`PlantConstants` of ``params``: each field is the vehicle's or its tyre's
-    parameter of that name, as a float (QuarterCar builds them once)."""
+    parameter of that name, as a float (QuarterCar builds them once).
+    """
     return PlantConstants(**{
         name: float(getattr(params.tire if hasattr(params.tire, name) else params, name))
         for name in PlantConstants._fields})

@@ -55,7 +55,8 @@ compiled = njit(cache=True)
 def stribeck_level(relative_velocity_m_s: float, mu_coulomb: float, mu_static: float,
                    stribeck_speed_m_s: float) -> float:
     """g(v_r) = mu_c + (mu_s - mu_c) * exp(-|v_r| / v_s) for one v_r in m/s (a compiled kernel;
-    :func:`stribeck` takes a LuGreParameters and arrays)."""
+    :func:`stribeck` takes a LuGreParameters and arrays).
+    """
     return mu_coulomb + (mu_static - mu_coulomb) * math.exp(
         -abs(relative_velocity_m_s) / stribeck_speed_m_s)
 
@@ -116,6 +117,7 @@ def steady_state_mu_lumped(slip_ratio, vehicle_speed_m_s, theta, tire: LuGrePara
         slip_ratio: lambda in [0, 1] (scalar or array).
         vehicle_speed_m_s: v > 0, m/s (scalar or array, broadcast with slip_ratio).
         theta: road parameter (> 0; larger is more slippery).
+
     Returns:
         mu, dimensionless, same shape as the broadcast inputs (0 at lambda = 0).
     """
@@ -166,6 +168,7 @@ def optimal_slip(theta, vehicle_speed_m_s, tire: LuGreParameters, model: str = "
         vehicle_speed_m_s: v > 0, m/s, scalar or array (broadcast with theta).
         model: "lumped" (the plant's) or "distributed" (the report's figures).
         tolerance: absolute tolerance on lambda*.
+
     Returns:
         (slip_ratio, mu) arrays of the broadcast shape: lambda* and mu* = mu(lambda*, v).
     """

@@ -1,6 +1,7 @@
 """SIGINT/SIGTERM as a flag, for every process of the project that must clean up after a signal:
 the nodes (abs_graph.spin.run_node), run_stack.sh and replay.sh.  No rclpy import, so the
-supervisors that start no node of their own pay nothing for it."""
+supervisors that start no node of their own pay nothing for it.
+"""
 
 from __future__ import annotations
 

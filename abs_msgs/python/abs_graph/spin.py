@@ -53,7 +53,8 @@ EXIT_OK, EXIT_BAD_INPUT = 0, 2
 
 def spin_until_done(node, done: Future, stop: StopFlag | None = None) -> None:
     """Spin ``node`` with an EventsExecutor until ``done`` completes, ``stop`` is set or the
-    node's context is shut down."""
+    node's context is shut down.
+    """
     executor = EventsExecutor(context=node.context)
     executor.add_node(node)
     try:
@@ -66,7 +67,8 @@ def spin_until_done(node, done: Future, stop: StopFlag | None = None) -> None:
 
 def wait_for_acknowledgements(node, timeout_s: float = ACK_TIMEOUT_S) -> bool:
     """Wait until the matched reliable subscribers of every publisher of ``node`` acknowledged
-    all its messages, at most ``timeout_s`` wall seconds in all; True if they all did."""
+    all its messages, at most ``timeout_s`` wall seconds in all; True if they all did.
+    """
     deadline = time.monotonic() + timeout_s
     acknowledged = True
     for publisher in node.publishers:

@@ -15,7 +15,7 @@ XCDR1, the encoding rmw_fastrtps uses for ROS 2 types: a 4-byte encapsulation he
 big-endian; both are decoded), then the fields, each aligned to its size relative to the end of
 the encapsulation header.  ``encode`` writes little-endian with an empty ``frame_id`` (what every
 node of the graph publishes); ``decode`` accepts any ``frame_id`` and returns only the stamp.
-``tests/test_wire.py`` holds both directions to rclpy's own serialiser.
+``abs_msgs/test/test_wire.py`` holds both directions to rclpy's own serialiser.
 """
 
 from __future__ import annotations
@@ -42,7 +42,8 @@ def stamp_ns(data: bytes) -> int:
     """Stamp (exact integer ns) of the CDR of any message whose first field is a
     builtin_interfaces/Time or a std_msgs/Header -- every topic of the graph, /diagnostics and
     run_status included (what the recorder logs each message at).  The byte order is the
-    encapsulation's low bit; the rest of the message is not looked at."""
+    encapsulation's low bit; the rest of the message is not looked at.
+    """
     sec, nanosec = _STAMP['<' if data[1] & 0x01 else '>'].unpack_from(data, 4)
     return sec * NS_PER_S + nanosec
 
@@ -100,7 +101,8 @@ class MessageCodec:
 
     def decode(self, data: bytes):
         """``Sample(stamp_ns, *fields)`` of CDR ``data``; WireFormatError if it is not this
-        type's CDR (too short, unknown encapsulation, frame_id not terminated)."""
+        type's CDR (too short, unknown encapsulation, frame_id not terminated).
+        """
         order = _ENCAPSULATION.get(bytes(data[:2]))
         if order is None:
             raise WireFormatError(f'{self.type_name}: unknown CDR encapsulation '
@@ -122,7 +124,8 @@ class MessageCodec:
 
     def encode(self, stamp_ns: int, *values) -> bytes:
         """Little-endian CDR of a message stamped ``stamp_ns`` (integer ns, in the range of
-        builtin_interfaces/Time) with ``values`` in ``field_names`` order; empty frame_id."""
+        builtin_interfaces/Time) with ``values`` in ``field_names`` order; empty frame_id.
+        """
         if len(values) != len(self.field_names):
             raise TypeError(f'{self.type_name}: {len(values)} values for the fields '
                             f'{", ".join(self.field_names)}')
@@ -147,7 +150,8 @@ def subscribe_samples(node, msg_class, topic: str, callback, qos):
     """A raw subscription of ``topic`` whose ``callback`` gets ``codec_for(msg_class).decode``
     of each message.  Bytes that do not decode (only a publisher writing raw bytes of the wrong
     layout can send them: DDS matches types by their hash) are dropped with an error logged once.
-    Returns the rclpy Subscription."""
+    Returns the rclpy Subscription.
+    """
     decode = codec_for(msg_class).decode
     logger = node.get_logger()
 

@@ -23,7 +23,8 @@ _GRAPH_TYPES = {name: ros_type for name, (ros_type, _) in PER_STEP_SERIES.items(
 
 class BagError(Exception):
     """A bag that cannot be read, or whose content breaks the graph's rules; the message names
-    the bag path."""
+    the bag path.
+    """
 
 
 def _graph_topic(graph_name: str, ros_type: str, connections, namespace: str | None,
@@ -54,7 +55,8 @@ def _without_resends(arrays: dict[str, np.ndarray], topic: str,
     """The columns without re-sent samples: the plant re-publishes the sample it waits on when
     no command comes within ``command_timeout_s`` (the same message again), so a stamp equal
     to the previous one with every value equal is a re-send and is dropped.  Equal stamps with
-    other values are not, and raise BagError."""
+    other values are not, and raise BagError.
+    """
     stamps = arrays["stamp_ns"]
     repeats = np.flatnonzero(np.diff(stamps) == 0) + 1
     if not repeats.size:
@@ -93,8 +95,10 @@ def read_run(bag_dir: str | Path, namespace: str | None = None) -> RunData:
         bag_dir: the bag directory (metadata.yaml + .mcap).
         namespace: namespace of the graph's topics (``"/car1"``), needed only when the bag holds
             the same topic under several namespaces; ``/clock`` is always global.
+
     Returns:
         :class:`RunData`.
+
     Raises:
         BagError: missing path, not a directory, no metadata.yaml, unreadable or truncated bag,
             a graph topic of the wrong type, ambiguous topics, or per-step stamps that go

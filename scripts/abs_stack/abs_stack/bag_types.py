@@ -50,7 +50,8 @@ def graph_typestore():
 def rosidl_type_hash(ros_type: str) -> str:
     """The RIHS01 type hash rosidl generated for ``ros_type`` ('pkg/msg/Name'), from
     share/<pkg>/msg/<Name>.json: what a publisher of the type reports in its endpoint info and
-    rosbag2 records as ``type_description_hash``."""
+    rosbag2 records as ``type_description_hash``.
+    """
     package, _, name = ros_type.split("/")
     path = msg_folder(package) / f"{name}.json"
     for entry in json.loads(path.read_text())["type_hashes"]:
@@ -62,14 +63,16 @@ def rosidl_type_hash(ros_type: str) -> str:
 def connection_definition(ros_type: str) -> dict:
     """``msgdef`` and ``rihs01`` keyword arguments of rosbags' ``Writer.add_connection`` for
     ``ros_type``: the ros2msg definition rosbags generates from :func:`graph_typestore` and
-    rosidl's type hash (rosbags' own ``hash_rihs01`` of the same types agrees; a test checks)."""
+    rosidl's type hash (rosbags' own ``hash_rihs01`` of the same types agrees; a test checks).
+    """
     msgdef, _ = graph_typestore().generate_msgdef(ros_type, ros_version=2)
     return {"msgdef": msgdef, "rihs01": rosidl_type_hash(ros_type)}
 
 
 def _qos_time(duration) -> QosTime:
     """An rclpy Duration as rmw_time_t (sec, nsec), the way rosbag2 writes it (Infinite is
-    9223372036 s 854775807 ns, RMW_DURATION_INFINITE)."""
+    9223372036 s 854775807 ns, RMW_DURATION_INFINITE).
+    """
     sec, nsec = divmod(int(duration.nanoseconds), 10**9)
     return QosTime(sec, nsec)
 
@@ -79,7 +82,8 @@ def offered_qos(profile, unknown_history_from=None) -> Qos:
 
     DDS discovery does not carry a writer's history: rmw reports a remote publisher's history as
     UNKNOWN with depth 0.  With ``unknown_history_from`` (a QoSProfile), such a profile takes that
-    profile's history and depth instead; every other policy is the one reported."""
+    profile's history and depth instead; every other policy is the one reported.
+    """
     history, depth = profile.history, profile.depth
     if unknown_history_from is not None and QosHistory(int(history)) == QosHistory.UNKNOWN:
         history, depth = unknown_history_from.history, unknown_history_from.depth
@@ -104,7 +108,8 @@ def _policy(enum, value):
 
 def qos_from_yaml(text: str) -> list[Qos]:
     """The profiles of an ``offered_qos_profiles`` YAML text (an MCAP channel's metadata entry,
-    as rosbags and rosbag2 write it) as rosbags Qos; [] for an empty text."""
+    as rosbags and rosbag2 write it) as rosbags Qos; [] for an empty text.
+    """
     profiles = yaml.safe_load(text) if text else None
     return [Qos(
         history=_policy(QosHistory, item["history"]),
@@ -128,7 +133,8 @@ def flush_open_chunk(writer) -> bool:
     chunk size, no writer options), so this uses its storage internals: ``writer.storage`` (the
     McapWriter), its pending ``chunk.bio`` (a BytesIO), ``close_chunk()`` (writes the chunk and
     its message indexes, starts a new chunk) and ``bio`` (the file).  tests/test_bag_format.py
-    pins them."""
+    pins them.
+    """
     storage = writer.storage
     if not storage.chunk.bio.tell():
         return False

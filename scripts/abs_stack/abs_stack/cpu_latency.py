@@ -71,7 +71,8 @@ def cpuidle_driver(path: Path = CPUIDLE_DRIVER_FILE) -> str | None:
 
 def parse_request(text: str) -> int | None:
     """``--cpu-wakeup-latency-us`` value: an integer number of microseconds in
-    [0, MAX_REQUEST_US], or ``off`` (None: no request).  Raises ValueError otherwise."""
+    [0, MAX_REQUEST_US], or ``off`` (None: no request).  Raises ValueError otherwise.
+    """
     if text.strip().lower() == "off":
         return None
     try:
@@ -85,7 +86,8 @@ def parse_request(text: str) -> int | None:
 
 def describe(request: LatencyRequest) -> str:
     """One phrase for logs: 'CPU wake-up latency held at 0 us', '... not held (reason)', or
-    'no CPU wake-up latency request'."""
+    'no CPU wake-up latency request'.
+    """
     if request.requested_us is None:
         return "no CPU wake-up latency request"
     if request.held:
@@ -111,7 +113,8 @@ def cpu_wakeup_latency(max_latency_us: int | None, device: Path = PM_QOS_DEVICE,
 
     Yields a :class:`LatencyRequest` that names the cpuidle driver; ``held`` is False (with the
     reason) when the device is missing or not writable, and the body runs anyway.  ``None``
-    asks for nothing."""
+    asks for nothing.
+    """
     driver = cpuidle_driver(idle_driver_file)
     if max_latency_us is None:
         yield LatencyRequest(None, False, idle_driver=driver)

@@ -73,6 +73,7 @@ def _bound_udp_ports() -> set[int]:
 def domain_ports_in_use(domain_id: int) -> list[int]:
     """UDP ports of DDS domain `domain_id` bound on this machine (RTPS port mapping: every
     participant binds 7400 + 250*domain + 10 + 2*k and +11 + 2*k), i.e. a live participant
-    of some process that does not use these leases (a stack started by hand, another tool)."""
+    of some process that does not use these leases (a stack started by hand, another tool).
+    """
     base = 7400 + 250 * domain_id
     return sorted(p for p in _bound_udp_ports() if base <= p < base + 250)

@@ -61,7 +61,8 @@ def run_parameters(scenario_file: Path, user: dict, run_folder: Path | None = No
     """The one parameter file of the run (see the module docstring): for every node of the
     graph its shipped defaults, the start-up match counts of :func:`abs_graph.topology.
     start_up_wiring`, the scenario (and, given the run folder, the :data:`RUN_FILES` in it),
-    then the user's file."""
+    then the user's file.
+    """
     wiring = topology.start_up_wiring()
     sections = {}
     for node in topology.NODES:

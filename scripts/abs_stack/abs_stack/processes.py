@@ -85,7 +85,8 @@ class NodeProcess:
 
     def start(self, env: dict[str, str] | None = None) -> None:
         """Start it in a process group of its own (so a Ctrl-C in the terminal reaches only the
-        parent, which then stops the nodes in order), stdin closed, output to ``log_path``."""
+        parent, which then stops the nodes in order), stdin closed, output to ``log_path``.
+        """
         with open(self.log_path, "wb") as log:
             self.popen = subprocess.Popen(self.argv, stdin=subprocess.DEVNULL, stdout=log,
                                           stderr=subprocess.STDOUT, env=env,
@@ -140,7 +141,8 @@ def wait_all(processes: list[NodeProcess], timeout_s: float) -> list[NodeProcess
 
 def clean_shared_memory() -> None:
     """Remove the Fast DDS shared-memory segments of processes that no longer exist (a killed
-    node leaves its segments behind); segments in use are left alone."""
+    node leaves its segments behind); segments in use are left alone.
+    """
     fastdds = shutil.which("fastdds")
     if fastdds:
         subprocess.run([fastdds, "shm", "clean"], stdout=subprocess.DEVNULL,

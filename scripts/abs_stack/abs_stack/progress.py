@@ -18,7 +18,8 @@ from typing import TextIO
 def write_progress(path: Path, sim_time_s: float, vehicle_speed_m_s: float, distance_m: float,
                    steps: int) -> None:
     """Replace ``path`` with the run's latest state: sim time s, true speed m/s, travelled
-    distance m and the steps recorded so far (a reader never sees a half-written file)."""
+    distance m and the steps recorded so far (a reader never sees a half-written file).
+    """
     partial = path.with_name(path.name + ".partial")
     partial.write_text(json.dumps({"sim_time_s": sim_time_s, "vehicle_speed_m_s": vehicle_speed_m_s,
                                    "distance_m": distance_m, "steps": steps}))

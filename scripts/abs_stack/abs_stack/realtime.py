@@ -37,7 +37,8 @@ MIN_PRIORITY, MAX_PRIORITY = 1, 99
 
 def parse_priority(text: str) -> int | None:
     """``--realtime-priority`` value: an integer in [1, 99], or ``off`` (None: the normal
-    policy).  Raises ValueError otherwise."""
+    policy).  Raises ValueError otherwise.
+    """
     if text.strip().lower() == "off":
         return None
     try:
@@ -59,7 +60,8 @@ def priority_argument(text: str) -> int | None:
 
 def recorder_priority(node_priority: int | None) -> int | None:
     """SCHED_FIFO priority of the recorder for nodes at ``node_priority``: one below, so that a
-    node is never kept waiting by it (None, the normal policy, with nodes at None or 1)."""
+    node is never kept waiting by it (None, the normal policy, with nodes at None or 1).
+    """
     if node_priority is None or node_priority <= MIN_PRIORITY:
         return None
     return node_priority - 1
@@ -69,7 +71,8 @@ def request_fifo(priority: int | None, pid: int = 0) -> str:
     """Put process ``pid`` (0: this one) under SCHED_FIFO at ``priority`` (None: leave it).
 
     Returns "" on success (or when nothing was asked), else why not ("Operation not
-    permitted").  Threads the process creates afterwards inherit the policy."""
+    permitted").  Threads the process creates afterwards inherit the policy.
+    """
     if priority is None:
         return ""
     try:
@@ -82,13 +85,15 @@ def request_fifo(priority: int | None, pid: int = 0) -> str:
 def fifo_in_child(priority: int | None) -> Callable[[], str] | None:
     """A ``subprocess.Popen`` ``preexec_fn`` that requests SCHED_FIFO in the child before it
     runs the node (None when nothing is asked).  A refusal is not an error there: the child
-    runs at the normal policy, and the parent reads what it got with :func:`policy_of`."""
+    runs at the normal policy, and the parent reads what it got with :func:`policy_of`.
+    """
     return None if priority is None else functools.partial(request_fifo, priority)
 
 
 def policy_of(pid: int = 0) -> str:
     """'SCHED_FIFO 10', 'SCHED_OTHER', ... of process ``pid`` (0: this one); '' when it is
-    gone."""
+    gone.
+    """
     try:
         policy = os.sched_getscheduler(pid)
         priority = os.sched_getparam(pid).sched_priority

@@ -73,7 +73,8 @@ def message_class(ros_type: str):
 
 class Recorder(Node):
     """Writes every message of the graph's recorded topics (:func:`abs_graph.topology.
-    recorded_topics`) to the bag at ``bag_path``."""
+    recorded_topics`) to the bag at ``bag_path``.
+    """
 
     def __init__(self, bag_path: str):
         super().__init__("recorder")
@@ -128,7 +129,8 @@ class Recorder(Node):
 
         The graph view lacks a writer's history (DDS discovery does not carry it: rmw reports
         UNKNOWN, depth 0); that part is graph_qos()'s, the QoS every writer of the graph uses.
-        Without any writer in view after ``wait_s``, graph_qos() itself, with a warning."""
+        Without any writer in view after ``wait_s``, graph_qos() itself, with a warning.
+        """
         deadline = time.monotonic() + wait_s
         while not (infos := self.get_publishers_info_by_topic(topic)) \
                 and time.monotonic() < deadline:
@@ -141,7 +143,8 @@ class Recorder(Node):
 
     def add_connection(self, topic: str, profiles: list | None = None):
         """Add ``topic``'s connection to the bag, with ``profiles`` as its offered QoS (None: its
-        writers' offered QoS, :meth:`offered_qos_profiles`)."""
+        writers' offered QoS, :meth:`offered_qos_profiles`).
+        """
         subscription, _ = self.subscriptions_by_topic[topic]
         resolved, ros_type, definition = self.definitions[topic]
         if profiles is None:

@@ -53,7 +53,8 @@ def relay(index: int, hops: int, raw: bool) -> int:
 
 def lead(hops: int, laps: int, raw: bool) -> float:
     """Hop 0: wait until the ring is matched, send one message around ``laps`` times;
-    returns laps/s."""
+    returns laps/s.
+    """
     state = {"laps": 0, "start": 0.0, "elapsed": None}
 
     def create():

@@ -55,7 +55,8 @@ class Curve(NamedTuple):
 
 def _plot_curves(axis, curves: list[Curve], steps: bool = False):
     """Draw the curves on ``axis``; an empty one gets a 'no data' legend entry, and an axis
-    with no data at all says so."""
+    with no data at all says so.
+    """
     for curve in curves:
         label = curve.label if len(curve.values) else f"{curve.label}: no data ({curve.topic})"
         axis.plot(curve.time_s, curve.values, label=label,
@@ -151,6 +152,7 @@ def draw_run_figures(run: RunData, out_dir: str | Path,
         out_dir: output directory.
         wheel_radius_m: rolling radius R of the run's plant, m (for R*omega).
         scenario_name: start of every title (default: :func:`run_name` of the bag).
+
     Returns:
         the PNG paths, in the order of the module docstring.
     """

@@ -117,7 +117,8 @@ def prepare_out_dir(out: Path | None, scenario_name: str) -> Path:
 
 def runs_folder() -> Path:
     """Where runs go by default: runs/ in the repository (``$ABS_REPO``, set by scripts/env.sh),
-    else in the current directory."""
+    else in the current directory.
+    """
     return Path(os.environ.get("ABS_REPO", ".")) / "runs"
 
 
@@ -125,7 +126,8 @@ def node_processes(out: Path, params_file: Path,
                    realtime_priority: int | None = DEFAULT_PRIORITY) -> list[NodeProcess]:
     """Every node of the graph in start order (:data:`abs_graph.topology.NODES`); the lockstep
     nodes start under SCHED_FIFO at ``realtime_priority`` (None: the normal policy), the
-    recorder one below (:func:`abs_stack.realtime.recorder_priority`)."""
+    recorder one below (:func:`abs_stack.realtime.recorder_priority`).
+    """
     ros_args = ["--ros-args", "--params-file", str(params_file)]
     processes = []
     for node in topology.NODES:
@@ -142,7 +144,8 @@ def node_processes(out: Path, params_file: Path,
 
 def scheduling_record(processes: list[NodeProcess], priority: int | None) -> dict:
     """summary.json's ``realtime_priority``: what was asked, what each process got, and
-    whether every node got it."""
+    whether every node got it.
+    """
     policies = {p.name: p.policy for p in processes}
     nodes = {name: policy for name, policy in policies.items()
              if topology.NODES_BY_NAME[name].lockstep}
@@ -160,7 +163,8 @@ def supervise(processes: list[NodeProcess],
     A node that exits before the plant has ended the run is a failure: the others are stopped
     at once (the recorder last, so it closes the bag after everything it can still get).
     Returns None, leaving the nodes running, as soon as ``stop`` is set (a signal).
-    ``progress`` is called every poll while the run goes on (a :class:`ProgressPrinter`)."""
+    ``progress`` is called every poll while the run goes on (a :class:`ProgressPrinter`).
+    """
     stop = stop or threading.Event()
     by_name = {p.name: p for p in processes}
     env = dict(os.environ)
@@ -211,7 +215,8 @@ def stop_all(processes: list[NodeProcess]) -> None:
 
 def stepping_wall_time(timing_file: Path) -> float | None:
     """The plant's stepping wall time, s, from the file it writes at the end of a run (None if
-    it wrote none: it failed before, or was killed)."""
+    it wrote none: it failed before, or was killed).
+    """
     try:
         return float(json.loads(timing_file.read_text())["stepping_wall_s"])
     except (OSError, ValueError, KeyError, TypeError):

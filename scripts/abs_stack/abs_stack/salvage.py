@@ -24,7 +24,8 @@ from abs_stack.bag_types import connection_definition, qos_from_yaml
 def salvage_bag(bag_dir: Path) -> int:
     """Rewrite ``bag_dir`` from the intact part of its .mcap; returns the messages kept.
 
-    The broken file is kept next to the bag as ``<name>.broken.mcap``."""
+    The broken file is kept next to the bag as ``<name>.broken.mcap``.
+    """
     bag_dir = Path(bag_dir)
     (mcap_path,) = bag_dir.glob("*.mcap")
     schemas: dict[int, Schema] = {}

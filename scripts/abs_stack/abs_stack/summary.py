@@ -53,7 +53,8 @@ def _number(value, spec: str, unit: str = "") -> str:
 
 def summary_line(summary: dict) -> str:
     """One human line, e.g. ``dry: stopped in 1.43 s / 26.9 m (ideal 24.6 m, 1.09x), slip RMS
-    0.004, locked 0.00 s, theta_hat 0.425, 1426 steps, 1850 steps/s``."""
+    0.004, locked 0.00 s, theta_hat 0.425, 1426 steps, 1850 steps/s``.
+    """
     verb = {"stopped": "stopped in", "time_limit": "time limit after",
             "error": "aborted after"}.get(summary["end_reason"], "ended after")
     ratio = summary["stop_distance_ratio"]

@@ -42,6 +42,7 @@ def plot_theta(path, time_s, theta, theta_hat, valid=None, title: str = "",
         valid: optional booleans, shape (n,) (road_estimate.valid): shaded where False.
         title: figure title.
         t_max_s: optional end of the time axis, s.
+
     Returns:
         the output path.
     """

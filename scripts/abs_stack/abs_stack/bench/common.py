@@ -1,5 +1,6 @@
 """What the benchmark scripts (scripts/bench_*.py) share: the machine record, Markdown tables,
-parameter overrides, a leased DDS domain and one graph run through scripts/run_stack.sh."""
+parameter overrides, a leased DDS domain and one graph run through scripts/run_stack.sh.
+"""
 
 from __future__ import annotations
 
@@ -32,7 +33,8 @@ def repository() -> Path:
 
 def shipped_scenarios_in_order() -> list[str]:
     """Shipped scenario names, the design's roads (docs/design.md §2) first in its order, any
-    others after."""
+    others after.
+    """
     names = shipped_scenario_names()
     return [n for n in SCENARIO_ORDER if n in names] + [n for n in names if n not in SCENARIO_ORDER]
 
@@ -73,7 +75,8 @@ def number(value, spec: str) -> str:
 
 def parse_overrides(items: list[str]) -> dict:
     """["estimator.valid_excited_time_s=0.05"] -> {"estimator": {"valid_excited_time_s": 0.05}}
-    (values parsed as YAML; NODE is plant, estimator, mapping, controller or /**)."""
+    (values parsed as YAML; NODE is plant, estimator, mapping, controller or /**).
+    """
     user: dict = {}
     for item in items:
         name, sep, text = item.partition("=")
@@ -94,7 +97,8 @@ def ros_args_file(user: dict, path: Path) -> Path:
 class DomainScope:
     """Use $ROS_DOMAIN_ID if set, else lease a free one the way the tests do
     (:class:`abs_stack.domains.DomainLease`), so a benchmark never shares a DDS domain with a
-    test run."""
+    test run.
+    """
 
     def __enter__(self):
         self.lease = None
@@ -113,7 +117,8 @@ def run_graph(scenario_name: str, out: Path, user: dict, plots: bool = False,
               options: tuple[str, ...] = ()) -> dict:
     """One run_stack.sh run into ``out`` (replaced), with more run_stack ``options``; returns
     its summary.json plus the wall time of the whole command (start-up and recording included)
-    as ``command_wall_s``."""
+    as ``command_wall_s``.
+    """
     if out.exists():
         shutil.rmtree(out)
     out.parent.mkdir(parents=True, exist_ok=True)

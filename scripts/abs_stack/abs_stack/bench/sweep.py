@@ -1,5 +1,6 @@
 """The scenario sweep's grid and its rows: the stack (one-process loop) against the oracle over
-roads, initial speeds and theta jumps (scripts/bench_sweep.py writes the tables)."""
+roads, initial speeds and theta jumps (scripts/bench_sweep.py writes the tables).
+"""
 
 from __future__ import annotations
 
@@ -67,14 +68,16 @@ def sweep_row(job: tuple[int, Scenario, dict]) -> tuple[int, dict]:
 
 def expected_cost(scenario: Scenario) -> float:
     """A rough stop time for ordering the jobs: v0 over a friction that falls with the most
-    slippery theta of the road (mu* ~ theta^-0.85 on the shipped roads)."""
+    slippery theta of the road (mu* ~ theta^-0.85 on the shipped roads).
+    """
     return scenario.initial_speed_m_s * max(segment.theta for segment in scenario.road) ** 0.85
 
 
 def run_sweep(scenarios: list[Scenario], user: dict | None = None, workers: int = 2,
               progress: bool = True) -> list[dict]:
     """Rows of :func:`sweep_row` for ``scenarios`` (in their order), computed in ``workers``
-    processes, the longest stops first."""
+    processes, the longest stops first.
+    """
     order = sorted(range(len(scenarios)), key=lambda i: -expected_cost(scenarios[i]))
     jobs = [(i, scenarios[i], user or {}) for i in order]
     rows: dict[int, dict] = {}

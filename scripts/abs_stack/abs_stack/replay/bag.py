@@ -44,14 +44,16 @@ def resolved_topic(name: str) -> str:
 
 def topic_messages(reader: AnyReader, topic: str):
     """(connection, log time ns, serialised data) of ``topic`` in log-time order; nothing when
-    the bag lacks the topic (rosbags' messages() without connections reads every topic)."""
+    the bag lacks the topic (rosbags' messages() without connections reads every topic).
+    """
     connections = [c for c in reader.connections if c.topic == topic]
     return reader.messages(connections) if connections else iter(())
 
 
 def select_connections(reader: AnyReader, topics: list[str] | None) -> list:
     """The bag's connections of ``topics`` (every topic when None) that hold messages;
-    UsageError for a topic the bag does not have."""
+    UsageError for a topic the bag does not have.
+    """
     available = sorted({connection.topic for connection in reader.connections})
     if topics is not None:
         unknown = sorted({resolved_topic(topic) for topic in topics} - set(available))

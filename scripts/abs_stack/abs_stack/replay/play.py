@@ -32,7 +32,8 @@ REPLAY_HISTORY_DEPTH = 1000
 def wait_for_subscribers(publishers: dict, count: int, timeout_s: float,
                          stop: StopFlag) -> bool:
     """Wait until every publisher has >= count matched subscriptions.  False if ``stop`` was set
-    first; RuntimeError naming the topics short of subscribers after timeout_s."""
+    first; RuntimeError naming the topics short of subscribers after timeout_s.
+    """
     deadline = time.monotonic() + timeout_s
     while True:
         short = {topic: matched for topic, publisher in publishers.items()

@@ -1,5 +1,6 @@
 """Re-simulation: fresh estimator, mapping and controller fed a bag's wheel_state in lockstep,
-their answers recorded and compared with the original (:mod:`abs_stack.replay`)."""
+their answers recorded and compared with the original (:mod:`abs_stack.replay`).
+"""
 
 from __future__ import annotations
 
@@ -43,7 +44,8 @@ NODE_EXIT_TIMEOUT_S = 10.0
 def resim_processes(log_dir: Path, parameter_file: Path | None) -> list[NodeProcess]:
     """The three nodes (not started): installed console scripts with the shipped parameter
     files, the re-simulation's start-up match counts (:func:`abs_graph.topology.
-    start_up_wiring` of :data:`RESIM_GRAPH`), then the user's parameter file."""
+    start_up_wiring` of :data:`RESIM_GRAPH`), then the user's parameter file.
+    """
     wiring = topology.start_up_wiring(RESIM_GRAPH)
     processes = []
     for resim_node in RESIM_NODES:
@@ -99,7 +101,8 @@ def load_feed(reader: AnyReader) -> tuple[list[Sample], int, object | None]:
 def feed_gaps(samples: list[Sample]) -> list[tuple[int, int]]:
     """(stamp before, stamp after) of every step between consecutive samples that is longer than
     the shortest one (the sample period): samples the recording lost.  A gap makes the nodes see
-    a different input sequence than the original nodes did, so outputs after it differ."""
+    a different input sequence than the original nodes did, so outputs after it differ.
+    """
     steps = [b.stamp_ns - a.stamp_ns for a, b in zip(samples, samples[1:])]
     period_ns = min((step for step in steps if step > 0), default=None)
     return [(samples[i].stamp_ns, samples[i + 1].stamp_ns)
@@ -263,7 +266,8 @@ class Lockstep:
 
 def resim_run_status(samples: list[Sample], original: object | None, bag: Path) -> RunStatus:
     """The RunStatus that ends the re-simulated nodes: the fed steps, the last fed stamp, and the
-    original run's end reason."""
+    original run's end reason.
+    """
     status = RunStatus()
     last_ns = samples[-1].stamp_ns
     status.header.stamp = stamps.ns_to_stamp(last_ns)
@@ -343,7 +347,8 @@ def resim(reader: AnyReader, bag: Path, args, ros_argv: list[str], stop: SignalS
 
 def nodes_exit_failure(nodes: list[NodeProcess]) -> str | None:
     """After the RunStatus: wait for the nodes to exit; the failure text, or None if each
-    exited 0 in time."""
+    exited 0 in time.
+    """
     still_running = wait_all(nodes, NODE_EXIT_TIMEOUT_S)
     if still_running:
         return (f"{', '.join(p.name for p in still_running)} did not exit within "

@@ -1,6 +1,7 @@
 """The re-simulated part of the graph, derived from :mod:`abs_graph.topology`: the lockstep
 nodes after the plant, each answering every wheel_state on its per-step output, and the
-recorder."""
+recorder.
+"""
 
 from __future__ import annotations
 
@@ -15,7 +16,8 @@ RESIM_GRAPH = topology.RESIM_CHAIN + (topology.RECORDER,)
 @dataclass(frozen=True)
 class ResimNode:
     """A re-simulated node, the per-step topic that answers each wheel_state sample, and that
-    topic's readers in a re-simulation (what its ``expected_subscribers`` waits for)."""
+    topic's readers in a re-simulation (what its ``expected_subscribers`` waits for).
+    """
 
     node: topology.Node
     output_topic: str

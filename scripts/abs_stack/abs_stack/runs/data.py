@@ -54,7 +54,8 @@ class WheelStateSeries(Series):
 @dataclass(frozen=True)
 class PlantStateSeries(Series):
     """``plant_state`` (ground truth): v m/s, omega rad/s, slip ratio, bristle deflection z m,
-    brake pressure bar, road theta, friction coefficient mu, travelled distance m."""
+    brake pressure bar, road theta, friction coefficient mu, travelled distance m.
+    """
 
     vehicle_speed_m_s: np.ndarray = _array("vehicle_speed")
     omega_rad_s: np.ndarray = _array("omega")
@@ -92,7 +93,8 @@ class BrakeCommandSeries(Series):
 @dataclass(frozen=True)
 class RunEnd:
     """The ``run_status`` message: steps simulated, reason (``END_REASONS`` name), free-text
-    detail, sim time at the end (s) and its stamp (ns)."""
+    detail, sim time at the end (s) and its stamp (ns).
+    """
 
     steps: int
     reason: str

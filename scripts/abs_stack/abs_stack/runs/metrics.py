@@ -34,7 +34,8 @@ THETA_SETTLING_TOLERANCE = 0.05
 
 def braking_onset_ns(run: RunData) -> int | None:
     """First stamp (ns) with a positive commanded pressure rate or a positive true brake
-    pressure; None if the run never brakes."""
+    pressure; None if the run never brakes.
+    """
     candidates = [series.stamp_ns[np.flatnonzero(values > 0.0)[:1]]
                   for series, values in ((run.brake_command, run.brake_command.pressure_rate_bar_s),
                                          (run.plant_state, run.plant_state.brake_pressure_bar))]
@@ -44,7 +45,8 @@ def braking_onset_ns(run: RunData) -> int | None:
 
 def slip_tracking_error(run: RunData) -> tuple[float | None, int]:
     """RMS of lambda - lambda_d (module docstring) and the number of samples it covers; the RMS
-    is None when no sample qualifies (no slip_reference, no braking, or too short a run)."""
+    is None when no sample qualifies (no slip_reference, no braking, or too short a run).
+    """
     onset = braking_onset_ns(run)
     truth, reference = run.plant_state, run.slip_reference
     index_truth, index_reference = paired_indices(truth.stamp_ns, reference.stamp_ns)
@@ -119,6 +121,7 @@ def summarize(run: RunData, scenario: Scenario, wall_s: float | None = None,
         scenario: the scenario the run drove (its road gives the closed-form ideal stop).
         wall_s: wall time of the run, s, if known (gives ``steps_per_s``).
         params: vehicle parameters of the run (default: the pinned ones).
+
     Returns:
         a JSON-ready dict: ``scenario``; ``stop_time_s``, ``stop_distance_m``, ``locked_time_s``
         (s with lambda > 0.99 while v > 3 m/s), from plant_state, None without it;
@@ -131,6 +134,7 @@ def summarize(run: RunData, scenario: Scenario, wall_s: float | None = None,
         ``wall_s``, ``steps_per_s``; ``topic_counts`` (every topic in the bag) and
         ``topics_not_matching_steps`` (per-step graph topics whose count is not ``steps``: the
         bag's topic name, or the graph name of a topic missing from the bag).
+
     Raises:
         ValueError: the recorded road (theta, v0) is not the scenario's.
     """

@@ -57,7 +57,8 @@ from abs_stack.runs.data import (BrakeCommandSeries, PlantStateSeries, RoadEstim
 # --- parameters ---------------------------------------------------------------------------------
 def flatten_parameters(section: dict, prefix: str = "") -> dict:
     """ROS parameter names of a nested ``ros__parameters`` mapping: {"tire": {"kappa_per_m": 1}}
-    -> {"tire.kappa_per_m": 1} (how rclpy names nested YAML keys)."""
+    -> {"tire.kappa_per_m": 1} (how rclpy names nested YAML keys).
+    """
     flat = {}
     for key, value in section.items():
         name = f"{prefix}{key}"
@@ -74,6 +75,7 @@ def graph_parameters(user: dict | None = None) -> dict[str, dict]:
     Args:
         user: what a ``--ros-args-file`` holds, as {node name or "/**": {parameter: value}}
             (nested or dotted names; the ``ros__parameters`` level left out).
+
     Returns:
         {"plant" | "estimator" | "mapping" | "controller": {parameter name: value}}: the
         shipped defaults, run_stack's wiring, then ``user``, exactly as run_stack.sh writes
@@ -86,7 +88,8 @@ def graph_parameters(user: dict | None = None) -> dict[str, dict]:
 @lru_cache(maxsize=64)
 def _graph_parameters(user_json: str) -> dict[str, dict]:
     """:func:`graph_parameters` for ``user`` as JSON.  Cached: run_parameters reads five YAML
-    files (20-25 ms; a cached call takes 0.1 ms), and a sweep asks once per scenario."""
+    files (20-25 ms; a cached call takes 0.1 ms), and a sweep asks once per scenario.
+    """
     nested = {node: _nest(values) for node, values in json.loads(user_json).items()}
     sections = run_parameters(Path("scenario.yaml"), nested)
     return {node: flatten_parameters(sections[node]["ros__parameters"])
@@ -95,7 +98,8 @@ def _graph_parameters(user_json: str) -> dict[str, dict]:
 
 def _nest(values: dict) -> dict:
     """{"dafc.boundary_layer": x} -> {"dafc": {"boundary_layer": x}} (run_parameters merges
-    nested mappings)."""
+    nested mappings).
+    """
     nested: dict = {}
     for name, value in values.items():
         if isinstance(value, dict):
@@ -133,6 +137,7 @@ def run_stack_loop(scenario: Scenario, user: dict | None = None,
         fixed_slip_ratio: None for the stack (estimator -> mapping -> controller); a slip ratio
             to replace the estimator and the mapping by that constant reference (the fixed-slip
             baselines: the controller node's law tracks it; no road_estimate is produced).
+
     Returns:
         the run as :class:`RunData` (``bag_dir`` is ``Path("<one-process>")``).
     """
@@ -191,7 +196,8 @@ def _only(outputs, stamp_ns: int, topic: str):
 
 def _series(series_class, rows: list[tuple]):
     """A summary Series from rows (stamp_ns, field, ...) in the dataclass's field order, with the
-    dtypes read_run gives (the fields' metadata)."""
+    dtypes read_run gives (the fields' metadata).
+    """
     fields = dataclasses.fields(series_class)
     columns = list(zip(*rows)) if rows else [()] * len(fields)
     return series_class(**{
@@ -257,7 +263,8 @@ def oracle_run(scenario: Scenario, params: VehicleParameters | None = None,
                constant_slip_ratio: float | None = None, period_ns: int = 1_000_000) -> RunData:
     """The full-state oracle (:class:`abs_plant.oracle.FullStateSlipTracker`): true
     lambda*(theta, v), or a constant slip, tracked with full state under the actuator limits;
-    its slip_reference series is what it aimed for."""
+    its slip_reference series is what it aimed for.
+    """
     tracker = FullStateSlipTracker(scenario, params, slip_reference=constant_slip_ratio)
     trajectory = simulate(scenario, tracker, params, period_s=period_ns * 1e-9)
     if constant_slip_ratio is None:

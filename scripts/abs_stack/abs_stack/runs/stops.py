@@ -25,7 +25,8 @@ LOCK_CHECK_MIN_SPEED_M_S = 3.0
 @dataclass(frozen=True)
 class StopMetrics:
     """Stopping time (s) and distance (m) to the stop speed, and time (s) with a locked wheel
-    (slip > 0.99) while v > 3 m/s."""
+    (slip > 0.99) while v > 3 m/s.
+    """
 
     stop_time_s: float
     stop_distance_m: float
@@ -37,7 +38,8 @@ def stop_metrics(time_s, vehicle_speed_m_s, slip_ratio, distance_m,
     """Metrics of a sampled run (arrays of equal length, uniform sample period).
 
     The stop is the first sample with v <= stop speed; a run that never gets there reports its
-    last sample (a time-limited run)."""
+    last sample (a time-limited run).
+    """
     time_s, speed = np.asarray(time_s, float), np.asarray(vehicle_speed_m_s, float)
     slip, distance = np.asarray(slip_ratio, float), np.asarray(distance_m, float)
     stopped = np.flatnonzero(speed <= stop_speed_m_s)
@@ -63,7 +65,8 @@ def _stop_profile(theta: float, initial_speed_m_s: float, stop_speed_m_s: float,
     the stop speed, on ``speeds`` = linspace(stop, initial, speed_points).  Read-only arrays.
 
     Cached: the golden-section search over 4001 speeds takes about 75 ms, and a sweep asks for
-    the same (theta, v0) pairs again and again (924 profiles, 105 different, in bench_sweep)."""
+    the same (theta, v0) pairs again and again (924 profiles, 105 different, in bench_sweep).
+    """
     speeds = np.linspace(stop_speed_m_s, initial_speed_m_s, speed_points)
     _, mu_peak = optimal_slip(theta, speeds, params.tire)
     deceleration = mu_peak * (params.normal_force_n / params.mass_kg)
