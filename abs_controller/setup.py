@@ -1,6 +1,8 @@
-"""ament_python packaging of abs_controller (the standard ROS 2 template); built by colcon from ros2_ws/.
+"""ament_python packaging of abs_controller (the standard ROS 2 template); built by colcon from
+ros2_ws/.
 
-Console scripts land in install/abs_controller/lib/abs_controller/; config/*.yaml goes to share/abs_controller/config/.
+Console scripts land in install/abs_controller/lib/abs_controller/; config/*.yaml goes to
+share/abs_controller/config/.
 """
 from glob import glob
 

@@ -1,6 +1,8 @@
-"""ament_python packaging of abs_estimator (the standard ROS 2 template); built by colcon from ros2_ws/.
+"""ament_python packaging of abs_estimator (the standard ROS 2 template); built by colcon from
+ros2_ws/.
 
-Console scripts land in install/abs_estimator/lib/abs_estimator/; config/*.yaml goes to share/abs_estimator/config/.
+Console scripts land in install/abs_estimator/lib/abs_estimator/; config/*.yaml goes to
+share/abs_estimator/config/.
 """
 from glob import glob
 
@@ -22,7 +24,8 @@ setup(
     zip_safe=False,
     maintainer='ABS stack maintainers',
     maintainer_email='maintainers@users.noreply.github.com',
-    description='Road-parameter (theta) observer node: estimates the LuGre road parameter from the wheel speed and the brake input.',
+    description='Road-parameter (theta) observer node: estimates the LuGre road parameter from '
+                'the wheel speed and the brake input.',
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

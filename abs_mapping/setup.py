@@ -1,6 +1,8 @@
-"""ament_python packaging of abs_mapping (the standard ROS 2 template); built by colcon from ros2_ws/.
+"""ament_python packaging of abs_mapping (the standard ROS 2 template); built by colcon from
+ros2_ws/.
 
-Console scripts land in install/abs_mapping/lib/abs_mapping/; config/*.yaml goes to share/abs_mapping/config/.
+Console scripts land in install/abs_mapping/lib/abs_mapping/; config/*.yaml goes to
+share/abs_mapping/config/.
 """
 from glob import glob
 
@@ -23,7 +25,8 @@ setup(
     zip_safe=False,
     maintainer='ABS stack maintainers',
     maintainer_email='maintainers@users.noreply.github.com',
-    description='Mapping-net node: feedforward net approximating the optimal slip surface lambda_d = M(theta, omega), plus its training script.',
+    description='Mapping-net node: feedforward net approximating the optimal slip surface '
+                'lambda_d = M(theta, omega), plus its training script.',
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

@@ -1,6 +1,8 @@
-"""ament_python packaging of abs_plant (the standard ROS 2 template); built by colcon from ros2_ws/.
+"""ament_python packaging of abs_plant (the standard ROS 2 template); built by colcon from
+ros2_ws/.
 
-Console scripts land in install/abs_plant/lib/abs_plant/; config/*.yaml goes to share/abs_plant/config/.
+Console scripts land in install/abs_plant/lib/abs_plant/; config/*.yaml goes to
+share/abs_plant/config/.
 """
 from glob import glob
 
@@ -23,7 +25,8 @@ setup(
     zip_safe=False,
     maintainer='ABS stack maintainers',
     maintainer_email='maintainers@users.noreply.github.com',
-    description='Quarter-vehicle plant with lumped LuGre tyre friction, as a lockstep ROS 2 node publishing /clock, wheel_state and ground truth.',
+    description='Quarter-vehicle plant with lumped LuGre tyre friction, as a lockstep ROS 2 node '
+                'publishing /clock, wheel_state and ground truth.',
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

@@ -15,8 +15,8 @@ from hypothesis import given, settings, strategies as st
 
 from abs_controller.baselines import BangBangSlipLaw, PidSlipLaw
 from abs_controller.dafc import DafcSlipLaw
-from abs_controller.slip_control import (STATUS_LOW_SPEED, STATUS_REJECTED, STATUS_STANDSTILL,
-                                         ActuatorLimits, GuardSettings, SlipController)
+from abs_controller.slip_control import (ActuatorLimits, GuardSettings, STATUS_LOW_SPEED,
+                                         STATUS_REJECTED, STATUS_STANDSTILL, SlipController)
 from abs_graph.kinematics import slip_ratio
 
 pytestmark = pytest.mark.unit

@@ -118,8 +118,8 @@ def test_observer_update_is_exact_for_any_time_step():
     ten 1 ms steps and one 10 ms step of a held error give the same estimate.
     """
     gains = DafcGains(adaptation_rate_per_s3=0.0, supervisory_gain_per_s2=0.0)
-    fine, coarse = DafcSlipLaw(gains=gains, limits=UNLIMITED), DafcSlipLaw(gains=gains,
-                                                                         limits=UNLIMITED)
+    fine = DafcSlipLaw(gains=gains, limits=UNLIMITED)
+    coarse = DafcSlipLaw(gains=gains, limits=UNLIMITED)
     for law in (fine, coarse):
         law.update(0.0, 20.0, 0.0, math.nan)
         law.update(0.02, 20.0, 1e-3, math.nan)  # the error jumps and is then held

@@ -11,7 +11,7 @@ import math
 
 import pytest
 
-from abs_controller.command_stage import (FALLBACK, LATEST, PAIRED, BrakeCommandStage,
+from abs_controller.command_stage import (BrakeCommandStage, FALLBACK, LATEST, PAIRED,
                                           PairingSettings)
 from abs_controller.dafc import DafcSlipLaw
 from abs_controller.slip_control import STATUS_REJECTED, SlipController

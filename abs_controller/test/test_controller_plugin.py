@@ -158,7 +158,7 @@ def test_adaptation_learns_an_unmodelled_load():
 
 def main() -> None:
     """Print the measured numbers (the tests assert them):
-    ``python tests/test_controller_plugin.py`` after ``. scripts/env.sh``.
+    ``python abs_controller/test/test_controller_plugin.py`` after ``. scripts/env.sh``.
     """
     car = OtherCar()
     for tyre_name, period_ns in CASES:

@@ -19,11 +19,11 @@ from dataclasses import dataclass, replace
 import numpy as np
 import yaml
 
+from abs_estimator.observer import EstimateRecord, ObserverParameters, ThetaObserver, estimate_run
 from abs_plant.oracle import FullStateSlipTracker
 from abs_plant.quarter_car import VehicleParameters
 from abs_plant.road import Scenario, load_scenario, parse_scenario
 from abs_plant.simulation import Trajectory, simulate
-from abs_estimator.observer import EstimateRecord, ObserverParameters, ThetaObserver, estimate_run
 
 #: The report's own case (Fig. 5): plain gradient law with gamma = 1e5, theta_max = 0.5, no
 #: extra injection beyond eq. (14)'s I*sigma0/sigma1, and the alpha(.) term of eq. (15).  Its

@@ -52,8 +52,9 @@ def fixed_wheel_speed_figure(params: VehicleParameters, domain: SurfaceDomain, t
                       label=label)
             peak_slip, _, _ = optimal_slip_at_wheel_speed(theta, omega, params, domain, model)
             peak_mu, _ = mu_at_wheel_speed(peak_slip, omega, theta, params, model)
-            axes.plot(peak_slip, peak_mu, "o" if model == "distributed" else "s", color=colour,
-                      ms=6 if model == "distributed" else 4, mfc=colour if model == "distributed" else "none")
+            distributed = model == "distributed"
+            axes.plot(peak_slip, peak_mu, "o" if distributed else "s", color=colour,
+                      ms=6 if distributed else 4, mfc=colour if distributed else "none")
     axes.set_xlabel("slip ratio λ")
     axes.set_ylabel("steady-state friction coefficient μ")
     axes.set_title(f"Fig. 1: μ–λ at fixed wheel speed, θ = {theta:g} "
@@ -103,7 +104,8 @@ def surface_figure(params: VehicleParameters, slip_map: SlipMap, theta_count: in
     omega = samples.omega_rad_s.reshape(shape)
     exact = samples.slip_ratio.reshape(shape)
     learnt = slip_map.reference_slip_ratios(samples.theta, samples.omega_rad_s).reshape(shape)
-    # The docs/design.md §3 table points (theta, v) placed at their locus wheel speeds, for checking.
+    # The docs/design.md §3 table points (theta, v) placed at their locus wheel speeds, for
+    # checking.
     table_thetas, table_speeds = np.meshgrid([0.425, 1.0, 1.667, 4.0, 8.0], [33.33, 15.0, 5.0])
     table_slip, _, table_omega = peak_on_locus(table_thetas, table_speeds, params)
     figure = plt.figure(figsize=(19, 6.5))

@@ -1,4 +1,5 @@
-"""The trained mapping lambda_d = M(theta, omega): normalisation, clamping, weights file (docs/design.md §3).
+"""The trained mapping lambda_d = M(theta, omega): normalisation, clamping, weights file
+(docs/design.md §3).
 
 A :class:`SlipMap` is the trained network plus everything needed to use it outside training:
 
@@ -70,7 +71,8 @@ class WeightsFileError(RuntimeError):
 
 def plant_parameters_hash(params: VehicleParameters) -> str:
     """SHA-256 of :func:`surface_parameters` (sorted JSON)."""
-    return hashlib.sha256(json.dumps(surface_parameters(params), sort_keys=True).encode()).hexdigest()
+    text = json.dumps(surface_parameters(params), sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()
 
 
 #: One evaluation: the slip reference and which inputs had to be clamped into the domain.
@@ -125,7 +127,8 @@ class SlipMap:
 
     def clamp(self, theta, omega_rad_s):
         """theta and omega arrays clamped into the domain (broadcast, flattened)."""
-        theta_b, omega_b = np.broadcast_arrays(np.asarray(theta, float), np.asarray(omega_rad_s, float))
+        theta_b, omega_b = np.broadcast_arrays(np.asarray(theta, float),
+                                               np.asarray(omega_rad_s, float))
         theta = np.clip(theta_b.ravel(), self.domain.theta_min, self.domain.theta_max)
         position = (np.log(theta) - self._log_theta_min) / self._edge_step
         grid = np.arange(self.edge_omega_low_rad_s.size)
@@ -225,7 +228,8 @@ class SlipMap:
                              zip(net.weights, layer_sizes[:-1], layer_sizes[1:]))
                      and all(b.shape == (n,) for b, n in zip(net.biases, layer_sizes[1:]))
                      and arrays["edge_omega_low_rad_s"].ndim == 1
-                     and arrays["edge_omega_low_rad_s"].shape == arrays["edge_omega_high_rad_s"].shape
+                     and (arrays["edge_omega_low_rad_s"].shape
+                          == arrays["edge_omega_high_rad_s"].shape)
                      and arrays["edge_omega_low_rad_s"].size >= 2)
         values = list(arrays.values()) + [np.array(list(scaling.values()), dtype=float)]
         if not shapes_ok or not all(np.all(np.isfinite(a)) for a in values):

@@ -1,4 +1,5 @@
-"""Steady-state mu-lambda curves and the optimal-slip surface lambda*(theta, omega) (docs/design.md §3).
+"""Steady-state mu-lambda curves and the optimal-slip surface lambda*(theta, omega)
+(docs/design.md §3).
 
 The report (its Figs. 1, 2 and 4) takes the peak of each steady-state mu-lambda curve and maps the
 road parameter theta and the wheel speed omega to a reference slip.  "The peak at fixed omega" is
@@ -25,7 +26,7 @@ No ROS import: the training command, the figures, the tests and the node share t
 
 from __future__ import annotations
 
-from dataclasses import dataclass, asdict
+from dataclasses import asdict, dataclass
 
 import numpy as np
 
@@ -63,7 +64,8 @@ class SurfaceDomain:
 
     def __post_init__(self):
         if not 0.0 < self.theta_min < self.theta_max:
-            raise ValueError(f"need 0 < theta_min < theta_max, got {self.theta_min}, {self.theta_max}")
+            raise ValueError(
+                f"need 0 < theta_min < theta_max, got {self.theta_min}, {self.theta_max}")
         if not 0.0 < self.speed_min_m_s < self.speed_max_m_s:
             raise ValueError("need 0 < speed_min_m_s < speed_max_m_s, got "
                              f"{self.speed_min_m_s}, {self.speed_max_m_s}")

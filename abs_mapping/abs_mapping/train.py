@@ -1,11 +1,11 @@
 """Train the mapping net on the plant's optimal-slip surface; the ``train_mapping`` command.
 
-The training set is the peak locus of the lumped steady state (the plant's own model, docs/design.md §3)
-sampled on a grid log-spaced in theta and in v (abs_mapping.surface.peak_locus_samples): exact
-(theta, omega) -> lambda* pairs.  A 2 -> 16 -> 16 -> 1 tanh net is fitted by full-batch Adam on
-the mean squared slip error.  Everything is seeded, so retraining on the same machine gives the
-same weights bit for bit; ``train_mapping --check`` and tests/test_mapping_net.py compare the
-shipped file with a fresh retraining.
+The training set is the peak locus of the lumped steady state (the plant's own model, docs/design.md
+§3) sampled on a grid log-spaced in theta and in v (abs_mapping.surface.peak_locus_samples): exact
+(theta, omega) -> lambda* pairs.  A 2 -> 16 -> 16 -> 1 tanh net is fitted by full-batch Adam on the
+mean squared slip error.  Everything is seeded, so retraining on the same machine gives the same
+weights bit for bit; ``train_mapping --check`` and tests/test_mapping_net.py compare the shipped
+file with a fresh retraining.
 
 Usage::
 
@@ -21,19 +21,18 @@ No ROS import.
 
 from __future__ import annotations
 
+import argparse
+import hashlib
+import json
 import os
+import sys
+import time
+from dataclasses import asdict, dataclass, field
 
 # Single-threaded BLAS when this is the first module to load numpy (the train_mapping command):
 # the (2501 x 16) products gain nothing from threads, and on a busy machine OpenBLAS threads
 # waiting on each other made training three times slower (measured: 2.6 vs 0.9 ms a step).
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-
-import argparse
-import hashlib
-import json
-import sys
-import time
-from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
@@ -111,7 +110,8 @@ def train_slip_map(params: VehicleParameters, config: TrainingConfig) -> SlipMap
     targets = ((samples.slip_ratio - slip_map.slip_centre) / slip_map.slip_half_range)[:, None]
     losses = fit_least_squares(net, inputs, targets, config.iterations,
                                config.peak_learning_rate, config.final_learning_rate)
-    residual = slip_map.reference_slip_ratios(samples.theta, samples.omega_rad_s) - samples.slip_ratio
+    residual = (slip_map.reference_slip_ratios(samples.theta, samples.omega_rad_s)
+                - samples.slip_ratio)
     slip_map.metadata = {
         "description": "lambda_d = M(theta, omega): optimal slip on the peak locus of the "
                        "lumped LuGre steady state (abs_mapping.surface)",
@@ -136,7 +136,8 @@ def reproduction_error(shipped: SlipMap, retrained: SlipMap) -> float:
     domain = retrained.domain
     thetas = np.geomspace(domain.theta_min, domain.theta_max, 57)[:, None]
     omegas = np.linspace(0.0, retrained.omega_top_rad_s, 83)[None, :]
-    slips = np.abs(shipped.reference_slip_ratios(thetas, omegas) - retrained.reference_slip_ratios(thetas, omegas))
+    slips = np.abs(shipped.reference_slip_ratios(thetas, omegas)
+                   - retrained.reference_slip_ratios(thetas, omegas))
     return float(np.max(slips))
 
 

@@ -8,9 +8,9 @@ import pytest
 
 from abs_mapping.mapping_net import SlipMap, shipped_weights_path
 from abs_mapping.slip_reference import (ESTIMATE_DESCENDING, ESTIMATE_NOT_VALID, MAPPED,
-                                        NON_FINITE_INPUT, RISE_TOLERANCE,
-                                        WHEEL_STATE_MISSING, ReferenceSettings,
-                                        SlipReferenceOutput, SlipReferenceStage)
+                                        NON_FINITE_INPUT, RISE_TOLERANCE, ReferenceSettings,
+                                        SlipReferenceOutput, SlipReferenceStage,
+                                        WHEEL_STATE_MISSING)
 from abs_mapping.surface import peak_locus_samples, peak_on_locus
 from abs_plant.quarter_car import VehicleParameters
 
@@ -41,7 +41,8 @@ def test_lockstep_order_answers_each_estimate_with_its_wheel_speed():
 def test_estimate_before_its_wheel_state_waits_for_it():
     stage = _stage()
     assert stage.on_road_estimate(7 * MS, 4.0, True) == []
-    assert stage.on_wheel_state(7 * MS, 80.0) == [SlipReferenceOutput(7 * MS, _mapped(4.0, 80.0), MAPPED)]
+    assert stage.on_wheel_state(7 * MS, 80.0) == [
+        SlipReferenceOutput(7 * MS, _mapped(4.0, 80.0), MAPPED)]
 
 
 def test_pairing_uses_the_wheel_state_of_the_same_stamp_not_the_latest():
@@ -58,11 +59,13 @@ def test_pairing_uses_the_wheel_state_of_the_same_stamp_not_the_latest():
 def test_missing_wheel_state_gives_the_fallback_once_a_later_one_shows_it_is_missing():
     stage = _stage()
     assert stage.on_road_estimate(1 * MS, 1.0, True) == []
-    assert stage.on_wheel_state(2 * MS, 90.0) == [SlipReferenceOutput(1 * MS, FALLBACK, WHEEL_STATE_MISSING)]
+    assert stage.on_wheel_state(2 * MS, 90.0) == [
+        SlipReferenceOutput(1 * MS, FALLBACK, WHEEL_STATE_MISSING)]
     assert stage.on_road_estimate(2 * MS, 1.0, True)[0].reason == MAPPED
     # An estimate older than the newest wheel state, whose own never came, is answered at once.
     stage.on_wheel_state(5 * MS, 90.0)
-    assert stage.on_road_estimate(4 * MS, 1.0, True) == [SlipReferenceOutput(4 * MS, FALLBACK, WHEEL_STATE_MISSING)]
+    assert stage.on_road_estimate(4 * MS, 1.0, True) == [
+        SlipReferenceOutput(4 * MS, FALLBACK, WHEEL_STATE_MISSING)]
     assert any("no wheel_state with stamp" in n for n in stage.take_notices())
 
 
@@ -96,7 +99,8 @@ def _references(stage, estimates, omega=130.0, start_k=0):
 def test_not_valid_estimate_gives_the_fallback_when_the_conservative_reference_is_off():
     stage = _stage(fallback_slip_ratio=0.05, conservative_reference=False)
     stage.on_wheel_state(0, 130.0)
-    assert stage.on_road_estimate(0, 0.425, False) == [SlipReferenceOutput(0, 0.05, ESTIMATE_NOT_VALID)]
+    assert stage.on_road_estimate(0, 0.425, False) == [
+        SlipReferenceOutput(0, 0.05, ESTIMATE_NOT_VALID)]
     assert stage.counts[ESTIMATE_NOT_VALID] == 1
 
 
@@ -149,7 +153,7 @@ def test_optimal_slip_falls_with_theta_at_every_speed():
     # The net's reference at the wheel speed of lambda*(theta_hat, v) falls with theta_hat too.
     radius = VehicleParameters().wheel_radius_m
     mapped = SLIP_MAP.reference_slip_ratios(np.broadcast_to(thetas, slip.shape),
-                                 (1.0 - slip) * speeds / radius)
+                                            (1.0 - slip) * speeds / radius)
     assert np.all(np.diff(mapped, axis=0) < 0.0)
 
 
@@ -183,7 +187,8 @@ def test_inputs_outside_the_domain_are_clamped_counted_and_noticed_once():
     assert stage.counts["omega_clamped"] == 1
     notices = stage.take_notices()
     assert len(notices) == 2
-    assert "outside the training domain" in notices[0] and "off the optimal-slip locus" in notices[1]
+    assert "outside the training domain" in notices[0]
+    assert "off the optimal-slip locus" in notices[1]
 
 
 def test_output_is_clipped_to_the_range():
@@ -201,7 +206,8 @@ def test_duplicate_stamps_are_dropped():
     stage = _stage()
     stage.on_wheel_state(0, 40.0)
     assert stage.on_wheel_state(0, 120.0) == []  # the first wheel state of the stamp is kept
-    assert stage.on_road_estimate(0, 1.0, True) == [SlipReferenceOutput(0, _mapped(1.0, 40.0), MAPPED)]
+    assert stage.on_road_estimate(0, 1.0, True) == [
+        SlipReferenceOutput(0, _mapped(1.0, 40.0), MAPPED)]
     assert stage.on_road_estimate(0, 1.0, True) == []
     assert stage.counts["duplicate_wheel_state"] == 1
     assert stage.counts["duplicate_road_estimate"] == 1
@@ -214,9 +220,11 @@ def test_stamp_going_backwards_resets_and_leaves_no_estimate_unanswered():
         stage.on_road_estimate(k * MS, 1.0, True)
     assert stage.on_road_estimate(5 * MS, 1.0, True) == []  # waits for wheel_state 5
     # Replay loops: wheel_state 0 again.  The waiting estimate is answered with the fallback.
-    assert stage.on_wheel_state(0, 90.0) == [SlipReferenceOutput(5 * MS, FALLBACK, WHEEL_STATE_MISSING)]
+    assert stage.on_wheel_state(0, 90.0) == [
+        SlipReferenceOutput(5 * MS, FALLBACK, WHEEL_STATE_MISSING)]
     assert stage.counts["stamp_reset"] == 1
-    assert stage.on_road_estimate(0, 1.0, True) == [SlipReferenceOutput(0, _mapped(1.0, 90.0), MAPPED)]
+    assert stage.on_road_estimate(0, 1.0, True) == [
+        SlipReferenceOutput(0, _mapped(1.0, 90.0), MAPPED)]
     assert any("went back" in n for n in stage.take_notices())
 
 
@@ -267,15 +275,17 @@ def test_default_fallback_is_below_the_optimal_slip_of_every_road_up_to_the_star
 
 def test_loop_through_the_wheel_speed_has_static_gain_below_one():
     # With omega as input, lambda -> omega = (1 - lambda)*v/R -> lambda_d closes a loop
-    # (docs/design.md §3).  At fixed v its static gain d lambda_d / d lambda must stay below 1 for the
-    # reference to have a unique, attracting fixed point; unclipped it reaches 1 where lambda*
-    # -> 1 (theta ~ 0.3 below ~3.5 m/s), the 0.9 clip keeps it <= 0.83.
-    samples = peak_locus_samples(VehicleParameters(), SLIP_MAP.domain, theta_count=50, speed_count=70)
+    # (docs/design.md §3).  At fixed v its static gain d lambda_d / d lambda must stay below 1
+    # for the reference to have a unique, attracting fixed point; unclipped it reaches 1 where
+    # lambda* -> 1 (theta ~ 0.3 below ~3.5 m/s), the 0.9 clip keeps it <= 0.83.
+    samples = peak_locus_samples(VehicleParameters(), SLIP_MAP.domain, theta_count=50,
+                                 speed_count=70)
     radius = VehicleParameters().wheel_radius_m
     settings = ReferenceSettings()
 
     def reference(slip):
-        mapped = SLIP_MAP.reference_slip_ratios(samples.theta, (1.0 - slip) * samples.vehicle_speed_m_s / radius)
+        mapped = SLIP_MAP.reference_slip_ratios(
+            samples.theta, (1.0 - slip) * samples.vehicle_speed_m_s / radius)
         return np.clip(mapped, settings.slip_ratio_min, settings.slip_ratio_max)
 
     target = np.minimum(samples.slip_ratio, settings.slip_ratio_max)

@@ -34,7 +34,8 @@ def test_locus_matches_design_table_and_wheel_speed_definition(theta, speed, sli
 @pytest.mark.parametrize("theta, speed, slip, mu", LUMPED_PEAKS_TABLE)
 def test_surface_in_wheel_speed_inverts_the_locus(theta, speed, slip, mu):
     _, _, omega = peak_on_locus(theta, speed, PARAMS)
-    surface_slip, surface_mu, locus_speed = optimal_slip_at_wheel_speed(theta, omega, PARAMS, DOMAIN)
+    surface_slip, surface_mu, locus_speed = optimal_slip_at_wheel_speed(theta, omega, PARAMS,
+                                                                        DOMAIN)
     assert locus_speed == pytest.approx(speed, abs=1e-5)
     assert surface_slip == pytest.approx(slip, abs=6e-4)
     assert surface_mu == pytest.approx(mu, abs=6e-4)
@@ -55,7 +56,8 @@ def test_locus_wheel_speed_rises_with_vehicle_speed_over_the_domain():
 
 def test_round_trip_on_a_dense_grid():
     samples = peak_locus_samples(PARAMS, DOMAIN, theta_count=23, speed_count=37)
-    slip, mu, speed = optimal_slip_at_wheel_speed(samples.theta, samples.omega_rad_s, PARAMS, DOMAIN)
+    slip, mu, speed = optimal_slip_at_wheel_speed(samples.theta, samples.omega_rad_s, PARAMS,
+                                                  DOMAIN)
     np.testing.assert_allclose(slip, samples.slip_ratio, atol=1e-6)
     # On the locked-edge plateau (lambda* = 1, omega = 0: dry road near 3 m/s) lambda* is a
     # function of omega but mu* and v are not; the inversion reports the bottom speed there.
@@ -74,9 +76,10 @@ def test_wheel_speeds_above_and_below_the_locus_are_clamped_to_its_edges():
     assert np.all(omega_at_start < 133.33)
     edge_slip_high, _, _ = peak_on_locus(thetas, DOMAIN.speed_max_m_s, PARAMS)
     edge_slip_low, _, _ = peak_on_locus(thetas, DOMAIN.speed_min_m_s, PARAMS)
-    for omega, expected_slip, expected_speed in [(high + 30.0, edge_slip_high, DOMAIN.speed_max_m_s),
-                                                 (np.zeros(3), edge_slip_low, DOMAIN.speed_min_m_s),
-                                                 (low, edge_slip_low, DOMAIN.speed_min_m_s)]:
+    edges = [(high + 30.0, edge_slip_high, DOMAIN.speed_max_m_s),
+             (np.zeros(3), edge_slip_low, DOMAIN.speed_min_m_s),
+             (low, edge_slip_low, DOMAIN.speed_min_m_s)]
+    for omega, expected_slip, expected_speed in edges:
         slip, _, speed = optimal_slip_at_wheel_speed(thetas, omega, PARAMS, DOMAIN)
         np.testing.assert_allclose(slip, expected_slip, atol=1e-7)
         np.testing.assert_allclose(speed, expected_speed)

@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from abs_mapping.mapping_net import (WEIGHTS_FILE_FORMAT, SlipMap, WeightsFileError,
+from abs_mapping.mapping_net import (SlipMap, WEIGHTS_FILE_FORMAT, WeightsFileError,
                                      plant_parameters_hash, shipped_weights_path)
 from abs_plant.quarter_car import VehicleParameters
 
@@ -49,7 +49,8 @@ def test_save_and_load_round_trip(tmp_path):
     copy = SlipMap.load(copy_path, PARAMS)
     thetas = np.geomspace(0.3, 12.0, 9)[:, None]
     omegas = np.linspace(0.0, 180.0, 11)[None, :]
-    np.testing.assert_array_equal(copy.reference_slip_ratios(thetas, omegas), shipped.reference_slip_ratios(thetas, omegas))
+    np.testing.assert_array_equal(copy.reference_slip_ratios(thetas, omegas),
+                                  shipped.reference_slip_ratios(thetas, omegas))
     assert copy.metadata == shipped.metadata
     for key in ("domain", "normalisation", "final_loss_normalised_mse", "training_config",
                 "training_config_hash", "plant_parameters_hash", "layer_sizes"):

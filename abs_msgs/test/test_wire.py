@@ -8,12 +8,12 @@ import struct
 import pytest
 from hypothesis import given, settings, strategies as st
 from rclpy.serialization import deserialize_message, serialize_message
+from rosgraph_msgs.msg import Clock
 
 from abs_graph import stamps
 from abs_graph.wire import MessageCodec, WireFormatError, codec_for, stamp_ns
 from abs_msgs.msg import BrakeCommand, PlantState, RoadEstimate, RunStatus, SlipReference, \
     WheelState
-from rosgraph_msgs.msg import Clock
 
 pytestmark = pytest.mark.unit
 
@@ -65,7 +65,7 @@ def test_encode_is_rclpys_serialisation_but_for_the_padding(msg_class):
         assert encoded == bytes(reference)
         back = deserialize_message(encoded, msg_class)
         assert stamps.stamp_to_ns(back.header.stamp if hasattr(back, "header")
-                                     else back.clock) == stamp_ns
+                                  else back.clock) == stamp_ns
         assert all(same(getattr(back, name), value)
                    for name, value in zip(codec_for(msg_class).field_names, values))
     check()

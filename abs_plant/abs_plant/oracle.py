@@ -52,7 +52,7 @@ class OptimalSlipTable:
                  speed_step_m_s: float = 0.05):
         self._slip = {theta: _optimal_slip_on_grid(theta, max_speed_m_s, speed_step_m_s,
                                                    params.tire)
-                      for theta in sorted(set(float(t) for t in thetas))}
+                      for theta in sorted({float(t) for t in thetas})}
         self.speeds_m_s = _speed_grid(max_speed_m_s, speed_step_m_s)
 
     def __call__(self, theta: float, vehicle_speed_m_s: float) -> float:

@@ -209,7 +209,8 @@ def parse_scenario(text: str, origin: str = "<scenario>") -> Scenario:
             if key in raw:
                 if isinstance(raw[key], bool) or not isinstance(raw[key], int) or raw[key] < 0:
                     raise ScenarioError(
-                        f"{origin}: field 'sensors.{key}' must be an integer >= 0, got {raw[key]!r}")
+                        f"{origin}: field 'sensors.{key}' must be an integer >= 0, "
+                        f"got {raw[key]!r}")
                 values[key] = raw[key]
         sensors = SensorModel(**values)
     description = data.get("description", "")

@@ -10,7 +10,7 @@ This module has no ROS dependency; the plant, the road estimator and the mapping
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, asdict
+from dataclasses import asdict, dataclass
 
 import numpy as np
 from numba import njit
@@ -76,7 +76,8 @@ def stribeck(relative_velocity_m_s, tire: LuGreParameters):
 def bristle_decay_rate(relative_velocity_m_s: float, omega_rad_s: float, theta: float,
                        wheel_radius_m: float, sigma0_per_m: float, kappa_per_m: float,
                        level: float) -> float:
-    """Rate a (1/s) of the bristle equation z_dot = v_r - a*z (docs/design.md §2), a compiled kernel.
+    """Rate a (1/s) of the bristle equation z_dot = v_r - a*z (docs/design.md §2), a compiled
+    kernel.
 
     a = theta*sigma0*|v_r|/g(v_r) + kappa*R*|omega|, with ``level`` = g(v_r) (the
     observer needs it for its regressor too).  For fixed v_r and omega the bristle equation is
@@ -159,9 +160,10 @@ def optimal_slip(theta, vehicle_speed_m_s, tire: LuGreParameters, model: str = "
     """Interior (first) peak of the steady-state mu(lambda, v) at fixed vehicle speed.
 
     The viscous term makes mu bimodal on slippery roads at speed (the locked end can be slightly
-    higher than the interior peak, docs/design.md §3); an ABS aims for the first peak, so this brackets
-    the first local maximum on a grid and refines it with a bounded golden-section search.  Where
-    mu rises all the way to lambda = 1 (dry road below ~3 m/s) the peak is the edge lambda = 1.
+    higher than the interior peak, docs/design.md §3); an ABS aims for the first peak, so this
+    brackets the first local maximum on a grid and refines it with a bounded golden-section
+    search.  Where mu rises all the way to lambda = 1 (dry road below ~3 m/s) the peak is the
+    edge lambda = 1.
 
     Args:
         theta: road parameter(s), scalar or array.
@@ -174,7 +176,8 @@ def optimal_slip(theta, vehicle_speed_m_s, tire: LuGreParameters, model: str = "
     """
     mu_of = {"lumped": steady_state_mu_lumped,
              "distributed": steady_state_mu_distributed}[model]
-    theta_b, v_b = np.broadcast_arrays(np.asarray(theta, float), np.asarray(vehicle_speed_m_s, float))
+    theta_b, v_b = np.broadcast_arrays(np.asarray(theta, float),
+                                       np.asarray(vehicle_speed_m_s, float))
     th = theta_b.reshape(-1, 1)
     v = v_b.reshape(-1, 1)
     grid = _PEAK_BRACKET_GRID

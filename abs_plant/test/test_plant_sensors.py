@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from abs_plant.road import SensorModel, load_scenario, parse_scenario
 from abs_plant.oracle import FullStateSlipTracker
+from abs_plant.road import SensorModel, load_scenario, parse_scenario
 from abs_plant.sensors import WheelSensor
 from abs_plant.simulation import simulate
 

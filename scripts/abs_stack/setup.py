@@ -1,7 +1,8 @@
 """ament_python packaging of abs_stack, the stack's orchestration (run, record, replay, summarise).
 
 Built by colcon from ros2_ws/ (ros2_ws/src/abs_stack links here). Console scripts land in
-install/abs_stack/lib/abs_stack/; config/*.yaml and the Foxglove layout go to share/abs_stack/config/.
+install/abs_stack/lib/abs_stack/; config/*.yaml and the Foxglove layout go to
+share/abs_stack/config/.
 """
 from glob import glob
 

@@ -5,7 +5,8 @@ Why: a typed rclpy subscription deserialises into a C struct and then builds the
 typed publish reads every field back by name.  That round trip costs tens of microseconds of CPU
 per hop (``ring --raw`` against ``ring`` measures it; docs/performance.md), and one lockstep
 step makes six such takes and six publishes.  So the nodes subscribe with ``raw=True`` and
-publish bytes, and this module turns the bytes into a named tuple and back with one precompiled ``struct`` each way.
+publish bytes, and this module turns the bytes into a named tuple and back with one precompiled
+``struct`` each way.
 
 What it covers: message types made of a ``std_msgs/Header`` (or a bare ``builtin_interfaces/Time``,
 as ``rosgraph_msgs/Clock``) followed by float64 and bool fields -- every per-step type of the

@@ -51,6 +51,7 @@ class LatencyRequest:
         idle_driver: the cpuidle driver the request acts through ("haltpoll", "intel_idle",
             ...; "none": there is none and the request changes nothing; None: unknown).
     """
+
     requested_us: int | None
     held: bool
     reason: str = ""

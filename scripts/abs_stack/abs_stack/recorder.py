@@ -31,17 +31,16 @@ import time
 from pathlib import Path
 
 from rclpy.node import Node
-from rclpy.utilities import remove_ros_args
 from rclpy.task import Future
+from rclpy.utilities import remove_ros_args
 from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
 
-from abs_graph import topology
-from abs_graph.timebase import NS_PER_S
+from abs_graph import topology, wire
 from abs_graph.gating import steady_clock
-from abs_graph.qos import graph_qos, recorder_qos
 from abs_graph.parameters import declare_parameters
-from abs_graph import wire
+from abs_graph.qos import graph_qos, recorder_qos
 from abs_graph.spin import run_node
+from abs_graph.timebase import NS_PER_S
 from abs_msgs.msg import PlantState
 from abs_stack.bag_types import (connection_definition, flush_open_chunk, graph_typestore,
                                  offered_qos)
@@ -166,7 +165,7 @@ class Recorder(Node):
         if topic == topology.RUN_STATUS.name and self.expected_steps is None:
             self.expected_steps = self.run_status_steps(data)
             self.drain_timer = self.create_timer(0.01, self.check_drained,
-                                                  clock=steady_clock())
+                                                 clock=steady_clock())
         if self.expected_steps is not None:
             self.check_drained()
 

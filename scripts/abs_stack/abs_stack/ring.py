@@ -26,8 +26,8 @@ import rclpy
 from rclpy.serialization import serialize_message
 from rclpy.task import Future
 
-from abs_graph.qos import graph_qos
 from abs_graph.gating import steady_clock, subscribe_when_matched
+from abs_graph.qos import graph_qos
 from abs_graph.spin import run_node
 from abs_msgs.msg import BrakeCommand
 from abs_stack.cpu_latency import DEFAULT_MAX_LATENCY_US, cpu_wakeup_latency, describe, \

@@ -116,7 +116,7 @@ def _theta_figure(path: Path, run: RunData, name: str) -> Path:
 def _friction_figure(path: Path, run: RunData, name: str) -> Path:
     truth = run.plant_state
     figure, (over_time, over_slip) = plt.subplots(1, 2, figsize=(11.0, 4.8),
-                                                 gridspec_kw={"width_ratios": [3, 2]})
+                                                  gridspec_kw={"width_ratios": [3, 2]})
     _plot_curves(over_time, [Curve(r"$\mu$", "plant_state", truth.time_s,
                                    truth.friction_coefficient, {"color": "tab:green"})])
     over_time.set_xlabel("time (s)")

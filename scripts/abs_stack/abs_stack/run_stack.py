@@ -1,7 +1,8 @@
 """Run the whole graph once: plant, estimator, mapping, controller and recorder, one process each.
 
     scripts/run_stack.sh SCENARIO [--out DIR] [--no-plots] [--ros-args-file YAML]
-                                  [--cpu-wakeup-latency-us {US|off}] [--realtime-priority {1-99|off}]
+                                  [--cpu-wakeup-latency-us {US|off}]
+                                  [--realtime-priority {1-99|off}]
 
 SCENARIO is a shipped name or a scenario file.  Every node gets the same parameter file,
 DIR/params.yaml: the shipped defaults of each node, the run's wiring (start-up match counts, the
@@ -46,13 +47,13 @@ from abs_plant.road import ScenarioError, load_scenario, shipped_scenario_names,
     shipped_scenario_text
 from abs_stack.cpu_latency import DEFAULT_MAX_LATENCY_US, LatencyRequest, cpu_wakeup_latency, \
     request_argument
-from abs_stack.realtime import DEFAULT_PRIORITY, describe as describe_scheduling, fifo_in_child, \
-    missed as missed_realtime, policy_of, priority_argument, recorder_priority
 from abs_stack.parameter_file import RUN_FILES, UsageError, load_user_parameters, \
     run_parameters
-from abs_stack.progress import ProgressPrinter
 from abs_stack.processes import NodeNotInstalled, NodeProcess, clean_shared_memory, \
     node_executable
+from abs_stack.progress import ProgressPrinter
+from abs_stack.realtime import DEFAULT_PRIORITY, describe as describe_scheduling, fifo_in_child, \
+    missed as missed_realtime, policy_of, priority_argument, recorder_priority
 from abs_stack.salvage import salvage_bag
 
 
@@ -77,12 +78,14 @@ class RunResult:
 def parse_args(argv: list[str]) -> argparse.Namespace:
     parser = argparse.ArgumentParser(
         prog="run_stack.sh", description="Run the LuGre ABS graph on one scenario and record it.")
-    parser.add_argument("scenario", help=f"shipped scenario ({', '.join(shipped_scenario_names())}) "
+    parser.add_argument("scenario",
+                        help=f"shipped scenario ({', '.join(shipped_scenario_names())}) "
                         "or a scenario .yaml file")
     parser.add_argument("--out", type=Path, help="run folder (default runs/<timestamp>-<scenario>)")
     parser.add_argument("--no-plots", action="store_true", help="skip the figures")
     parser.add_argument("--ros-args-file", type=Path,
-                        help="ROS parameter file applied on top of the defaults (node names or /**)")
+                        help="ROS parameter file applied on top of the defaults "
+                        "(node names or /**)")
     parser.add_argument("--cpu-wakeup-latency-us", type=request_argument,
                         default=DEFAULT_MAX_LATENCY_US, metavar="{US|off}",
                         help="while the nodes run, keep idle CPUs within US microseconds of "

@@ -9,8 +9,8 @@ from rosbags.highlevel import AnyReader, AnyReaderError
 
 from abs_graph import wire
 from abs_stack.bag_reader import BagError
-from abs_stack.parameter_file import UsageError
 from abs_stack.bag_types import graph_typestore
+from abs_stack.parameter_file import UsageError
 
 
 @contextmanager

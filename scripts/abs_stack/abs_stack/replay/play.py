@@ -70,7 +70,7 @@ def play(reader: AnyReader, args, ros_argv: list[str], stop: StopFlag) -> int:
     try:
         qos = graph_qos()
         qos.depth = REPLAY_HISTORY_DEPTH
-        publishers = {topic: None for topic in topics}
+        publishers = dict.fromkeys(topics)
         for connection in connections:
             if publishers[connection.topic] is None:
                 publishers[connection.topic] = node.create_publisher(

@@ -17,6 +17,7 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 from rosbags.highlevel import AnyReader
+from rosgraph_msgs.msg import Clock
 
 from abs_graph import stamps, topology, wire
 from abs_graph.gating import steady_clock
@@ -25,14 +26,13 @@ from abs_graph.signal_stop import SignalStop
 from abs_graph.spin import spin_until_done
 from abs_msgs.msg import RunStatus, WheelState
 from abs_stack.parameter_file import UsageError, load_user_parameters
-from abs_stack.processes import PDEATHSIG_PREFIX, NodeNotInstalled, NodeProcess, \
+from abs_stack.processes import NodeNotInstalled, NodeProcess, PDEATHSIG_PREFIX, \
     clean_shared_memory, node_executable, shipped_parameter_file, wait_all
 from abs_stack.recorder import Recorder
-from abs_stack.replay.compare import compare_bags, format_report
 from abs_stack.replay.bag import open_bag, topic_messages
+from abs_stack.replay.compare import compare_bags, format_report
 from abs_stack.replay.resim_graph import ANSWER_TOPICS, RESIM_GRAPH, RESIM_NODES, RESIM_READERS
 from abs_stack.run_stack import prepare_out_dir
-from rosgraph_msgs.msg import Clock
 
 EXIT_OK, EXIT_FAILED = 0, 1
 #: Resolution of the lockstep's watchdog (start-up matching, timeouts, dead nodes), wall s.

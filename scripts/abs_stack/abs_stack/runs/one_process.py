@@ -40,9 +40,9 @@ from pathlib import Path
 
 import numpy as np
 
-from abs_graph.timebase import NS_PER_S, interval_s
 from abs_controller.laws import build_command_stage
 from abs_estimator.observer import build_observer
+from abs_graph.timebase import NS_PER_S, interval_s
 from abs_mapping.slip_reference import build_reference_stage
 from abs_plant.oracle import FullStateSlipTracker
 from abs_plant.quarter_car import VehicleParameters
@@ -275,7 +275,6 @@ def oracle_run(scenario: Scenario, params: VehicleParameters | None = None,
     return trajectory_run(trajectory, period_ns, target)
 
 
-
 # --- agreement with a recorded graph run --------------------------------------------------------
 #: The per-step topics compared by :func:`compare_runs` (clock carries only stamps).
 COMPARED_TOPICS = ("wheel_state", "plant_state", "road_estimate", "slip_reference",
@@ -298,8 +297,8 @@ def compare_runs(first: RunData, second: RunData) -> dict:
     identical = True
     for topic in COMPARED_TOPICS:
         a, b = getattr(first, topic), getattr(second, topic)
-        same_stamps = a.stamp_ns.shape == b.stamp_ns.shape and np.array_equal(a.stamp_ns,
-                                                                                b.stamp_ns)
+        same_stamps = (a.stamp_ns.shape == b.stamp_ns.shape
+                       and np.array_equal(a.stamp_ns, b.stamp_ns))
         report["stamps_equal"][topic] = bool(same_stamps)
         identical &= same_stamps
         index_a, index_b = paired_indices(a.stamp_ns, b.stamp_ns)
