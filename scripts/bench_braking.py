@@ -102,7 +102,7 @@ def one_process_method(job: tuple[str, str, dict]):
     return scenario_name, method, summary, keep
 
 
-# --- tables -----------------------------------------------------------------------------------------
+# --- tables ---------------------------------------------------------------------------------------
 def result_rows(summaries: dict) -> dict:
     """{scenario: {method: row}} with the ratios filled in."""
     rows = {}
@@ -172,7 +172,8 @@ def targets(rows: dict, agreement: dict) -> dict:
             "oracle_target_met": stack["ratio_to_oracle"] <= ORACLE_RATIO_TARGET,
             "best_baseline": best_baseline,
             "best_baseline_m": by_method[best_baseline]["stop_distance_m"],
-            "beats_every_baseline": stack["stop_distance_m"] < by_method[best_baseline]["stop_distance_m"],
+            "beats_every_baseline": (stack["stop_distance_m"]
+                                     < by_method[best_baseline]["stop_distance_m"]),
             "agreement_met": (agreement[scenario]["stop_distance_relative_difference"]
                               <= AGREEMENT_TARGET) if scenario in agreement else None,
         }
@@ -182,7 +183,8 @@ def targets(rows: dict, agreement: dict) -> dict:
 def targets_table(result: dict, measured_by: str) -> str:
     header = ["scenario", f"{measured_by} ÷ oracle (≤ {ORACLE_RATIO_TARGET})",
               "best baseline (m)", "beats every baseline", "graph = one process (≤ 0.1 %)"]
-    body = [[scenario, f"{t['ratio_to_oracle']:.3f} {'met' if t['oracle_target_met'] else 'MISSED'}",
+    body = [[scenario,
+             f"{t['ratio_to_oracle']:.3f} {'met' if t['oracle_target_met'] else 'MISSED'}",
              f"{t['best_baseline']} {t['best_baseline_m']:.2f}",
              "yes" if t["beats_every_baseline"] else "NO",
              "–" if t["agreement_met"] is None else ("met" if t["agreement_met"] else "MISSED")]

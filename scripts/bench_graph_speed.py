@@ -103,7 +103,7 @@ PUBLISH = ("<built-in method rclpy._rclpy_pybind11.publish>",
 SPIN = ("<built-in method rclpy._rclpy_pybind11.spin_until_future_complete>",)
 
 
-# --- wrapper mode: one node process, its CPU time recorded -------------------------------------------
+# --- wrapper mode: one node process, its CPU time recorded ----------------------------------------
 def wrap(cpu_file: Path, profile_file: Path | None, command: list[str]) -> int:
     """Run ``command`` (optionally under cProfile), write its rusage to ``cpu_file``, return its
     exit code.  Signals for the process group reach the child directly; the wrapper ignores
@@ -150,7 +150,7 @@ def run_profiled(profile_file: Path, command: list[str]) -> int:
     return code
 
 
-# --- the measurements ------------------------------------------------------------------------------
+# --- the measurements -----------------------------------------------------------------------------
 def ring_laps_per_s(laps: int, options: tuple[str, ...], raw: bool = False) -> float:
     """laps/s of one ring run with the policy ``options`` (a value of POLICIES)."""
     command = [sys.executable, "-m", "abs_stack.ring", "--hops", "4", "--laps", str(laps),
@@ -201,8 +201,8 @@ def wrapped_graph_run(scenario_name: str, out: Path, user: dict, profile: bool) 
         usage = json.loads((out / "profile" / f"{process.name}.cpu.json").read_text())
         cpu[process.name] = usage["user_s"] + usage["system_s"]
     return {"steps": run.run_end.steps,
-            "stepping_wall_s": run_stack.stepping_wall_time(out / RUN_FILES["plant",
-                                                                           "timing_file"]),
+            "stepping_wall_s": run_stack.stepping_wall_time(
+                out / RUN_FILES["plant", "timing_file"]),
             "cpu_s": cpu}
 
 

@@ -41,8 +41,10 @@ def main(argv=None) -> int:
         return net(0.3, -0.2)
 
     print(f"mapping net {slip_map.net.layer_sizes}, weights {shipped_weights_path()}")
-    print(f"net only (normalised inputs):      {microseconds_per_call(evaluate_net, args.calls, args.repeats):6.2f} us/call")
-    print(f"SlipMap.evaluate (clamp + net):    {microseconds_per_call(evaluate_mapping, args.calls, args.repeats):6.2f} us/call")
+    net_us = microseconds_per_call(evaluate_net, args.calls, args.repeats)
+    print(f"net only (normalised inputs):      {net_us:6.2f} us/call")
+    mapping_us = microseconds_per_call(evaluate_mapping, args.calls, args.repeats)
+    print(f"SlipMap.evaluate (clamp + net):    {mapping_us:6.2f} us/call")
     return 0
 
 

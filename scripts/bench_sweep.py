@@ -55,7 +55,8 @@ ORACLE_RATIO_TARGET = 1.03
 # --- where a step's time goes ------------------------------------------------------------------
 #: Functions of the one-process loop whose cumulative time is reported (file, function).
 LOOP_PARTS = {
-    "plant (PlantRun.sample + advance)": [("simulation.py", "sample"), ("simulation.py", "advance")],
+    "plant (PlantRun.sample + advance)": [("simulation.py", "sample"),
+                                          ("simulation.py", "advance")],
     "estimator (ThetaObserver.step)": [("observer.py", "step")],
     "mapping (SlipReferenceStage)": [("slip_reference.py", "on_wheel_state"),
                                      ("slip_reference.py", "on_road_estimate")],
@@ -133,7 +134,8 @@ def summary_tables(rows: list[dict]) -> list[str]:
                              for v in INITIAL_SPEEDS_M_S] for theta in UNIFORM_THETAS])
     worst = sorted(rows, key=lambda r: -r["ratio_to_oracle"])[:10]
     worst_table = markdown_table(
-        ["scenario", "stop (m)", "oracle (m)", "÷ oracle", "÷ ideal", "locked (s)", "θ̂ settling (s)"],
+        ["scenario", "stop (m)", "oracle (m)", "÷ oracle", "÷ ideal", "locked (s)",
+         "θ̂ settling (s)"],
         [[r["name"], f"{r['stop_distance_m']:.2f}", f"{r['oracle_stop_distance_m']:.2f}",
           f"{r['ratio_to_oracle']:.3f}", f"{r['ratio_to_ideal']:.3f}", f"{r['locked_time_s']:.2f}",
           " / ".join(number(s, ".3f") if s is not None else "never"
@@ -169,7 +171,8 @@ def draw_figure(rows: list[dict], path: Path, label: str) -> None:
     pairs = list(itertools.permutations(JUMP_THETAS, 2))
     # A narrow empty column leaves room for the theta-pair labels of the first jump panel.
     fig, columns = plt.subplots(1, 2 + len(JUMP_DISTANCES_M), figsize=(16, 7),
-                                gridspec_kw={"width_ratios": [1.0, 0.3] + [1.0] * len(JUMP_DISTANCES_M),
+                                gridspec_kw={"width_ratios":
+                                             [1.0, 0.3] + [1.0] * len(JUMP_DISTANCES_M),
                                              "wspace": 0.1, "left": 0.05, "right": 0.9,
                                              "top": 0.87})
     columns[1].axis("off")

@@ -93,15 +93,19 @@ def test_inputs_outside_the_domain_give_the_value_at_its_edge(slip_map):
     domain = slip_map.domain
     low, high = slip_map.edge_omega_low_rad_s, slip_map.edge_omega_high_rad_s
     # theta below/above the domain at an in-range omega.
-    assert slip_map.evaluate(0.01, 60.0).slip_ratio == slip_map.evaluate(domain.theta_min, 60.0).slip_ratio
-    assert slip_map.evaluate(50.0, 60.0).slip_ratio == slip_map.evaluate(domain.theta_max, 60.0).slip_ratio
+    assert (slip_map.evaluate(0.01, 60.0).slip_ratio
+            == slip_map.evaluate(domain.theta_min, 60.0).slip_ratio)
+    assert (slip_map.evaluate(50.0, 60.0).slip_ratio
+            == slip_map.evaluate(domain.theta_max, 60.0).slip_ratio)
     # Free rolling above the locus, and a locked wheel below it, take the edge values.
     top = slip_map.evaluate(8.0, 500.0)
     assert top.omega_clamped and not top.theta_clamped
-    assert top.slip_ratio == pytest.approx(peak_on_locus(8.0, domain.speed_max_m_s, PARAMS)[0], abs=0.003)
+    assert top.slip_ratio == pytest.approx(peak_on_locus(8.0, domain.speed_max_m_s, PARAMS)[0],
+                                           abs=0.003)
     locked = slip_map.evaluate(1.0, 0.0)
     assert locked.omega_clamped
-    assert locked.slip_ratio == pytest.approx(peak_on_locus(1.0, domain.speed_min_m_s, PARAMS)[0], abs=0.005)
+    assert locked.slip_ratio == pytest.approx(
+        peak_on_locus(1.0, domain.speed_min_m_s, PARAMS)[0], abs=0.005)
     # The tabulated edges are the locus at the bottom and top speeds.  They were computed where
     # the file was trained, maybe on another CPU: the golden-section search branches on mu's last
     # bits, so lambda* agrees to the search's tolerance there, and omega* = (1 - lambda*) v / R
@@ -126,7 +130,8 @@ def test_reproduction_error_sees_a_changed_weight(slip_map):
     copy = SlipMap.load(shipped_weights_path(), PARAMS)
     assert reproduction_error(slip_map, copy) == 0.0
     copy.net.biases[2][0] += 1e-4  # the batch path reads the weights in place
-    assert reproduction_error(slip_map, copy) == pytest.approx(1e-4 * copy.slip_half_range, rel=1e-6)
+    assert reproduction_error(slip_map, copy) == pytest.approx(1e-4 * copy.slip_half_range,
+                                                               rel=1e-6)
     assert reproduction_error(slip_map, copy) > REPRODUCTION_TOLERANCE_SLIP
 
 

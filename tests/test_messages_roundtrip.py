@@ -57,7 +57,8 @@ def _filled(msg_type, msg_index: int):
     msg = msg_type()
     for field_index, (name, type_name) in enumerate(msg_type.get_fields_and_field_types().items()):
         if name == 'header':
-            value = Header(stamp=Time(sec=1_700_000_000 + msg_index, nanosec=999_999_990 + msg_index),
+            value = Header(stamp=Time(sec=1_700_000_000 + msg_index,
+                                      nanosec=999_999_990 + msg_index),
                            frame_id=f'frame_{msg_type.__name__}')
         else:
             value = _value(type_name, msg_index, field_index)

@@ -34,7 +34,8 @@ def test_locked_wheel_decelerates_at_the_locked_steady_state_friction(road):
     window = locked[50:]
     deceleration = -np.gradient(run.vehicle_speed_m_s, run.time_s)[window]
     theta = scenario.road[0].theta
-    expected = steady_state_mu_lumped(1.0, run.vehicle_speed_m_s[window], theta, PARAMS.tire) * G_EFF
+    expected = steady_state_mu_lumped(1.0, run.vehicle_speed_m_s[window], theta,
+                                      PARAMS.tire) * G_EFF
     np.testing.assert_allclose(deceleration, expected, rtol=5e-3)
 
 
@@ -71,7 +72,8 @@ def test_free_rolling_keeps_zero_slip_and_constant_speed():
 def test_energy_is_dissipated_never_created(road):
     scenario = load_scenario(road)
     run = simulate(scenario, FullStateSlipTracker(scenario))
-    bristle_energy = 0.5 * PARAMS.normal_force_n * PARAMS.tire.sigma0_per_m * run.bristle_deflection_m ** 2
+    bristle_energy = (0.5 * PARAMS.normal_force_n * PARAMS.tire.sigma0_per_m
+                      * run.bristle_deflection_m ** 2)
     energy = (0.5 * PARAMS.mass_kg * run.vehicle_speed_m_s ** 2
               + 0.5 * PARAMS.wheel_inertia_kg_m2 * run.omega_rad_s ** 2 + bristle_energy)
     # Allow 1 mJ per step of rounding; the energy falls by ~100 J per step while braking.

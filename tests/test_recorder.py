@@ -33,7 +33,8 @@ def test_a_message_published_after_run_status_is_recorded_until_the_writers_leav
     recorder.expected_exit = True
     topics = {topology.CLOCK.name: Clock, topology.WHEEL_STATE.name: WheelState,
               topology.PLANT_STATE.name: PlantState, topology.ROAD_ESTIMATE.name: RoadEstimate,
-              topology.SLIP_REFERENCE.name: SlipReference, topology.BRAKE_COMMAND.name: BrakeCommand,
+              topology.SLIP_REFERENCE.name: SlipReference,
+              topology.BRAKE_COMMAND.name: BrakeCommand,
               topology.RUN_STATUS.name: RunStatus, "/diagnostics": DiagnosticArray}
     publishers = {topic: ros_graph.publisher(kind, topic) for topic, kind in topics.items()}
     for publisher in publishers.values():

@@ -15,8 +15,8 @@ Used through the fixtures in ``tests/conftest.py`` (``ros_graph``, ``ros_domain`
   Discovery is LOCALHOST and ROS_LOG_DIR lies in the test's ``tmp_path``.
 * Processes.  ``start()`` launches a node in its own process group (``start_new_session``) with
   stdout/stderr captured to files in ``tmp_path`` and a parent-death signal (setpriv), so
-  nothing outlives the test run.  ``stop()`` (and teardown, always, even when the test failed) sends SIGINT to
-  the group, waits, then escalates to SIGTERM and SIGKILL.
+  nothing outlives the test run.  ``stop()`` (and teardown, always, even when the test failed)
+  sends SIGINT to the group, waits, then escalates to SIGTERM and SIGKILL.
 * No fixed sleeps.  The probe node lives in an rclpy context of its own, created with the
   test's domain id; ``wait_for_matched`` polls the probe's graph view, ``wait_for_subscribers`` /
   ``wait_for_publishers`` poll a probe publisher's / subscription's matched count, and
