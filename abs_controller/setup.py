@@ -1,6 +1,8 @@
-"""ament_python packaging of abs_controller (the standard ROS 2 template); built by colcon from ros2_ws/.
+"""ament_python packaging of abs_controller (the standard ROS 2 template); built by colcon from
+ros2_ws/.
 
-Console scripts land in install/abs_controller/lib/abs_controller/; config/*.yaml goes to share/abs_controller/config/.
+Console scripts land in install/abs_controller/lib/abs_controller/; config/*.yaml goes to
+share/abs_controller/config/.
 """
 from glob import glob
 
@@ -18,6 +20,7 @@ setup(
         ('share/' + package_name + '/config', glob('config/*.yaml')),
     ],
     install_requires=['setuptools'],
+    tests_require=['pytest'],  # colcon test runs pytest (in test/) only when this names it
     zip_safe=False,
     maintainer='ABS stack maintainers',
     maintainer_email='maintainers@users.noreply.github.com',

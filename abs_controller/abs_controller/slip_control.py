@@ -131,7 +131,8 @@ class SlipLaw(Protocol):
 
     def restart(self) -> None:
         """Forget the error history (observer, integrators, filters) but keep what was learned;
-        used after a gap in time or a low-speed phase."""
+        used after a gap in time or a low-speed phase.
+        """
 
     def retune(self, gains) -> None:
         """Take new gains (the law's own kind, abs_controller.laws.law_gains) between two

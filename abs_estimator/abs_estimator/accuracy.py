@@ -19,11 +19,11 @@ from dataclasses import dataclass, replace
 import numpy as np
 import yaml
 
+from abs_estimator.observer import EstimateRecord, ObserverParameters, ThetaObserver, estimate_run
 from abs_plant.oracle import FullStateSlipTracker
 from abs_plant.quarter_car import VehicleParameters
 from abs_plant.road import Scenario, load_scenario, parse_scenario
 from abs_plant.simulation import Trajectory, simulate
-from abs_estimator.observer import EstimateRecord, ObserverParameters, ThetaObserver, estimate_run
 
 #: The report's own case (Fig. 5): plain gradient law with gamma = 1e5, theta_max = 0.5, no
 #: extra injection beyond eq. (14)'s I*sigma0/sigma1, and the alpha(.) term of eq. (15).  Its
@@ -60,7 +60,8 @@ class OfflineRun:
     def settling_time_s(self, segment: int, tolerance: float,
                         min_speed_m_s: float = MIN_SPEED_M_S) -> float:
         """Time from the start of ``segment`` after which the relative error stays within
-        ``tolerance`` for every sample of the segment with v > min_speed (inf: never)."""
+        ``tolerance`` for every sample of the segment with v > min_speed (inf: never).
+        """
         start, end = self.segments()[segment]
         time = self.trajectory.time_s
         inside = ((time >= start) & (time <= end)

@@ -1,4 +1,5 @@
-"""Steady-state mu-lambda curves and the optimal-slip surface lambda*(theta, omega) (docs/design.md §3).
+"""Steady-state mu-lambda curves and the optimal-slip surface lambda*(theta, omega)
+(docs/design.md §3).
 
 The report (its Figs. 1, 2 and 4) takes the peak of each steady-state mu-lambda curve and maps the
 road parameter theta and the wheel speed omega to a reference slip.  "The peak at fixed omega" is
@@ -25,7 +26,7 @@ No ROS import: the training command, the figures, the tests and the node share t
 
 from __future__ import annotations
 
-from dataclasses import dataclass, asdict
+from dataclasses import asdict, dataclass
 
 import numpy as np
 
@@ -63,7 +64,8 @@ class SurfaceDomain:
 
     def __post_init__(self):
         if not 0.0 < self.theta_min < self.theta_max:
-            raise ValueError(f"need 0 < theta_min < theta_max, got {self.theta_min}, {self.theta_max}")
+            raise ValueError(
+                f"need 0 < theta_min < theta_max, got {self.theta_min}, {self.theta_max}")
         if not 0.0 < self.speed_min_m_s < self.speed_max_m_s:
             raise ValueError("need 0 < speed_min_m_s < speed_max_m_s, got "
                              f"{self.speed_min_m_s}, {self.speed_max_m_s}")
@@ -84,6 +86,7 @@ def mu_at_wheel_speed(slip_ratio, omega_rad_s, theta, params: VehicleParameters,
         omega_rad_s: wheel speed omega > 0, rad/s (broadcast with slip_ratio).
         theta: road parameter.
         model: "lumped" or "distributed".
+
     Returns:
         (mu, vehicle_speed_m_s): arrays of the broadcast shape.
     """
@@ -100,6 +103,7 @@ def peak_on_locus(theta, vehicle_speed_m_s, params: VehicleParameters, model: st
     Args:
         theta: road parameter(s), broadcast with vehicle_speed_m_s.
         vehicle_speed_m_s: v > 0, m/s.
+
     Returns:
         (slip_ratio, mu, omega_rad_s) arrays of the broadcast shape, with
         omega = (1 - lambda*)*v/R.
@@ -136,6 +140,7 @@ def optimal_slip_at_wheel_speed(theta, omega_rad_s, params: VehicleParameters,
         theta: road parameter(s), broadcast with omega_rad_s.
         omega_rad_s: wheel speed(s), rad/s.
         speed_tolerance_m_s: bisection tolerance on the locus speed, m/s.
+
     Returns:
         (slip_ratio, mu, vehicle_speed_m_s): lambda*, mu* and the locus speed v, arrays of the
         broadcast shape.  On the plateau omega = 0 where lambda* = 1 (dry road near the bottom

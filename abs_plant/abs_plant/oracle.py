@@ -34,7 +34,8 @@ def _optimal_slip_on_grid(theta: float, max_speed_m_s: float, speed_step_m_s: fl
     """lambda*(theta, v) on :func:`_speed_grid`, read-only.
 
     Cached: the peak search takes 11-26 ms per theta (v0 10-40 m/s), and a sweep builds tables
-    for the same (theta, v0) pairs again and again (bench_sweep: 924 grids, 105 different)."""
+    for the same (theta, v0) pairs again and again (bench_sweep: 924 grids, 105 different).
+    """
     slip, _ = optimal_slip(theta, _speed_grid(max_speed_m_s, speed_step_m_s), tire)
     slip.flags.writeable = False
     return slip
@@ -51,7 +52,7 @@ class OptimalSlipTable:
                  speed_step_m_s: float = 0.05):
         self._slip = {theta: _optimal_slip_on_grid(theta, max_speed_m_s, speed_step_m_s,
                                                    params.tire)
-                      for theta in sorted(set(float(t) for t in thetas))}
+                      for theta in sorted({float(t) for t in thetas})}
         self.speeds_m_s = _speed_grid(max_speed_m_s, speed_step_m_s)
 
     def __call__(self, theta: float, vehicle_speed_m_s: float) -> float:

@@ -10,7 +10,7 @@ This module has no ROS dependency; the plant, the road estimator and the mapping
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, asdict
+from dataclasses import asdict, dataclass
 
 import numpy as np
 from numba import njit
@@ -55,7 +55,8 @@ compiled = njit(cache=True)
 def stribeck_level(relative_velocity_m_s: float, mu_coulomb: float, mu_static: float,
                    stribeck_speed_m_s: float) -> float:
     """g(v_r) = mu_c + (mu_s - mu_c) * exp(-|v_r| / v_s) for one v_r in m/s (a compiled kernel;
-    :func:`stribeck` takes a LuGreParameters and arrays)."""
+    :func:`stribeck` takes a LuGreParameters and arrays).
+    """
     return mu_coulomb + (mu_static - mu_coulomb) * math.exp(
         -abs(relative_velocity_m_s) / stribeck_speed_m_s)
 
@@ -75,7 +76,8 @@ def stribeck(relative_velocity_m_s, tire: LuGreParameters):
 def bristle_decay_rate(relative_velocity_m_s: float, omega_rad_s: float, theta: float,
                        wheel_radius_m: float, sigma0_per_m: float, kappa_per_m: float,
                        level: float) -> float:
-    """Rate a (1/s) of the bristle equation z_dot = v_r - a*z (docs/design.md §2), a compiled kernel.
+    """Rate a (1/s) of the bristle equation z_dot = v_r - a*z (docs/design.md §2), a compiled
+    kernel.
 
     a = theta*sigma0*|v_r|/g(v_r) + kappa*R*|omega|, with ``level`` = g(v_r) (the
     observer needs it for its regressor too).  For fixed v_r and omega the bristle equation is
@@ -116,6 +118,7 @@ def steady_state_mu_lumped(slip_ratio, vehicle_speed_m_s, theta, tire: LuGrePara
         slip_ratio: lambda in [0, 1] (scalar or array).
         vehicle_speed_m_s: v > 0, m/s (scalar or array, broadcast with slip_ratio).
         theta: road parameter (> 0; larger is more slippery).
+
     Returns:
         mu, dimensionless, same shape as the broadcast inputs (0 at lambda = 0).
     """
@@ -157,21 +160,24 @@ def optimal_slip(theta, vehicle_speed_m_s, tire: LuGreParameters, model: str = "
     """Interior (first) peak of the steady-state mu(lambda, v) at fixed vehicle speed.
 
     The viscous term makes mu bimodal on slippery roads at speed (the locked end can be slightly
-    higher than the interior peak, docs/design.md §3); an ABS aims for the first peak, so this brackets
-    the first local maximum on a grid and refines it with a bounded golden-section search.  Where
-    mu rises all the way to lambda = 1 (dry road below ~3 m/s) the peak is the edge lambda = 1.
+    higher than the interior peak, docs/design.md §3); an ABS aims for the first peak, so this
+    brackets the first local maximum on a grid and refines it with a bounded golden-section
+    search.  Where mu rises all the way to lambda = 1 (dry road below ~3 m/s) the peak is the
+    edge lambda = 1.
 
     Args:
         theta: road parameter(s), scalar or array.
         vehicle_speed_m_s: v > 0, m/s, scalar or array (broadcast with theta).
         model: "lumped" (the plant's) or "distributed" (the report's figures).
         tolerance: absolute tolerance on lambda*.
+
     Returns:
         (slip_ratio, mu) arrays of the broadcast shape: lambda* and mu* = mu(lambda*, v).
     """
     mu_of = {"lumped": steady_state_mu_lumped,
              "distributed": steady_state_mu_distributed}[model]
-    theta_b, v_b = np.broadcast_arrays(np.asarray(theta, float), np.asarray(vehicle_speed_m_s, float))
+    theta_b, v_b = np.broadcast_arrays(np.asarray(theta, float),
+                                       np.asarray(vehicle_speed_m_s, float))
     th = theta_b.reshape(-1, 1)
     v = v_b.reshape(-1, 1)
     grid = _PEAK_BRACKET_GRID

@@ -69,7 +69,8 @@ def run_parameters(scenario_file: Path, user: dict, run_folder: Path | None = No
     start_up_wiring`, the scenario, the input watchdog (:data:`RUN_INPUT_TIMEOUT_S`) and,
     given the run folder, the :data:`RUN_FILES` in it, then the user's file.  Every node of the
     graph is in it, also when run_stack starts only some (``--only``): the others run elsewhere
-    and the match counts include them."""
+    and the match counts include them.
+    """
     wiring = topology.start_up_wiring()
     sections = {}
     for node in topology.NODES:

@@ -31,17 +31,16 @@ import time
 from pathlib import Path
 
 from rclpy.node import Node
-from rclpy.utilities import remove_ros_args
 from rclpy.task import Future
+from rclpy.utilities import remove_ros_args
 from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
 
-from abs_graph import topology
-from abs_graph.timebase import NS_PER_S
+from abs_graph import topology, wire
 from abs_graph.gating import steady_clock
-from abs_graph.qos import graph_qos, recorder_qos
 from abs_graph.parameters import declare_parameters
-from abs_graph import wire
+from abs_graph.qos import graph_qos, recorder_qos
 from abs_graph.spin import run_node
+from abs_graph.timebase import NS_PER_S
 from abs_msgs.msg import PlantState
 from abs_stack.bag_types import (connection_definition, flush_open_chunk, graph_typestore,
                                  offered_qos)
@@ -73,7 +72,8 @@ def message_class(ros_type: str):
 
 class Recorder(Node):
     """Writes every message of the graph's recorded topics (:func:`abs_graph.topology.
-    recorded_topics`) to the bag at ``bag_path``."""
+    recorded_topics`) to the bag at ``bag_path``.
+    """
 
     def __init__(self, bag_path: str):
         super().__init__("recorder")
@@ -128,7 +128,8 @@ class Recorder(Node):
 
         The graph view lacks a writer's history (DDS discovery does not carry it: rmw reports
         UNKNOWN, depth 0); that part is graph_qos()'s, the QoS every writer of the graph uses.
-        Without any writer in view after ``wait_s``, graph_qos() itself, with a warning."""
+        Without any writer in view after ``wait_s``, graph_qos() itself, with a warning.
+        """
         deadline = time.monotonic() + wait_s
         while not (infos := self.get_publishers_info_by_topic(topic)) \
                 and time.monotonic() < deadline:
@@ -141,7 +142,8 @@ class Recorder(Node):
 
     def add_connection(self, topic: str, profiles: list | None = None):
         """Add ``topic``'s connection to the bag, with ``profiles`` as its offered QoS (None: its
-        writers' offered QoS, :meth:`offered_qos_profiles`)."""
+        writers' offered QoS, :meth:`offered_qos_profiles`).
+        """
         subscription, _ = self.subscriptions_by_topic[topic]
         resolved, ros_type, definition = self.definitions[topic]
         if profiles is None:
@@ -163,7 +165,7 @@ class Recorder(Node):
         if topic == topology.RUN_STATUS.name and self.expected_steps is None:
             self.expected_steps = self.run_status_steps(data)
             self.drain_timer = self.create_timer(0.01, self.check_drained,
-                                                  clock=steady_clock())
+                                                 clock=steady_clock())
         if self.expected_steps is not None:
             self.check_drained()
 

@@ -26,8 +26,8 @@ import rclpy
 from rclpy.serialization import serialize_message
 from rclpy.task import Future
 
-from abs_graph.qos import graph_qos
 from abs_graph.gating import steady_clock, subscribe_when_matched
+from abs_graph.qos import graph_qos
 from abs_graph.spin import run_node
 from abs_msgs.msg import BrakeCommand
 from abs_stack.cpu_latency import DEFAULT_MAX_LATENCY_US, cpu_wakeup_latency, describe, \
@@ -53,7 +53,8 @@ def relay(index: int, hops: int, raw: bool) -> int:
 
 def lead(hops: int, laps: int, raw: bool) -> float:
     """Hop 0: wait until the ring is matched, send one message around ``laps`` times;
-    returns laps/s."""
+    returns laps/s.
+    """
     state = {"laps": 0, "start": 0.0, "elapsed": None}
 
     def create():

@@ -55,7 +55,8 @@ class Curve(NamedTuple):
 
 def _plot_curves(axis, curves: list[Curve], steps: bool = False):
     """Draw the curves on ``axis``; an empty one gets a 'no data' legend entry, and an axis
-    with no data at all says so."""
+    with no data at all says so.
+    """
     for curve in curves:
         label = curve.label if len(curve.values) else f"{curve.label}: no data ({curve.topic})"
         axis.plot(curve.time_s, curve.values, label=label,
@@ -115,7 +116,7 @@ def _theta_figure(path: Path, run: RunData, name: str) -> Path:
 def _friction_figure(path: Path, run: RunData, name: str) -> Path:
     truth = run.plant_state
     figure, (over_time, over_slip) = plt.subplots(1, 2, figsize=(11.0, 4.8),
-                                                 gridspec_kw={"width_ratios": [3, 2]})
+                                                  gridspec_kw={"width_ratios": [3, 2]})
     _plot_curves(over_time, [Curve(r"$\mu$", "plant_state", truth.time_s,
                                    truth.friction_coefficient, {"color": "tab:green"})])
     over_time.set_xlabel("time (s)")
@@ -151,6 +152,7 @@ def draw_run_figures(run: RunData, out_dir: str | Path,
         out_dir: output directory.
         wheel_radius_m: rolling radius R of the run's plant, m (for R*omega).
         scenario_name: start of every title (default: :func:`run_name` of the bag).
+
     Returns:
         the PNG paths, in the order of the module docstring.
     """

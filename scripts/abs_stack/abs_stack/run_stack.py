@@ -1,7 +1,8 @@
 """Run the whole graph once: plant, estimator, mapping, controller and recorder, one process each.
 
     scripts/run_stack.sh SCENARIO [--out DIR] [--no-plots] [--ros-args-file YAML]
-                                  [--cpu-wakeup-latency-us {US|off}] [--realtime-priority {1-99|off}]
+                                  [--cpu-wakeup-latency-us {US|off}]
+                                  [--realtime-priority {1-99|off}]
                                   [--only NODES] [--discovery {localhost|subnet}]
 
 SCENARIO is a shipped name or a scenario file.  Every node gets the same parameter file,
@@ -55,13 +56,13 @@ from abs_plant.road import ScenarioError, load_scenario, shipped_scenario_names,
     shipped_scenario_text
 from abs_stack.cpu_latency import DEFAULT_MAX_LATENCY_US, LatencyRequest, cpu_wakeup_latency, \
     request_argument
-from abs_stack.realtime import DEFAULT_PRIORITY, describe as describe_scheduling, fifo_in_child, \
-    missed as missed_realtime, policy_of, priority_argument, recorder_priority
 from abs_stack.parameter_file import RUN_FILES, UsageError, load_user_parameters, \
     run_parameters
-from abs_stack.progress import ProgressPrinter
 from abs_stack.processes import NodeNotInstalled, NodeProcess, clean_shared_memory, \
     node_executable
+from abs_stack.progress import ProgressPrinter
+from abs_stack.realtime import DEFAULT_PRIORITY, describe as describe_scheduling, fifo_in_child, \
+    missed as missed_realtime, policy_of, priority_argument, recorder_priority
 from abs_stack.salvage import salvage_bag
 
 
@@ -86,12 +87,14 @@ class RunResult:
 def parse_args(argv: list[str]) -> argparse.Namespace:
     parser = argparse.ArgumentParser(
         prog="run_stack.sh", description="Run the LuGre ABS graph on one scenario and record it.")
-    parser.add_argument("scenario", help=f"shipped scenario ({', '.join(shipped_scenario_names())}) "
+    parser.add_argument("scenario",
+                        help=f"shipped scenario ({', '.join(shipped_scenario_names())}) "
                         "or a scenario .yaml file")
     parser.add_argument("--out", type=Path, help="run folder (default runs/<timestamp>-<scenario>)")
     parser.add_argument("--no-plots", action="store_true", help="skip the figures")
     parser.add_argument("--ros-args-file", type=Path,
-                        help="ROS parameter file applied on top of the defaults (node names or /**)")
+                        help="ROS parameter file applied on top of the defaults "
+                        "(node names or /**)")
     parser.add_argument("--cpu-wakeup-latency-us", type=request_argument,
                         default=DEFAULT_MAX_LATENCY_US, metavar="{US|off}",
                         help="while the nodes run, keep idle CPUs within US microseconds of "
@@ -150,7 +153,8 @@ def prepare_out_dir(out: Path | None, scenario_name: str) -> Path:
 
 def runs_folder() -> Path:
     """Where runs go by default: runs/ in the repository (``$ABS_REPO``, set by scripts/env.sh),
-    else in the current directory."""
+    else in the current directory.
+    """
     return Path(os.environ.get("ABS_REPO", ".")) / "runs"
 
 
@@ -160,7 +164,8 @@ def node_processes(out: Path, params_file: Path,
     """The nodes named in ``only`` (default: every node of the graph), in start order
     (:data:`abs_graph.topology.NODES`); the lockstep nodes start under SCHED_FIFO at
     ``realtime_priority`` (None: the normal policy), the recorder one below
-    (:func:`abs_stack.realtime.recorder_priority`)."""
+    (:func:`abs_stack.realtime.recorder_priority`).
+    """
     ros_args = ["--ros-args", "--params-file", str(params_file)]
     processes = []
     for node in topology.NODES:
@@ -179,7 +184,8 @@ def node_processes(out: Path, params_file: Path,
 
 def scheduling_record(processes: list[NodeProcess], priority: int | None) -> dict:
     """summary.json's ``realtime_priority``: what was asked, what each process got, and
-    whether every node got it."""
+    whether every node got it.
+    """
     policies = {p.name: p.policy for p in processes}
     nodes = {name: policy for name, policy in policies.items()
              if topology.NODES_BY_NAME[name].lockstep}
@@ -203,7 +209,8 @@ def supervise(processes: list[NodeProcess],
     failure: the others are stopped at once (the recorder last, so it closes the bag after
     everything it can still get).  Returns None, leaving the nodes running, as soon as
     ``stop`` is set (a signal).  ``progress`` is called every poll while the run goes on (a
-    :class:`ProgressPrinter`)."""
+    :class:`ProgressPrinter`).
+    """
     stop = stop or threading.Event()
     by_name = {p.name: p for p in processes}
     env = dict(os.environ) if env is None else env
@@ -271,7 +278,8 @@ def node_environment(discovery: str) -> dict[str, str]:
 
 def stepping_wall_time(timing_file: Path) -> float | None:
     """The plant's stepping wall time, s, from the file it writes at the end of a run (None if
-    it wrote none: it failed before, or was killed)."""
+    it wrote none: it failed before, or was killed).
+    """
     try:
         return float(json.loads(timing_file.read_text())["stepping_wall_s"])
     except (OSError, ValueError, KeyError, TypeError):

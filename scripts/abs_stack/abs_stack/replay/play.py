@@ -32,7 +32,8 @@ REPLAY_HISTORY_DEPTH = 1000
 def wait_for_subscribers(publishers: dict, count: int, timeout_s: float,
                          stop: StopFlag) -> bool:
     """Wait until every publisher has >= count matched subscriptions.  False if ``stop`` was set
-    first; RuntimeError naming the topics short of subscribers after timeout_s."""
+    first; RuntimeError naming the topics short of subscribers after timeout_s.
+    """
     deadline = time.monotonic() + timeout_s
     while True:
         short = {topic: matched for topic, publisher in publishers.items()
@@ -69,7 +70,7 @@ def play(reader: AnyReader, args, ros_argv: list[str], stop: StopFlag) -> int:
     try:
         qos = graph_qos()
         qos.depth = REPLAY_HISTORY_DEPTH
-        publishers = {topic: None for topic in topics}
+        publishers = dict.fromkeys(topics)
         for connection in connections:
             if publishers[connection.topic] is None:
                 publishers[connection.topic] = node.create_publisher(

@@ -1,5 +1,6 @@
 """Re-simulation: fresh estimator, mapping and controller fed a bag's wheel_state in lockstep,
-their answers recorded and compared with the original (:mod:`abs_stack.replay`)."""
+their answers recorded and compared with the original (:mod:`abs_stack.replay`).
+"""
 
 from __future__ import annotations
 
@@ -16,6 +17,7 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 from rosbags.highlevel import AnyReader
+from rosgraph_msgs.msg import Clock
 
 from abs_graph import stamps, topology, wire
 from abs_graph.gating import steady_clock
@@ -24,14 +26,13 @@ from abs_graph.signal_stop import SignalStop
 from abs_graph.spin import spin_until_done
 from abs_msgs.msg import RunStatus, WheelState
 from abs_stack.parameter_file import UsageError, load_user_parameters
-from abs_stack.processes import PDEATHSIG_PREFIX, NodeNotInstalled, NodeProcess, \
+from abs_stack.processes import NodeNotInstalled, NodeProcess, PDEATHSIG_PREFIX, \
     clean_shared_memory, node_executable, shipped_parameter_file, wait_all
 from abs_stack.recorder import Recorder
-from abs_stack.replay.compare import compare_bags, format_report
 from abs_stack.replay.bag import open_bag, topic_messages
+from abs_stack.replay.compare import compare_bags, format_report
 from abs_stack.replay.resim_graph import ANSWER_TOPICS, RESIM_GRAPH, RESIM_NODES, RESIM_READERS
 from abs_stack.run_stack import prepare_out_dir
-from rosgraph_msgs.msg import Clock
 
 EXIT_OK, EXIT_FAILED = 0, 1
 #: Resolution of the lockstep's watchdog (start-up matching, timeouts, dead nodes), wall s.
@@ -43,7 +44,8 @@ NODE_EXIT_TIMEOUT_S = 10.0
 def resim_processes(log_dir: Path, parameter_file: Path | None) -> list[NodeProcess]:
     """The three nodes (not started): installed console scripts with the shipped parameter
     files, the re-simulation's start-up match counts (:func:`abs_graph.topology.
-    start_up_wiring` of :data:`RESIM_GRAPH`), then the user's parameter file."""
+    start_up_wiring` of :data:`RESIM_GRAPH`), then the user's parameter file.
+    """
     wiring = topology.start_up_wiring(RESIM_GRAPH)
     processes = []
     for resim_node in RESIM_NODES:
@@ -99,7 +101,8 @@ def load_feed(reader: AnyReader) -> tuple[list[Sample], int, object | None]:
 def feed_gaps(samples: list[Sample]) -> list[tuple[int, int]]:
     """(stamp before, stamp after) of every step between consecutive samples that is longer than
     the shortest one (the sample period): samples the recording lost.  A gap makes the nodes see
-    a different input sequence than the original nodes did, so outputs after it differ."""
+    a different input sequence than the original nodes did, so outputs after it differ.
+    """
     steps = [b.stamp_ns - a.stamp_ns for a, b in zip(samples, samples[1:])]
     period_ns = min((step for step in steps if step > 0), default=None)
     return [(samples[i].stamp_ns, samples[i + 1].stamp_ns)
@@ -263,7 +266,8 @@ class Lockstep:
 
 def resim_run_status(samples: list[Sample], original: object | None, bag: Path) -> RunStatus:
     """The RunStatus that ends the re-simulated nodes: the fed steps, the last fed stamp, and the
-    original run's end reason."""
+    original run's end reason.
+    """
     status = RunStatus()
     last_ns = samples[-1].stamp_ns
     status.header.stamp = stamps.ns_to_stamp(last_ns)
@@ -343,7 +347,8 @@ def resim(reader: AnyReader, bag: Path, args, ros_argv: list[str], stop: SignalS
 
 def nodes_exit_failure(nodes: list[NodeProcess]) -> str | None:
     """After the RunStatus: wait for the nodes to exit; the failure text, or None if each
-    exited 0 in time."""
+    exited 0 in time.
+    """
     still_running = wait_all(nodes, NODE_EXIT_TIMEOUT_S)
     if still_running:
         return (f"{', '.join(p.name for p in still_running)} did not exit within "
