@@ -33,10 +33,10 @@ import math
 from collections import OrderedDict
 from dataclasses import dataclass
 
+from abs_controller.slip_control import SlipController
 from abs_graph.kinematics import slip_ratio
 from abs_graph.notices import NoticeCounter
 from abs_graph.timebase import NS_PER_S
-from abs_controller.slip_control import SlipController
 
 # How a command's reference was chosen (keys of BrakeCommandStage.counts).
 PAIRED = "reference_paired"
@@ -199,7 +199,8 @@ class BrakeCommandStage:
 
     def on_wait_timer(self, now_s: float) -> list[BrakeCommandOutput]:
         """Answer the wheel states whose wait for a reference has run out (every input does
-        this too; the timer is for the time between inputs)."""
+        this too; the timer is for the time between inputs).
+        """
         return self._answer_ready(now_s)
 
     def next_deadline_s(self) -> float | None:
@@ -219,7 +220,8 @@ class BrakeCommandStage:
     # --- internals -----------------------------------------------------------------------------
     def _answer_ready(self, now_s: float) -> list[BrakeCommandOutput]:
         """Answer, in order, the waiting wheel states whose reference is here, that need not
-        wait (not lockstep) or whose wait has run out."""
+        wait (not lockstep) or whose wait has run out.
+        """
         outputs = []
         while self._waiting:
             head, waiting = next(iter(self._waiting.items()))
@@ -255,7 +257,8 @@ class BrakeCommandStage:
 
     def _reference_for(self, stamp_ns: int) -> tuple[float | None, str]:
         """The reference of this stamp, else the latest earlier one young enough, else None;
-        references older than the one chosen can never be used again and are dropped."""
+        references older than the one chosen can never be used again and are dropped.
+        """
         if stamp_ns in self._references:
             reference, source = self._references[stamp_ns], PAIRED
         else:

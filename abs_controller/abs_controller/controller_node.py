@@ -25,21 +25,20 @@ import time
 from rclpy.node import Node
 from rclpy.task import Future
 
-from abs_graph import topology
-from abs_graph.diagnostics import DIAGNOSTICS_PARAMETERS, DiagnosticsPublisher
-from abs_graph.qos import graph_qos
-from abs_graph.gating import (EXPECTED_SUBSCRIBERS_DESCRIPTION, steady_clock,
-                              subscribe_when_matched)
-from abs_graph.parameters import ParameterTuner, declare_parameters, table_defaults
-from abs_graph.spin import EXIT_OK, run_node
-from abs_graph.watchdog import INPUT_TIMEOUT_PARAMETER, InputWatchdog
-from abs_graph.wire import codec_for, subscribe_samples
-from abs_msgs.msg import BrakeCommand, RunStatus, SlipReference, WheelState
 from abs_controller.baselines import DEFAULT_HYSTERESIS_SLIP, PidGains
 from abs_controller.command_stage import BrakeCommandStage, PairingSettings
 from abs_controller.dafc import DafcGains
 from abs_controller.laws import CONTROLLER_TYPES, build_command_stage, retune_command_stage
 from abs_controller.slip_control import ActuatorLimits, GuardSettings, VehicleConstants
+from abs_graph import topology
+from abs_graph.diagnostics import DIAGNOSTICS_PARAMETERS, DiagnosticsPublisher
+from abs_graph.gating import EXPECTED_SUBSCRIBERS_DESCRIPTION, steady_clock, subscribe_when_matched
+from abs_graph.parameters import ParameterTuner, declare_parameters, table_defaults
+from abs_graph.qos import graph_qos
+from abs_graph.spin import EXIT_OK, run_node
+from abs_graph.watchdog import INPUT_TIMEOUT_PARAMETER, InputWatchdog
+from abs_graph.wire import codec_for, subscribe_samples
+from abs_msgs.msg import BrakeCommand, RunStatus, SlipReference, WheelState
 
 NODE_NAME = "controller"
 #: Resolution of the lockstep wait (wall time), s.
@@ -165,7 +164,8 @@ class ControllerShell:
     # --- inputs --------------------------------------------------------------------------------
     def on_wheel_state(self, msg) -> None:
         """A decoded wheel_state (``stamp_ns``, ``omega`` rad/s, ``brake_pressure`` bar,
-        ``vehicle_speed`` m/s)."""
+        ``vehicle_speed`` m/s).
+        """
         self._publish(self.stage.on_wheel_state(msg.stamp_ns, msg.omega, msg.brake_pressure,
                                                 msg.vehicle_speed, time.monotonic()))
 

@@ -110,7 +110,8 @@ def gaussian_memberships(value: float, centres: np.ndarray, widths: np.ndarray) 
     """Membership grades exp(-((value - c)/w)^2 / 2) of one input, shape (len(centres),).
 
     Outside the outermost centres the grades are evaluated at that centre, so the fuzzy output
-    stays at its edge value however large the error (and never underflows to 0/0)."""
+    stays at its edge value however large the error (and never underflows to 0/0).
+    """
     clipped = min(max(value, centres[0]), centres[-1])
     # exp(-0.5*((clipped - centres)/widths)**2), in place on the one temporary (a call per
     # sample per input: numpy's per-call overhead, not the arithmetic, is what costs here).
@@ -175,7 +176,8 @@ def project_onto_ball(theta: np.ndarray, theta_rate: np.ndarray, bound: float) -
 
     Returns theta_rate unchanged inside the ball ||theta|| < bound, and on its boundary whenever
     theta . theta_rate <= 0 (the rate does not grow the norm); otherwise the radial component,
-    (theta . theta_rate)/||theta||^2 * theta, is removed."""
+    (theta . theta_rate)/||theta||^2 * theta, is removed.
+    """
     norm_sq = float(theta.dot(theta))
     if norm_sq < bound * bound:
         return theta_rate
@@ -226,7 +228,8 @@ class DafcSlipLaw:
         """New gains while braking (``ros2 param set``).  The error estimate carries over.  The
         learned consequents carry over when the rule base (centres, width ratio) is the same,
         scaled into the new bound M if they lie outside it; with another rule base they start
-        again from the new gains' linear law (there is no map between two rule bases)."""
+        again from the new gains' linear law (there is no map between two rule bases).
+        """
         old = self.gains
         same_rules = ((gains.slip_error_centres, gains.slip_rate_error_centres,
                        gains.membership_width_ratio)

@@ -18,7 +18,8 @@ CONTROLLER_TYPES = ("dafc", "bang_bang", "pid")
 def make_slip_law(controller_type: str, vehicle: VehicleConstants, limits: ActuatorLimits,
                   gains) -> SlipLaw:
     """The law named ``controller_type`` (one of CONTROLLER_TYPES) with its ``gains``
-    (:func:`law_gains`); ValueError for another name."""
+    (:func:`law_gains`); ValueError for another name.
+    """
     if controller_type == "dafc":
         return DafcSlipLaw(vehicle=vehicle, limits=limits, gains=gains)
     if controller_type == "bang_bang":
@@ -32,7 +33,8 @@ def make_slip_law(controller_type: str, vehicle: VehicleConstants, limits: Actua
 def law_gains(controller_type: str, values: dict):
     """The gains of the law ``controller_type`` from the node's parameter values (names as in
     controller_node.PARAMETERS): DafcGains, PidGains or the bang-bang hysteresis (slip);
-    ValueError on a bad one."""
+    ValueError on a bad one.
+    """
     if controller_type == "dafc":
         return DafcGains(**{name[5:]: (tuple(value) if isinstance(value, (list, tuple))
                                        else value)
@@ -49,7 +51,8 @@ def law_gains(controller_type: str, values: dict):
 def build_command_stage(values: dict) -> BrakeCommandStage:
     """The controller node's core object from its parameter values (names as in
     controller_node.PARAMETERS; ValueError on bad ones).  The node and the one-process loop of
-    the benchmarks both build it here."""
+    the benchmarks both build it here.
+    """
     vehicle = VehicleConstants(values["wheel_radius_m"], values["brake_gain_nm_per_bar"],
                                values["wheel_inertia_kg_m2"])
     limits = ActuatorLimits(values["pressure_rate_max_bar_s"], values["pressure_max_bar"])

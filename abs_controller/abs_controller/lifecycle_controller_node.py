@@ -2,8 +2,9 @@
 
 An ``rclpy.lifecycle.LifecycleNode`` around the same :class:`~abs_controller.controller_node.
 ControllerShell` as the plain node: ``on_configure`` reads the parameters (so cleanup -> set ->
-configure takes the new values) and creates the stage, publishers and subscriptions, ``on_activate`` starts answering, ``on_deactivate`` stops (wheel
-states arriving while inactive are not answered), ``on_cleanup`` destroys them.  With
+configure takes the new values) and creates the stage, publishers and subscriptions,
+``on_activate`` starts answering, ``on_deactivate`` stops (wheel states arriving while inactive
+are not answered), ``on_cleanup`` destroys them.  With
 ``autostart`` (default true) it configures and activates itself at start; otherwise drive it
 through its ``<node>/change_state`` service.  ``run_status`` ends the process in any state.
 
@@ -18,18 +19,17 @@ import sys
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.task import Future
 
+from abs_controller.controller_node import (ControllerShell, NODE_NAME, PARAMETERS,
+                                            TUNABLE_PARAMETERS, WAIT_TIMER_PERIOD_S)
+from abs_controller.laws import build_command_stage
 from abs_graph import topology
-from abs_graph.parameters import (ParameterTuner, declare_parameters, python_value,
-                                  table_defaults)
-from abs_graph.qos import graph_qos
 from abs_graph.gating import steady_clock, subscribe_when_matched
+from abs_graph.parameters import ParameterTuner, declare_parameters, python_value, table_defaults
+from abs_graph.qos import graph_qos
 from abs_graph.spin import EXIT_OK, run_node
 from abs_graph.watchdog import InputWatchdog
 from abs_graph.wire import subscribe_samples
 from abs_msgs.msg import BrakeCommand, RunStatus, SlipReference, WheelState
-from abs_controller.controller_node import (NODE_NAME, PARAMETERS, TUNABLE_PARAMETERS,
-                                            WAIT_TIMER_PERIOD_S, ControllerShell)
-from abs_controller.laws import build_command_stage
 
 _ALL_PARAMETERS = frozenset(row[0] for row in PARAMETERS)
 
@@ -77,7 +77,8 @@ class LifecycleControllerNode(LifecycleNode):
             self.get_logger().error(f"configure failed: {error}")
             return TransitionCallbackReturn.FAILURE
         qos = graph_qos()
-        command_pub = self.create_lifecycle_publisher(BrakeCommand, topology.BRAKE_COMMAND.name, qos)
+        command_pub = self.create_lifecycle_publisher(BrakeCommand, topology.BRAKE_COMMAND.name,
+                                                      qos)
         self.shell = shell = ControllerShell(self, stage, command_pub, qos, values, self.tuner,
                                              lifecycle=True)
         self.tuner.values = values

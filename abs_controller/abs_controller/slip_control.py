@@ -136,7 +136,8 @@ class SlipLaw(Protocol):
 
     def retune(self, gains) -> None:
         """Take new gains (the law's own kind, abs_controller.laws.law_gains) between two
-        updates, keeping the state that still means something under them."""
+        updates, keeping the state that still means something under them.
+        """
 
     @property
     def saturated(self) -> bool:

@@ -20,18 +20,18 @@ import sys
 from rclpy.node import Node
 from rclpy.task import Future
 
+from abs_estimator.observer import ObserverParameters, build_observer, observer_parameters
 from abs_graph import topology
 from abs_graph.diagnostics import DIAGNOSTICS_PARAMETERS, DiagnosticsPublisher
-from abs_graph.notices import NoticeCounter
-from abs_graph.qos import graph_qos
-from abs_graph.parameters import ParameterTuner, declare_parameters, table_defaults
 from abs_graph.gating import EXPECTED_SUBSCRIBERS_DESCRIPTION, subscribe_when_matched
+from abs_graph.notices import NoticeCounter
+from abs_graph.parameters import ParameterTuner, declare_parameters, table_defaults
+from abs_graph.qos import graph_qos
 from abs_graph.spin import EXIT_OK, run_node
 from abs_graph.timebase import interval_s
 from abs_graph.watchdog import INPUT_TIMEOUT_PARAMETER, InputWatchdog
 from abs_graph.wire import codec_for, subscribe_samples
 from abs_msgs.msg import RoadEstimate, RunStatus, WheelState
-from abs_estimator.observer import ObserverParameters, build_observer, observer_parameters
 from abs_plant.quarter_car import VEHICLE_PARAMETERS as PLANT_VEHICLE_PARAMETERS, VehicleParameters
 
 _ROAD_ESTIMATE = codec_for(RoadEstimate)
@@ -61,7 +61,8 @@ OBSERVER_PARAMETERS = [
     ("normalise_adaptation", "divide the gain by the excitation (the sensitivity of omega_dot "
      "to theta); false = the report's plain gradient law", None),
     ("sensitivity_floor_rad_s2", "regularisation of the normalisation, rad/s^2", (1e-6, 1e3)),
-    ("momentum_injection", "k1, output injection into eta_hat, N*m*s/rad (keep 0, docs/design.md §4)",
+    ("momentum_injection", "k1, output injection into eta_hat, N*m*s/rad (keep 0, "
+     "docs/design.md §4)",
      (-1e6, 1e6)),
     ("wheel_speed_injection_per_s", "output-injection bandwidth b on omega_hat, 1/s (k2 = "
      "I*(b - sigma0/sigma1))", (0.0, 1e5)),
@@ -156,7 +157,8 @@ class EstimatorNode(Node):
 
     def diagnostic_values(self) -> dict:
         """The counters of /diagnostics: estimates published and why samples were not simply
-        integrated (observer counters, duplicates, stamps going back), parameter changes."""
+        integrated (observer counters, duplicates, stamps going back), parameter changes.
+        """
         counters = self.observer.counters
         return {"estimates": self.published, "rejected_samples": counters.rejected_samples,
                 "bridged_gaps": counters.bridged_gaps, "gap_resets": counters.gap_resets,

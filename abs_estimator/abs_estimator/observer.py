@@ -189,7 +189,8 @@ class ThetaObserver:
         self.params = params or ObserverParameters()
         v = self.vehicle
         if v.wheel_viscous_damping_nms != 0.0:
-            # eta_dot = u_r holds only without wheel damping (docs/design.md §4): refuse, do not mislead.
+            # eta_dot = u_r holds only without wheel damping (docs/design.md §4): refuse, do not
+            # mislead.
             raise ValueError("the observer's coordinates assume wheel_viscous_damping_nms = 0")
         self._r_m = v.mass_kg * v.wheel_radius_m
         self._z_to_chi = v.wheel_radius_m * v.normal_force_n * v.tire.sigma1_s_per_m
@@ -203,7 +204,8 @@ class ThetaObserver:
 
     def _interval_constants(self) -> IntervalConstants:
         """Everything _propagate_interval needs, by name.  The products are grouped as its
-        formulas group them, so the results are bit-identical to evaluating them in place."""
+        formulas group them, so the results are bit-identical to evaluating them in place.
+        """
         v, p = self.vehicle, self.params
         tire = v.tire
         radius, fz = v.wheel_radius_m, v.normal_force_n
@@ -229,7 +231,8 @@ class ThetaObserver:
 
     def retune(self, params: ObserverParameters) -> None:
         """New tuning while running (``ros2 param set`` on the estimator node): takes effect
-        from the next sample; the state (estimates, excitation, residual) carries over."""
+        from the next sample; the state (estimates, excitation, residual) carries over.
+        """
         self.params = params
         self._constants = self._interval_constants()
 
@@ -273,6 +276,7 @@ class ThetaObserver:
             brake_pressure_bar: measured brake pressure, bar (negative readings count as 0).
             dt_s: time since the previous call, s (ignored for the first sample; the time of
                 rejected samples is added to the next accepted one, so gaps are bridged).
+
         Returns:
             The estimate at this sample.  A rejected sample (non-finite or implausible omega or
             P, dt <= 0 or not finite) returns the held estimate with ``valid=False`` and
@@ -515,7 +519,8 @@ class EstimateRecord:
 def estimate_run(observer: ThetaObserver, time_s, omega_rad_s,
                  brake_pressure_bar) -> EstimateRecord:
     """Feed a sampled run (arrays of equal length: sample times s, omega rad/s, P bar) through
-    ``observer`` sample by sample, exactly as the node does, and collect its outputs."""
+    ``observer`` sample by sample, exactly as the node does, and collect its outputs.
+    """
     time_s = np.asarray(time_s, float)
     outputs = []
     previous_time = None

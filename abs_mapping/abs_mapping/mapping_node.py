@@ -1,4 +1,4 @@
-"""ROS 2 shell of the mapping net: road_estimate + wheel_state -> slip_reference (docs/design.md §6).
+"""ROS 2 shell of the mapping net: road_estimate + wheel_state -> slip_reference (design §6).
 
 Subscribes ``road_estimate`` (theta_hat, valid) and ``wheel_state`` (omega) and publishes exactly
 one ``slip_reference`` per road_estimate, stamped like it, computed from the wheel_state with the
@@ -26,16 +26,15 @@ from rclpy.task import Future
 
 from abs_graph import topology
 from abs_graph.diagnostics import DIAGNOSTICS_PARAMETERS, DiagnosticsPublisher
-from abs_graph.qos import graph_qos
 from abs_graph.gating import EXPECTED_SUBSCRIBERS_DESCRIPTION, subscribe_when_matched
 from abs_graph.parameters import ParameterTuner, declare_parameters, table_defaults
+from abs_graph.qos import graph_qos
 from abs_graph.spin import EXIT_OK, run_node
 from abs_graph.watchdog import INPUT_TIMEOUT_PARAMETER, InputWatchdog
 from abs_graph.wire import codec_for, subscribe_samples
 from abs_mapping.mapping_net import WeightsFileError, shipped_weights_path, surface_parameters
-from abs_mapping.slip_reference import (COUNTED_KINDS, MAPPED, NON_FINITE_INPUT,
-                                        WHEEL_STATE_MISSING, ReferenceSettings,
-                                        build_reference_stage)
+from abs_mapping.slip_reference import (COUNTED_KINDS, MAPPED, NON_FINITE_INPUT, ReferenceSettings,
+                                        WHEEL_STATE_MISSING, build_reference_stage)
 from abs_msgs.msg import RoadEstimate, RunStatus, SlipReference, WheelState
 from abs_plant.quarter_car import VehicleParameters
 
@@ -142,7 +141,8 @@ class MappingNode(Node):
 
     def diagnostic_values(self) -> dict:
         """The counters of /diagnostics: every kind the stage counts (all of them, so every
-        message has the same keys), parameter changes."""
+        message has the same keys), parameter changes.
+        """
         counts = self.stage.counts
         return {**{kind: counts[kind] for kind in COUNTED_KINDS},
                 **self.tuner.diagnostic_values()}

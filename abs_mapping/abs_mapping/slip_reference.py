@@ -155,7 +155,8 @@ class SlipReferenceStage:
         outputs = []
         if self._last_wheel_stamp is not None and stamp_ns <= self._last_wheel_stamp:
             if stamp_ns == self._last_wheel_stamp:
-                self._notice("duplicate_wheel_state", f"duplicate wheel_state stamp {stamp_ns} ns dropped")
+                self._notice("duplicate_wheel_state",
+                             f"duplicate wheel_state stamp {stamp_ns} ns dropped")
                 return outputs
             outputs += self._reset("wheel_state", stamp_ns)
         self._last_wheel_stamp = stamp_ns
@@ -169,11 +170,13 @@ class SlipReferenceStage:
             outputs.append(self._answer(estimate_stamp, theta, valid))
         return outputs
 
-    def on_road_estimate(self, stamp_ns: int, theta_hat: float, valid: bool) -> list[SlipReferenceOutput]:
+    def on_road_estimate(self, stamp_ns: int, theta_hat: float,
+                         valid: bool) -> list[SlipReferenceOutput]:
         outputs = []
         if self._last_estimate_stamp is not None and stamp_ns <= self._last_estimate_stamp:
             if stamp_ns == self._last_estimate_stamp:
-                self._notice("duplicate_road_estimate", f"duplicate road_estimate stamp {stamp_ns} ns dropped")
+                self._notice("duplicate_road_estimate",
+                             f"duplicate road_estimate stamp {stamp_ns} ns dropped")
                 return outputs
             outputs += self._reset("road_estimate", stamp_ns)
         self._last_estimate_stamp = stamp_ns
@@ -210,14 +213,16 @@ class SlipReferenceStage:
         if omega is None:
             return self._fallback(stamp_ns, WHEEL_STATE_MISSING)
         if not (math.isfinite(theta_hat) and math.isfinite(omega)):
-            self._notice(NON_FINITE_INPUT, f"non-finite input theta_hat={theta_hat}, "
-                                           f"omega={omega} at {stamp_ns} ns: fallback slip published")
-            return SlipReferenceOutput(stamp_ns, self.settings.fallback_slip_ratio, NON_FINITE_INPUT)
+            self._notice(NON_FINITE_INPUT, f"non-finite input theta_hat={theta_hat}, omega={omega} "
+                                           f"at {stamp_ns} ns: fallback slip published")
+            return SlipReferenceOutput(stamp_ns, self.settings.fallback_slip_ratio,
+                                       NON_FINITE_INPUT)
         if valid:
             self._phase_lowest_theta, self._phase_rose = None, False
         elif not self._estimate_descending(theta_hat):
             self.counts[ESTIMATE_NOT_VALID] += 1
-            return SlipReferenceOutput(stamp_ns, self.settings.fallback_slip_ratio, ESTIMATE_NOT_VALID)
+            return SlipReferenceOutput(stamp_ns, self.settings.fallback_slip_ratio,
+                                       ESTIMATE_NOT_VALID)
         mapped = self.slip_map.evaluate(theta_hat, omega)
         if mapped.theta_clamped:
             domain = self.slip_map.domain
@@ -226,11 +231,13 @@ class SlipReferenceStage:
         if mapped.omega_clamped:
             self._notice("omega_clamped", f"omega={omega:g} rad/s off the optimal-slip locus at "
                                           f"theta_hat={theta_hat:g}: clamped to its edge (normal "
-                                          "when rolling freely and below the domain's lowest speed)")
+                                          "when rolling freely and below the domain's lowest "
+                                          "speed)")
         slip = mapped.slip_ratio
         low, high = self.settings.slip_ratio_min, self.settings.slip_ratio_max
         if not low <= slip <= high:
-            self._notice("output_clipped", f"slip reference {slip:.4f} clipped to [{low:g}, {high:g}]")
+            self._notice("output_clipped",
+                         f"slip reference {slip:.4f} clipped to [{low:g}, {high:g}]")
             slip = min(max(slip, low), high)
         if not valid:
             self.counts[ESTIMATE_DESCENDING] += 1
@@ -241,7 +248,8 @@ class SlipReferenceStage:
 
     def _estimate_descending(self, theta_hat: float) -> bool:
         """Track a not-valid phase; True while theta_hat has not risen in it (see the module
-        docstring: then the mapped reference is at or below the road's lambda*)."""
+        docstring: then the mapped reference is at or below the road's lambda*).
+        """
         if not self.settings.conservative_reference:
             return False
         lowest = self._phase_lowest_theta

@@ -33,10 +33,10 @@ from rosgraph_msgs.msg import Clock
 
 from abs_graph import stamps, topology
 from abs_graph.diagnostics import DIAGNOSTICS_PARAMETERS, DiagnosticsPublisher
-from abs_graph.notices import NoticeCounter
 from abs_graph.gating import steady_clock
-from abs_graph.qos import graph_qos
+from abs_graph.notices import NoticeCounter
 from abs_graph.parameters import ParameterTuner, declare_parameters, table_defaults
+from abs_graph.qos import graph_qos
 from abs_graph.spin import EXIT_OK, LOST_PEER_ACK_TIMEOUT_S, run_node
 from abs_graph.wire import codec_for, subscribe_samples
 from abs_msgs.msg import BrakeCommand, PlantState, RunStatus, WheelState
@@ -101,7 +101,8 @@ class PlantNode(Node):
         self.mode = values["mode"]
         self.timing_file = values["timing_file"]
         if self.mode not in ("lockstep", "free_running"):
-            raise ValueError(f"parameter 'mode' must be lockstep or free_running, got {self.mode!r}")
+            raise ValueError("parameter 'mode' must be lockstep or free_running, got "
+                             f"{self.mode!r}")
         self.scenario = load_scenario(values["scenario"])
         self.run = build_plant_run(self.scenario, values)
         self.values = values
@@ -140,7 +141,8 @@ class PlantNode(Node):
 
     def retune(self, values: dict):
         """The :data:`~abs_graph.parameters.Retune` of the running plant: the watchdog reads
-        its values at every check, the diagnostics window takes its new period."""
+        its values at every check, the diagnostics window takes its new period.
+        """
         def apply():
             self.values = values
             self.diagnostics.window.period_s = values["diagnostics_period_s"]
@@ -149,7 +151,8 @@ class PlantNode(Node):
 
     def diagnostic_values(self) -> dict:
         """The counters of /diagnostics: steps, re-sends, commands refused or changed, and
-        parameter changes."""
+        parameter changes.
+        """
         return {"steps": 0 if self.sample is None else self.sample.step_index + 1,
                 "resends": self.total_resends, "rejected_commands": self.rejected_commands,
                 "clipped_commands": self.clipped_commands,
@@ -159,7 +162,8 @@ class PlantNode(Node):
     # -- start ------------------------------------------------------------------------------
     def missing_matches(self) -> list[str]:
         """What the start still waits for: on every topic the graph description gives the plant
-        a match count for (abs_graph.topology.PLANT), the matched count against that count."""
+        a match count for (abs_graph.topology.PLANT), the matched count against that count.
+        """
         publishers = {publisher.topic_name: publisher
                       for publisher in (self.wheel_pub, self.truth_pub, self.clock_pub,
                                         self.status_pub, self.diagnostics.publisher)}
@@ -224,7 +228,8 @@ class PlantNode(Node):
 
     def checked_command(self, pressure_rate_bar_s: float) -> float:
         """The command to apply: NaN/inf is rejected (the pressure is held: 0 bar/s), a value
-        beyond +-U_max is clipped; both are counted and logged once."""
+        beyond +-U_max is clipped; both are counted and logged once.
+        """
         limit = self.run.params.pressure_rate_max_bar_s
         if not math.isfinite(pressure_rate_bar_s):
             self.rejected_commands += 1
@@ -272,7 +277,8 @@ class PlantNode(Node):
         self.apply(self.latest_command_bar_s)
 
     def check_progress(self):
-        if self.done.done() or time.monotonic() - self.last_progress < self.values["command_timeout_s"]:
+        waited_s = time.monotonic() - self.last_progress
+        if self.done.done() or waited_s < self.values["command_timeout_s"]:
             return
         if self.resends < self.values["command_resends"]:
             self.resends += 1

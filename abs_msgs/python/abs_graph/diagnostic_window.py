@@ -72,7 +72,8 @@ class DiagnosticWindow:
                 values: Callable[[], Mapping[str, object]]) -> WindowReport | None:
         """A published output stamped ``stamp_ns``; ``values()`` returns the node's counters
         after it and is called only when a window starts or closes (once per window, not per
-        sample)."""
+        sample).
+        """
         if self._start is None or stamp_ns < self._start[0]:
             self._start = (stamp_ns, dict(values()))
             return None

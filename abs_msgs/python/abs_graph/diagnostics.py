@@ -67,7 +67,8 @@ class DiagnosticsPublisher:
 
     def publish_now(self, stamp_ns: int | None = None) -> None:
         """Publish the window under way at once (at the end of a run), stamped ``stamp_ns``
-        (default: the last output's stamp, 0 before any)."""
+        (default: the last output's stamp, 0 before any).
+        """
         if stamp_ns is None:
             stamp_ns = self.last_stamp_ns or 0
         self._publish(self.window.close(stamp_ns, self.values()))
@@ -92,7 +93,8 @@ class DiagnosticsPublisher:
 
 def format_value(value) -> str:
     """A diagnostics value as text: ``true``/``false``, floats exactly (``repr``), the rest
-    with ``str``."""
+    with ``str``.
+    """
     if isinstance(value, bool):
         return "true" if value else "false"
     if isinstance(value, float):

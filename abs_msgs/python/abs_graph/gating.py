@@ -24,8 +24,10 @@ POLL_S = 0.005
 
 
 def steady_clock() -> Clock:
-    """A steady (monotonic wall) clock for ``node.create_timer(..., clock=steady_clock())``:
-    it runs whatever ``use_sim_time`` says."""
+    """A steady (monotonic wall) clock, whatever ``use_sim_time`` says.
+
+    For ``node.create_timer(period, callback, clock=steady_clock())``.
+    """
     return Clock(clock_type=ClockType.STEADY_TIME)
 
 
@@ -39,7 +41,8 @@ def subscribe_when_matched(node, expectations: Sequence[tuple[object, int]],
     """Call ``subscribe()`` once every ``(publisher, expected_subscribers)`` of ``expectations``
     has that many matched subscriptions (counts <= 0 need nothing; at once if none needs any).
     Polls on a steady-clock timer (not sim time: ``/clock`` may start only once this node is
-    matched) that is destroyed afterwards."""
+    matched) that is destroyed afterwards.
+    """
     waiting = [(publisher, count) for publisher, count in expectations if count > 0]
     if not waiting:
         subscribe()

@@ -75,7 +75,8 @@ def declare_parameters(node, table, read_only_except: Collection[str] | None = N
 
 def python_value(value, default):
     """A parameter's value as the table's default has it: an int given for a float is a float,
-    an array is a list."""
+    an array is a list.
+    """
     if isinstance(default, float) and isinstance(value, int) and not isinstance(value, bool):
         return float(value)
     if isinstance(default, (list, tuple)):

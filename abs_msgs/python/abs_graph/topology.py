@@ -36,7 +36,8 @@ class Topic:
     @property
     def leaf(self) -> str:
         """The last component of the name (``"wheel_state"``, ``"clock"``): what a bag reader
-        matches, so a graph under a namespace reads the same."""
+        matches, so a graph under a namespace reads the same.
+        """
         return self.name.rpartition("/")[2]
 
 

@@ -272,7 +272,8 @@ def stop_all(processes: list[NodeProcess]) -> None:
 
 def node_environment(discovery: str) -> dict[str, str]:
     """The nodes' environment: this process's, with the discovery range of ``--discovery``
-    (``ROS_STATIC_PEERS``, ``ROS_DOMAIN_ID`` and the rest pass through)."""
+    (``ROS_STATIC_PEERS``, ``ROS_DOMAIN_ID`` and the rest pass through).
+    """
     return {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": DISCOVERY_RANGES[discovery]}
 
 
