@@ -75,12 +75,18 @@ def test_dry_run_bag_has_the_offered_qos_and_rosidl_type_hashes(ros_domain, tmp_
     recorded = {"/" + t.name.lstrip("/"): t.ros_type for t in topology.recorded_topics()}
     assert {name: entry["topic_metadata"]["type"] for name, entry in topics.items()} == recorded
 
-    # metadata.yaml: one offered profile per topic (each has one writer), graph_qos()'s; the
-    # type hash is rosidl's.
+    # metadata.yaml: one offered profile per writer of the topic (/diagnostics has one per node,
+    # the others one), all graph_qos()'s; the type hash is rosidl's.
     expected_qos = graph_qos_expected()
+
+    def writers(name: str) -> int:
+        return len(topology.publishers_of(name if name in topology.TOPICS_BY_NAME
+                                          else name.lstrip("/")))
+
+    assert writers("/diagnostics") == 4 and writers("/wheel_state") == 1
     for name, entry in topics.items():
         metadata = entry["topic_metadata"]
-        assert metadata["offered_qos_profiles"] == [expected_qos], name
+        assert metadata["offered_qos_profiles"] == [expected_qos] * writers(name), name
         assert metadata["type_description_hash"] == rosidl_hash(metadata["type"]), name
         assert entry["message_count"] > 0, name
     abs_types = {f"abs_msgs/msg/{path.stem}" for path in
@@ -91,10 +97,12 @@ def test_dry_run_bag_has_the_offered_qos_and_rosidl_type_hashes(ros_domain, tmp_
     # rosbags: the connections carry the same profiles and hashes; every message decodes.
     with Reader(bag) as reader:
         for connection in reader.connections:
-            (qos,) = connection.ext.offered_qos_profiles
-            assert (qos.reliability, qos.durability, qos.history, qos.depth) == (
-                QosReliability.RELIABLE, QosDurability.VOLATILE, QosHistory.KEEP_LAST,
-                expected_qos["depth"]), connection.topic
+            profiles = connection.ext.offered_qos_profiles
+            assert len(profiles) == writers(connection.topic), connection.topic
+            for qos in profiles:
+                assert (qos.reliability, qos.durability, qos.history, qos.depth) == (
+                    QosReliability.RELIABLE, QosDurability.VOLATILE, QosHistory.KEEP_LAST,
+                    expected_qos["depth"]), connection.topic
             assert connection.digest == rosidl_hash(connection.msgtype), connection.topic
     counts: dict[str, int] = {}
     with AnyReader([bag]) as reader:
@@ -114,7 +122,8 @@ def test_dry_run_bag_has_the_offered_qos_and_rosidl_type_hashes(ros_domain, tmp_
             schema = summary.schemas[channel.schema_id]
             assert schema.name == topics[channel.topic]["topic_metadata"]["type"]
             assert schema.encoding == "ros2msg" and channel.message_encoding == "cdr"
-            assert yaml.safe_load(channel.metadata["offered_qos_profiles"]) == [expected_qos]
+            assert yaml.safe_load(channel.metadata["offered_qos_profiles"]) == \
+                [expected_qos] * writers(channel.topic)
             # rosbags writes no type hash into the channel (rosbag2 does): docs/design.md §6.
             assert "topic_type_hash" not in channel.metadata
         for _, channel, _, decoded in reader.iter_decoded_messages():

@@ -18,7 +18,7 @@ from collections import Counter
 import pytest
 
 from abs_graph import topology
-from support import netns
+from abs_stack import veth
 from support.ros_harness import REPO
 
 pytestmark = pytest.mark.slow
@@ -31,10 +31,10 @@ UDP_ONLY = {"FASTDDS_BUILTIN_TRANSPORTS": "UDPv4"}
 
 @pytest.fixture
 def link(ros_domain):
-    reason = netns.unavailable()
+    reason = veth.unavailable()
     if reason is not None:
         pytest.skip(f"two hosts need two network namespaces: {reason}")
-    with netns.veth_link(ros_domain) as pair:
+    with veth.veth_link(ros_domain) as pair:
         yield pair
 
 

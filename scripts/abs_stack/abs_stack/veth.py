@@ -1,5 +1,5 @@
-"""Two network namespaces joined by a veth pair: two hosts on one machine, for the tests of the
-graph split across hosts.
+"""Two network namespaces joined by a veth pair: two hosts on one machine, for the test and the
+benchmark of the graph split across hosts (docs/two_hosts.md).
 
 Each namespace has its loopback and one end of the veth, with an address of its own
 (10.203.<n>.1 and .2/24) and a multicast route onto the veth (SUBNET discovery), and no route
@@ -74,8 +74,9 @@ def unavailable() -> str | None:
 
 @contextmanager
 def veth_link(index: int) -> Iterator[VethLink]:
-    """The pair for one test; ``index`` (0-255, e.g. the test's ROS domain) keeps concurrent
-    tests' names and addresses apart."""
+    """The pair for one test or benchmark; ``index`` (0-255, e.g. its ROS domain) keeps
+    concurrent users' names and addresses apart.
+    """
     tag = f"{os.getpid() % 100000}{index:03d}"[-8:]
     link = VethLink(f"absveh{tag}", f"absecu{tag}", f"av{tag}", f"ae{tag}",
                     f"10.203.{index}.1", f"10.203.{index}.2")
