@@ -3,7 +3,7 @@
 one host with the default transport and one host forced to UDP, in one invocation, alternating.
 
     . scripts/env.sh
-    python scripts/bench_two_hosts.py [--scenario dry] [--repeats 3] [--out bench_results/two_hosts]
+    python scripts/bench_two_hosts.py [--scenario dry] [--repeats 5] [--out bench_results/two_hosts]
 
 Each repeat runs, in turn:
 
@@ -49,7 +49,7 @@ RUN_TIMEOUT_S = 300.0
 def parse_args(argv):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--scenario", default="dry", help="shipped scenario (default dry)")
-    parser.add_argument("--repeats", type=int, default=3, help="runs of each setup (default 3)")
+    parser.add_argument("--repeats", type=int, default=5, help="runs of each setup (default 5)")
     parser.add_argument("--out", type=Path, default=None,
                         help="results folder (default bench_results/two_hosts)")
     return parser.parse_args(argv)
@@ -57,7 +57,7 @@ def parse_args(argv):
 
 def stepping(summary: dict) -> dict:
     """steps/s and ms/step of one run from its summary.json."""
-    steps, wall_s = summary["steps"], summary["stepping_wall_s"]
+    steps, wall_s = summary["steps"], summary["wall_s"]  # wall_s: the plant's stepping time
     return {"steps": steps, "stepping_wall_s": wall_s, "steps_per_s": steps / wall_s,
             "ms_per_step": 1000.0 * wall_s / steps}
 
@@ -145,11 +145,16 @@ def main(argv=None) -> int:
     if missing:
         text.append(f"Two hosts not measured: {missing}.")
     else:
-        udp_cost_us = 1e3 * (1000.0 / medians[ONE_HOST_UDP] - 1000.0 / base)
-        veth_cost_us = 1e3 * (1000.0 / medians[VETH] - 1000.0 / medians[ONE_HOST_UDP])
-        text.append(f"UDP instead of shared memory costs {udp_cost_us:.0f} µs per step; "
-                    f"the veth between two network stacks {veth_cost_us:+.0f} µs more (two of the "
-                    "step's four hops cross it). A real link adds its round-trip time per step.")
+        udp_us = 1e3 * (1000.0 / medians[ONE_HOST_UDP] - 1000.0 / base)
+        veth_us = 1e3 * (1000.0 / medians[VETH] - 1000.0 / medians[ONE_HOST_UDP])
+        spread = max(max(r["ms_per_step"] for r in rs) - min(r["ms_per_step"] for r in rs)
+                     for rs in runs.values())
+        text.append(f"Median step: UDP instead of shared memory {udp_us:+.0f} µs, the veth "
+                    f"between two network stacks {veth_us:+.0f} µs more (two of the step's four "
+                    f"hops cross it), against a run-to-run spread of up to {1e3 * spread:.0f} µs "
+                    "within one setup. A step's time is the four nodes' processing "
+                    "(docs/performance.md), not the transport; a real link adds its round-trip "
+                    "time to every step.")
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.json").write_text(json.dumps({"machine": machine, "scenario": args.scenario,
                                                   "runs": runs, "medians": medians}, indent=2))
