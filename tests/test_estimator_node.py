@@ -115,6 +115,23 @@ def test_an_adaptation_gain_set_while_running_changes_the_next_estimate_as_in_th
 
 
 @pytest.mark.graph
+def test_the_input_watchdog_ends_the_node_only_after_its_inputs_stopped(ros_graph):
+    import time
+    link = EstimatorLink(ros_graph, ["-p", "input_timeout_s:=0.5"])
+    link.process.expected_exit = True
+    quiet_until = time.monotonic() + 1.5  # nothing yet: the watchdog waits for a first input
+    while time.monotonic() < quiet_until:
+        ros_graph.spin_once(0.05)
+    assert link.process.alive()
+    for k, (omega, pressure) in enumerate(dry_samples()[:3]):
+        link.send(k * PERIOD_NS, omega, pressure)
+    stopped_at = time.monotonic()
+    assert link.process.wait(timeout=10.0) == 1
+    assert time.monotonic() - stopped_at >= 0.5
+    assert "no input on wheel_state for" in link.process.stderr()
+
+
+@pytest.mark.graph
 def test_nan_input_is_answered_with_the_held_estimate_not_valid(ros_graph):
     link = EstimatorLink(ros_graph)
     samples = dry_samples()
