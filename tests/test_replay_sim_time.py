@@ -31,8 +31,10 @@ REPLAY = REPO / "scripts" / "replay.sh"
 START_TIMEOUT_S = 30.0
 #: Wall time for the replayed answers to arrive after the replay exited, s.
 ANSWER_TIMEOUT_S = 30.0
-#: Wall time of a replay.sh run (0.5 s of sim time at rate 1, or a resim of 501 steps), s.
+#: Wall time of a replay.sh run (0.5 s of sim time at PLAY_RATE, or a resim of 501 steps), s.
 REPLAY_TIMEOUT_S = 120.0
+#: Replay speed of the play tests, sim s per wall s (see the play test).
+PLAY_RATE = 0.2
 #: The re-simulated nodes, by name.
 RESIM_NODE_NAMES = ("estimator", "mapping", "controller")
 
@@ -149,9 +151,12 @@ def test_replay_feeds_a_node_on_sim_time_every_sample_and_its_clock_follows_the_
     assert node_clock_ns(ros_graph, node_name, events, True) == 0  # on sim time, no /clock yet
 
     # One subscriber (the node) on every replayed topic: its inputs, subscribed by the gating
-    # before any /clock, and /clock, subscribed by its time source.
+    # before any /clock, and /clock, subscribed by its time source.  At a fifth of real time:
+    # play mode does not wait for answers, so a node that stalls for 64 samples (its pairing
+    # buffer; 64 ms at rate 1 on a loaded machine) would answer some with its fallback.
     replay = start_replay(ros_graph, bag, "--topics", *inputs, topology.CLOCK.name,
-                          "--wait-for-subscribers", 1, "--start-timeout", START_TIMEOUT_S)
+                          "--wait-for-subscribers", 1, "--start-timeout", START_TIMEOUT_S,
+                          "--rate", PLAY_RATE)
     assert wait_for_exit(ros_graph, replay) == 0, replay.logs()
     assert f"published {(len(inputs) + 1) * RUN_STEPS} messages" in replay.stdout()
     ros_graph.spin_until(lambda: len(answers) >= RUN_STEPS, ANSWER_TIMEOUT_S,
