@@ -165,7 +165,9 @@ class ParameterTuner:
         return SetParametersResult(successful=False, reason=reason)
 
     def diagnostic_values(self) -> dict:
-        """Counters for ``/diagnostics``: applied and refused changes, the last applied one."""
+        """Counters for ``/diagnostics``: applied changes, the last one, and the requests this
+        tuner refused (rclpy's own type, range and read-only refusals never reach it).
+        """
         return {"parameter_changes": self.changes, "parameter_refusals": self.refusals,
                 "last_parameter_change": self.last_change}
 
