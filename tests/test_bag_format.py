@@ -79,9 +79,10 @@ def test_dry_run_bag_has_the_offered_qos_and_rosidl_type_hashes(ros_domain, tmp_
     # the others one), all graph_qos()'s; the type hash is rosidl's.
     expected_qos = graph_qos_expected()
 
+    described = {t.leaf: t.name for t in topology.TOPICS}
+
     def writers(name: str) -> int:
-        return len(topology.publishers_of(name if name in topology.TOPICS_BY_NAME
-                                          else name.lstrip("/")))
+        return len(topology.publishers_of(described[name.rpartition("/")[2]]))
 
     assert writers("/diagnostics") == 4 and writers("/wheel_state") == 1
     for name, entry in topics.items():

@@ -27,6 +27,8 @@ RUN_STACK = REPO / "scripts" / "run_stack.sh"
 VEHICLE_SIDE = ("plant", "recorder")
 ABS_SIDE = ("estimator", "mapping", "controller")
 UDP_ONLY = {"FASTDDS_BUILTIN_TRANSPORTS": "UDPv4"}
+#: A bag's topic (resolved in the root namespace) by its last name -> the description's name.
+DESCRIBED = {t.leaf: t.name for t in topology.TOPICS}
 
 
 @pytest.fixture
@@ -55,16 +57,12 @@ def decoded_bag(bag):
         for connection, _, raw in reader.messages():
             message = reader.deserialize(raw, connection.msgtype)
             messages.setdefault(connection.topic, []).append(repr(message))
-            if connection.topic == topology.DIAGNOSTICS.name:
+            described = DESCRIBED[connection.topic.rpartition("/")[2]]
+            if described == topology.DIAGNOSTICS.name:
                 publisher = message.status[0].name.split(":")[0]
             else:
-                (publisher,) = topology.publishers_of(connection.topic.lstrip("/")
-                                                      if connection.topic != "/clock"
-                                                      else "/clock")
-            readers = topology.subscribers_of(connection.topic.lstrip("/")
-                                              if connection.topic not in ("/clock",
-                                                                          "/diagnostics")
-                                              else connection.topic)
+                (publisher,) = topology.publishers_of(described)
+            readers = topology.subscribers_of(described)
             if any(side[r] != side[publisher] for r in readers):
                 crossing[connection.topic] += len(raw)
     messages[topology.DIAGNOSTICS.name].sort()
