@@ -4,6 +4,8 @@ and what a process gets when it may not have it."""
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import subprocess
 import sys
 
@@ -79,3 +81,34 @@ def test_descriptions_name_the_nodes_that_missed_it():
                                          "estimator": ""})
     assert missed.startswith(f"estimator, mapping not at {fifo}") and "CAP_SYS_NICE" in missed
     assert "normal scheduling policy" in describe(None, {"plant": "SCHED_OTHER"})
+
+
+@pytest.mark.graph
+@pytest.mark.parametrize("permitted", [True, False])
+def test_a_node_process_leaves_sched_fifo_on_every_thread_before_its_teardown(permitted):
+    """abs_graph.spin.leave_real_time: the main thread and the threads it started (which
+    inherited the policy, as the DDS threads of a node do) all end at SCHED_OTHER; a process
+    that never had SCHED_FIFO has nothing to move."""
+    code = """if True:
+        import json, os, threading
+        from abs_graph.spin import leave_real_time
+        release = threading.Event()
+        threads = [threading.Thread(target=release.wait) for _ in range(3)]
+        for thread in threads:
+            thread.start()
+        tasks = [int(t) for t in os.listdir("/proc/self/task")]
+        before = [os.sched_getscheduler(t) for t in tasks]
+        moved = leave_real_time()
+        after = [os.sched_getscheduler(t) for t in tasks]
+        release.set()
+        print(json.dumps({"before": before, "moved": moved, "after": after}))
+    """
+    under_fifo = permitted and fifo_permitted()
+    preexec = fifo_in_child(DEFAULT_PRIORITY) if under_fifo else without_realtime_permission
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                            preexec_fn=preexec, check=True)
+    seen = json.loads(result.stdout)
+    assert len(seen["before"]) >= 4
+    assert set(seen["before"]) == {os.SCHED_FIFO if under_fifo else os.SCHED_OTHER}
+    assert seen["moved"] == (len(seen["before"]) if under_fifo else 0)
+    assert set(seen["after"]) == {os.SCHED_OTHER}

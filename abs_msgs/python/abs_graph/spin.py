@@ -19,15 +19,23 @@ reliable subscriber has acknowledged every message the node published: a node th
 subscriber that lags (the recorder would lose a run's last ``slip_reference`` and
 ``brake_command``).
 
-Tearing down is bounded too: rclpy's ``destroy_node`` can fail to return (spinning in
-``destroy_when_not_in_use`` while holding the GIL), so a C-level watchdog (``faulthandler``)
-ends the process with exit code 1 and a traceback if the
-teardown takes longer than ``TEARDOWN_TIMEOUT_S``.
+Before tearing down, every thread of the process leaves SCHED_FIFO (run_stack starts the
+lockstep nodes under it, and their DDS threads inherit it): the run no longer needs it, and
+three nodes tear down at once at the end of a run.  A DDS thread that busy-waits in the
+teardown for another thread of its process would, at real-time priority, keep that thread off
+the two cores for as long as the kernel's real-time throttling allows (a ``destroy_node`` that
+did not return for 10 s, seen once in CI).
+
+Tearing down is bounded too: rclpy's ``destroy_node`` can fail to return (inside
+``destroy_when_not_in_use``, holding the GIL), so a C-level watchdog (``faulthandler``) ends the
+process with exit code 1 and a traceback if the teardown takes longer than
+``TEARDOWN_TIMEOUT_S``.
 """
 
 from __future__ import annotations
 
 import faulthandler
+import os
 import sys
 import time
 from typing import Callable
@@ -81,6 +89,22 @@ def wait_for_acknowledgements(node, timeout_s: float = ACK_TIMEOUT_S) -> bool:
     return acknowledged
 
 
+def leave_real_time() -> int:
+    """Put every thread of this process that runs under SCHED_FIFO or SCHED_RR back to
+    SCHED_OTHER (lowering a policy needs no privilege); the number of threads moved.
+    """
+    moved = 0
+    for task in os.listdir("/proc/self/task"):
+        thread_id = int(task)
+        try:
+            if os.sched_getscheduler(thread_id) in (os.SCHED_FIFO, os.SCHED_RR):
+                os.sched_setscheduler(thread_id, os.SCHED_OTHER, os.sched_param(0))
+                moved += 1
+        except ProcessLookupError:
+            continue  # the thread ended in between
+    return moved
+
+
 def run_node(create_node: Callable[[], object], args=None, name: str = "node",
              bad_input: tuple[type[BaseException], ...] = (ValueError,)) -> int:
     """Create the node, spin it until ``node.done`` completes or SIGINT/SIGTERM; exit code.
@@ -109,6 +133,7 @@ def run_node(create_node: Callable[[], object], args=None, name: str = "node",
             print(f"{name}: {error}", file=sys.stderr)
             return EXIT_BAD_INPUT
         finally:
+            leave_real_time()
             # A watchdog thread in C: it needs no GIL, which a hung destroy_node may hold.
             faulthandler.dump_traceback_later(TEARDOWN_TIMEOUT_S, exit=True)
             try:

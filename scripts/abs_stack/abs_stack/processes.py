@@ -63,6 +63,11 @@ def shipped_parameters(node: Node) -> dict:
     return yaml.safe_load(text)[node.name]["ros__parameters"]
 
 
+#: How a faulthandler dump begins: its timer fired (abs_graph.spin's teardown watchdog) or the
+#: interpreter crashed.
+FAULTHANDLER_HEADERS = ("Timeout (", "Fatal Python error")
+
+
 @dataclass
 class NodeProcess:
     """One node process.
@@ -93,13 +98,28 @@ class NodeProcess:
                                           start_new_session=True, preexec_fn=self.preexec)
 
     def last_error(self) -> str | None:
-        """The last ``[ERROR]`` line of its log (what a node says as it fails), or None."""
+        """What a node said last as it failed, from its log, or None: the message of its last
+        ``[ERROR]`` line, the exception line of a Python traceback, or the first line of a
+        ``faulthandler`` dump (its teardown watchdog) with the frame it stopped in, whichever
+        comes last.
+        """
         try:
             lines = self.log_path.read_text(errors="replace").splitlines()
         except OSError:
             return None
-        errors = [line for line in lines if "[ERROR]" in line]
-        return errors[-1].split("]: ", 1)[-1] if errors else None
+        said = None
+        for index, line in enumerate(lines):
+            if "[ERROR]" in line:
+                said = line.split("]: ", 1)[-1]
+            elif line.startswith("Traceback (most recent call last)"):
+                # The exception is the first line after the frames, which are indented.
+                said = next((later for later in lines[index + 1:]
+                             if later and not later[0].isspace()), line)
+            elif line.startswith(FAULTHANDLER_HEADERS):
+                frames = [later.strip() for later in lines[index + 1:index + 4]
+                          if later.strip().startswith("File ")]
+                said = line + (f" in {frames[0]}" if frames else "")
+        return said
 
     def stop(self) -> None:
         """SIGINT to the group, then SIGTERM, then SIGKILL; returns when it is gone."""

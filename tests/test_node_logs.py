@@ -1,0 +1,43 @@
+"""abs_stack.processes.NodeProcess.last_error: what run_stack quotes from a failed node's log."""
+
+from __future__ import annotations
+
+import pytest
+
+from abs_stack.processes import NodeProcess
+
+INFO = "[INFO] [1797554697.04] [estimator]: run ended (time_limit): 501 estimates"
+#: A teardown watchdog dump, as abs_graph.spin's faulthandler writes it.
+TEARDOWN_DUMP = """Timeout (0:00:10)!
+Thread 0x00007f6b43c20540 (most recent call first):
+  File "/repo/.venv/lib/python3.11/site-packages/rclpy/node.py", line 1965 in destroy_node
+  File "/repo/abs_graph/spin.py", line 116 in run_node"""
+TRACEBACK = """Traceback (most recent call last):
+  File "/repo/abs_estimator/estimator_node.py", line 190, in on_wheel_state
+    estimate = self.observer.step(msg.omega, msg.brake_pressure, dt_s)
+ZeroDivisionError: float division by zero"""
+ERROR = "[ERROR] [1797554697.10] [estimator]: no input on wheel_state for 5.0 s"
+
+
+@pytest.mark.unit
+@pytest.mark.parametrize("log, said", [
+    (INFO, None),
+    (f"{INFO}\n{ERROR}", "no input on wheel_state for 5.0 s"),
+    (f"{INFO}\n{TRACEBACK}", "ZeroDivisionError: float division by zero"),
+    (f"{INFO}\n{TEARDOWN_DUMP}", 'Timeout (0:00:10)! in File "/repo/.venv/lib/python3.11/'
+                                 'site-packages/rclpy/node.py", line 1965 in destroy_node'),
+    # Whichever comes last is what the node died of.
+    (f"{ERROR}\n{TRACEBACK}", "ZeroDivisionError: float division by zero"),
+    (f"{TRACEBACK}\n{ERROR}", "no input on wheel_state for 5.0 s"),
+    ("Fatal Python error: Segmentation fault\n", "Fatal Python error: Segmentation fault"),
+    ("Traceback (most recent call last):\n", "Traceback (most recent call last):"),
+])
+def test_the_last_thing_a_node_said_as_it_failed(tmp_path, log, said):
+    node = NodeProcess("estimator", ["estimator_node"], tmp_path / "estimator.log")
+    node.log_path.write_text(log + "\n")
+    assert node.last_error() == said
+
+
+@pytest.mark.unit
+def test_a_node_without_a_log_said_nothing(tmp_path):
+    assert NodeProcess("plant", ["plant_node"], tmp_path / "missing.log").last_error() is None
