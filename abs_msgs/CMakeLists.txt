@@ -14,6 +14,7 @@ set(msg_files
   "msg/BrakeCommand.msg"
   "msg/PlantState.msg"
   "msg/RunStatus.msg"
+  "msg/SpeedEstimate.msg"
 )
 
 rosidl_generate_interfaces(${PROJECT_NAME}

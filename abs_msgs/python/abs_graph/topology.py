@@ -44,15 +44,18 @@ class Topic:
 CLOCK = Topic("/clock", "rosgraph_msgs/msg/Clock", per_step=True)
 WHEEL_STATE = Topic("wheel_state", "abs_msgs/msg/WheelState", per_step=True)
 PLANT_STATE = Topic("plant_state", "abs_msgs/msg/PlantState", per_step=True)
+#: The longitudinal accelerometer (REP 145); every step, marked "no data" on a car without one.
+IMU = Topic("imu", "sensor_msgs/msg/Imu", per_step=True)
 ROAD_ESTIMATE = Topic("road_estimate", "abs_msgs/msg/RoadEstimate", per_step=True)
+SPEED_ESTIMATE = Topic("speed_estimate", "abs_msgs/msg/SpeedEstimate", per_step=True)
 SLIP_REFERENCE = Topic("slip_reference", "abs_msgs/msg/SlipReference", per_step=True)
 BRAKE_COMMAND = Topic("brake_command", "abs_msgs/msg/BrakeCommand", per_step=True)
 RUN_STATUS = Topic("run_status", "abs_msgs/msg/RunStatus", per_step=False)
 DIAGNOSTICS = Topic("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", per_step=False)
 
 #: Every topic, in the order a bag lists them.
-TOPICS: tuple[Topic, ...] = (CLOCK, WHEEL_STATE, PLANT_STATE, ROAD_ESTIMATE, SLIP_REFERENCE,
-                             BRAKE_COMMAND, RUN_STATUS, DIAGNOSTICS)
+TOPICS: tuple[Topic, ...] = (CLOCK, WHEEL_STATE, PLANT_STATE, IMU, ROAD_ESTIMATE, SPEED_ESTIMATE,
+                             SLIP_REFERENCE, BRAKE_COMMAND, RUN_STATUS, DIAGNOSTICS)
 TOPICS_BY_NAME: Mapping[str, Topic] = MappingProxyType({t.name: t for t in TOPICS})
 
 
@@ -87,14 +90,17 @@ PLANT = Node(
     publishes={CLOCK.name: "expected_clock_subscribers",
                WHEEL_STATE.name: "expected_wheel_state_subscribers",
                PLANT_STATE.name: "expected_plant_state_subscribers",
+               IMU.name: "expected_imu_subscribers",
                RUN_STATUS.name: "expected_run_status_subscribers",
                DIAGNOSTICS.name: "expected_diagnostics_subscribers"},
     subscribes={BRAKE_COMMAND.name: "expected_command_publishers"})
 ESTIMATOR = Node(
     "estimator", "abs_estimator", "estimator_node", "config/estimator.yaml",
     publishes={ROAD_ESTIMATE.name: "expected_subscribers",
+               SPEED_ESTIMATE.name: "expected_speed_estimate_subscribers",
                DIAGNOSTICS.name: "expected_diagnostics_subscribers"},
-    subscribes={WHEEL_STATE.name: None, RUN_STATUS.name: None})
+    subscribes={WHEEL_STATE.name: None, IMU.name: "expected_imu_publishers",
+                RUN_STATUS.name: None})
 MAPPING = Node(
     "mapping", "abs_mapping", "mapping_node", "config/mapping.yaml",
     publishes={SLIP_REFERENCE.name: "expected_subscribers",
@@ -104,7 +110,9 @@ CONTROLLER = Node(
     "controller", "abs_controller", "controller_node", "config/controller.yaml",
     publishes={BRAKE_COMMAND.name: "expected_subscribers",
                DIAGNOSTICS.name: "expected_diagnostics_subscribers"},
-    subscribes={WHEEL_STATE.name: None, SLIP_REFERENCE.name: None, RUN_STATUS.name: None})
+    subscribes={WHEEL_STATE.name: None, SLIP_REFERENCE.name: None,
+                SPEED_ESTIMATE.name: "expected_speed_estimate_publishers",
+                RUN_STATUS.name: None})
 RECORDER = Node(
     "recorder", "abs_stack", "recorder", "config/recorder.yaml",
     subscribes={t.name: None for t in TOPICS if t.recorded}, lockstep=False)
