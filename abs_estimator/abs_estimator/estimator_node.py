@@ -1,12 +1,18 @@
-"""ROS 2 shell of the theta observer (docs/design.md §4, §6): ``wheel_state`` -> ``road_estimate``.
+"""ROS 2 shell of the road and speed estimator (docs/design.md §4, §6, §8): ``wheel_state`` and
+``imu`` -> ``speed_estimate`` and ``road_estimate``.
 
-Every ``wheel_state`` sample gets exactly one ``road_estimate`` with its stamp; the observer
-(:class:`abs_estimator.observer.ThetaObserver`) sees only omega and the brake pressure, with dt
+Every ``wheel_state`` sample gets exactly one ``speed_estimate`` and then one ``road_estimate``
+with its stamp (the mapping waits for the road estimate, so the controller's speed estimate of a
+stamp is on its way before its slip reference).  :class:`abs_estimator.estimation_stage.
+EstimationStage` pairs each wheel_state with the imu of its stamp (where the graph has an imu
+publisher, ``expected_imu_publishers`` > 0) and picks the core per sample (parameter
+``estimator``: the report's theta observer, the accelerometer fusion, or ``auto``), with dt
 taken from the stamps (exact integer nanoseconds).  A rejected sample (NaN/inf or implausible)
 is answered with the held estimate and ``valid: false``; a duplicate stamp is dropped; a stamp
-going backwards (a looped replay) resets the observer.  Each of these is counted and logged
-once, and published on ``/diagnostics`` every ``diagnostics_period_s`` of sim time.  The inputs
-are subscribed once ``road_estimate`` and ``/diagnostics`` have their expected readers.
+going backwards (a looped replay) resets the cores.  Each of these is counted and logged once,
+and published on ``/diagnostics`` every ``diagnostics_period_s`` of sim time.  The inputs are
+subscribed once ``road_estimate``, ``speed_estimate`` and ``/diagnostics`` have their expected
+readers.
 ``ros2 param set`` changes the TUNABLE_PARAMETERS from the next sample on; the others are
 read-only.  On ``run_status`` the node publishes its last diagnostics, logs its counters and
 exits 0; with ``input_timeout_s`` > 0 it exits 1 once its input stopped for that long
@@ -16,27 +22,34 @@ exits 0; with ``input_timeout_s`` > 0 it exits 1 once its input stopped for that
 from __future__ import annotations
 
 import sys
+import time
 
 from rclpy.node import Node
 from rclpy.task import Future
 
-from abs_estimator.observer import ObserverParameters, build_observer, observer_parameters
+from abs_estimator.estimation_stage import (ESTIMATOR_CHOICES, StageSettings,
+                                            build_estimation_stage)
+from abs_estimator.observer import ObserverParameters, observer_parameters
+from abs_estimator.speed_fusion import FUSION_PARAMETERS
 from abs_graph import topology
 from abs_graph.diagnostics import DIAGNOSTICS_PARAMETERS, DiagnosticsPublisher
-from abs_graph.gating import EXPECTED_SUBSCRIBERS_DESCRIPTION, subscribe_when_matched
-from abs_graph.notices import NoticeCounter
+from abs_graph.gating import (EXPECTED_SUBSCRIBERS_DESCRIPTION, steady_clock,
+                              subscribe_when_matched)
 from abs_graph.parameters import ParameterTuner, declare_parameters, table_defaults
 from abs_graph.qos import graph_qos
 from abs_graph.spin import EXIT_OK, run_node
-from abs_graph.timebase import interval_s
 from abs_graph.watchdog import INPUT_TIMEOUT_PARAMETER, InputWatchdog
 from abs_graph.wire import codec_for, subscribe_samples
-from abs_msgs.msg import RoadEstimate, RunStatus, WheelState
+from abs_msgs.msg import RoadEstimate, RunStatus, SpeedEstimate, WheelState
 from abs_plant.quarter_car import VEHICLE_PARAMETERS as PLANT_VEHICLE_PARAMETERS, VehicleParameters
+from sensor_msgs.msg import Imu
 
 _ROAD_ESTIMATE = codec_for(RoadEstimate)
+_SPEED_ESTIMATE = codec_for(SpeedEstimate)
 
 NODE_NAME = "estimator"
+#: Resolution of the wait for an imu sample (wall time), s.
+WAIT_TIMER_PERIOD_S = 0.005
 
 #: The vehicle parameters the observer's model uses, declared exactly as the plant node declares
 #: them (names of VehicleParameters.as_dict(), descriptions, ranges), so one shared parameter file
@@ -89,8 +102,23 @@ def parameter_table():
     """(name, default, description, range) of every node parameter; defaults from the cores."""
     observer_defaults = ObserverParameters()
     vehicle_defaults = VehicleParameters().as_dict()
-    return ([(name, getattr(observer_defaults, name), text, value_range)
-             for name, text, value_range in OBSERVER_PARAMETERS]
+    stage_defaults = StageSettings()
+    return ([("estimator", stage_defaults.estimator, "which estimator answers: 'observer' (the "
+              "report's theta observer: omega and the brake pressure, needs K_b, I, m), "
+              "'fusion' (omega and the accelerometer, needs only R, F_z/m and the tyre) or "
+              "'auto' (the fusion on samples with accelerometer data, else the observer); one "
+              f"of {', '.join(ESTIMATOR_CHOICES)}", None),
+             ("expected_imu_publishers", 0, "imu publishers to wait for before starting; > 0 "
+              "also makes every wheel_state wait for the imu of its stamp (run_stack: 1; 0: a "
+              "stack without accelerometer)", (0, 100)),
+             ("imu_wait_s", stage_defaults.imu_wait_s, "longest wall time a wheel_state waits "
+              "for its imu sample before it is answered without, s", (0.0, 10.0)),
+             ("expected_speed_estimate_subscribers", 0, "matched speed_estimate subscribers to "
+              "wait for as well before starting (run_stack: the controller and the recorder)",
+              (0, 100))]
+            + [(name, getattr(observer_defaults, name), text, value_range)
+               for name, text, value_range in OBSERVER_PARAMETERS]
+            + list(FUSION_PARAMETERS)
             + [(name, vehicle_defaults[name], text, value_range)
                for name, text, value_range in VEHICLE_PARAMETERS]
             + [("expected_subscribers", 1, EXPECTED_SUBSCRIBERS_DESCRIPTION, (0, 100)),
@@ -104,45 +132,58 @@ TUNABLE_PARAMETERS = frozenset({
     "bristle_injection", "alpha_scale", "diagnostics_period_s"})
 
 # Counters whose growth during a diagnostics window makes the status WARN.
-_WARN_COUNTERS = ("rejected_samples", "gap_resets", "duplicates", "stamps_backwards")
+_WARN_COUNTERS = ("rejected_samples", "gap_resets", "duplicates", "stamps_backwards",
+                  "imu_missing")
 
 
 class EstimatorNode(Node):
-    """Converts wheel_state to observer steps and observer outputs to road_estimate."""
+    """Converts wheel_state and imu to estimator steps, and their outputs to speed_estimate and
+    road_estimate.
+    """
 
     def __init__(self):
         super().__init__(NODE_NAME)
         table = parameter_table()
         values = declare_parameters(self, table, read_only_except=TUNABLE_PARAMETERS)
-        self.observer = build_observer(values)
+        self.stage = build_estimation_stage(values)
+        self.observer, settings = self.stage.observer, self.stage.settings
         self.done = Future()
-        self.last_stamp_ns: int | None = None
-        self.duplicates = 0
-        self.backwards = 0
         self.published = 0
-        self.notices = NoticeCounter()
+        self.probe_samples = 0
         self.tuner = ParameterTuner(self, values, table_defaults(table), TUNABLE_PARAMETERS,
                                     self.retune)
 
         qos = graph_qos()
+        self.speed_pub = self.create_publisher(SpeedEstimate, topology.SPEED_ESTIMATE.name, qos)
         self.estimate_pub = self.create_publisher(RoadEstimate, topology.ROAD_ESTIMATE.name, qos)
         self.diagnostics = DiagnosticsPublisher(
             self, qos, "road estimate", values["diagnostics_period_s"], _WARN_COUNTERS,
-            self.diagnostic_values, rates={"estimates": "estimate_rate_hz_sim"})
+            self.diagnostic_values, rates={"estimates": "estimate_rate_hz_sim"},
+            leading={"estimator": settings.estimator})
         self.create_subscription(RunStatus, topology.RUN_STATUS.name, self.on_run_status, qos)
         watchdog = InputWatchdog(self, values["input_timeout_s"], self.done)
+        if settings.imu_expected:
+            # The wait for an imu is wall time whatever use_sim_time says.
+            self.create_timer(WAIT_TIMER_PERIOD_S, self.on_wait_timer, clock=steady_clock())
+
+        def subscribe():
+            subscribe_samples(self, WheelState, topology.WHEEL_STATE.name,
+                              watchdog.watch(topology.WHEEL_STATE.name, self.on_wheel_state), qos)
+            subscribe_samples(self, Imu, topology.IMU.name, self.on_imu, qos)
+
         subscribe_when_matched(
             self, [(self.estimate_pub, values["expected_subscribers"]),
+                   (self.speed_pub, values["expected_speed_estimate_subscribers"]),
                    (self.diagnostics.publisher, values["expected_diagnostics_subscribers"])],
-            lambda: subscribe_samples(
-                self, WheelState, topology.WHEEL_STATE.name,
-                watchdog.watch(topology.WHEEL_STATE.name, self.on_wheel_state), qos))
+            subscribe)
         params, vehicle = self.observer.params, self.observer.vehicle
         self.get_logger().info(
-            f"theta observer: gamma = {params.adaptation_gain:g}, "
+            f"estimator {settings.estimator}; theta observer: gamma = "
+            f"{params.adaptation_gain:g}, "
             f"{'normalised' if params.normalise_adaptation else 'plain'} law, "
             f"theta in [{params.theta_min:g}, {params.theta_max:g}], K_b = "
-            f"{vehicle.brake_gain_nm_per_bar:g} N*m/bar")
+            f"{vehicle.brake_gain_nm_per_bar:g} N*m/bar; imu "
+            f"{'paired by stamp' if settings.imu_expected else 'not expected'}")
 
     def retune(self, values: dict):
         """The :data:`~abs_graph.parameters.Retune` of the running estimator."""
@@ -156,54 +197,58 @@ class EstimatorNode(Node):
         return apply
 
     def diagnostic_values(self) -> dict:
-        """The counters of /diagnostics: estimates published and why samples were not simply
-        integrated (observer counters, duplicates, stamps going back), parameter changes.
+        """The counters of /diagnostics: estimates published, which core answered, and why
+        samples were not simply integrated (observer counters, duplicates, stamps going back,
+        missing imu), speed probes, parameter changes.
         """
         counters = self.observer.counters
-        return {"estimates": self.published, "rejected_samples": counters.rejected_samples,
+        counts = self.stage.counts
+        return {"estimates": self.published, "observer_samples": counts["observer"],
+                "fusion_samples": counts["fusion"], "speed_probe_samples": self.probe_samples,
+                "rejected_samples": counts["rejected"],
                 "bridged_gaps": counters.bridged_gaps, "gap_resets": counters.gap_resets,
-                "duplicates": self.duplicates, "stamps_backwards": self.backwards,
+                "duplicates": counts["duplicate_wheel_state"] + counts["duplicate_imu"],
+                "stamps_backwards": counts["stamp_reset"], "imu_missing": counts["imu_missing"],
+                "late_imu": counts["late_imu"], "no_accelerometer": counts["no_accelerometer"],
                 **self.tuner.diagnostic_values()}
-
-    def warn_once(self, key: str, text: str) -> None:
-        """Count a ``key`` event; log ``text`` the first time (NoticeCounter's rule)."""
-        self.notices.notice(key, text)
-        for notice in self.notices.take():
-            self.get_logger().warning(notice)
 
     def on_wheel_state(self, msg) -> None:
         """A decoded wheel_state (``stamp_ns``, ``omega`` rad/s, ``brake_pressure`` bar, ...)."""
-        stamp_ns = msg.stamp_ns
-        if self.last_stamp_ns is not None and stamp_ns == self.last_stamp_ns:
-            self.duplicates += 1
-            self.warn_once("duplicate", f"dropped a duplicate wheel_state stamped {stamp_ns} ns")
-            return
-        if self.last_stamp_ns is not None and stamp_ns < self.last_stamp_ns:
-            self.backwards += 1
-            self.warn_once("backwards", f"wheel_state stamp went back from {self.last_stamp_ns} "
-                           f"to {stamp_ns} ns: observer reset (a looped replay?)")
-            self.observer.reset()
-            self.last_stamp_ns = None
-        dt_s = interval_s(stamp_ns, self.last_stamp_ns)
-        self.last_stamp_ns = stamp_ns
-        estimate = self.observer.step(msg.omega, msg.brake_pressure, dt_s)
-        if not estimate.accepted:
-            self.warn_once("rejected", f"rejected wheel_state at {stamp_ns} ns (omega "
-                           f"{msg.omega}, brake_pressure {msg.brake_pressure}): held estimate "
-                           "published with valid = false")
-        self.estimate_pub.publish(_ROAD_ESTIMATE.encode(
-            stamp_ns, estimate.theta_hat, estimate.vehicle_speed_hat_m_s, bool(estimate.valid)))
-        self.published += 1
-        self.diagnostics.on_output(stamp_ns)
+        self._publish(self.stage.on_wheel_state(msg.stamp_ns, msg.omega, msg.brake_pressure,
+                                                time.monotonic()))
+
+    def on_imu(self, msg) -> None:
+        """A decoded imu: the longitudinal acceleration and its variance (REP 145)."""
+        self._publish(self.stage.on_imu(msg.stamp_ns, msg.linear_acceleration_x,
+                                        msg.linear_acceleration_covariance[0], time.monotonic()))
+
+    def on_wait_timer(self) -> None:
+        self._publish(self.stage.on_wait_timer(time.monotonic()))
+
+    def _publish(self, outputs) -> None:
+        for output in outputs:
+            self.speed_pub.publish(_SPEED_ESTIMATE.encode(
+                output.stamp_ns, output.vehicle_speed_hat_m_s, output.vehicle_speed_std_m_s,
+                output.slip_scale, output.speed_valid))
+            self.estimate_pub.publish(_ROAD_ESTIMATE.encode(
+                output.stamp_ns, output.theta_hat, output.vehicle_speed_hat_m_s, output.valid))
+            self.published += 1
+            self.probe_samples += output.slip_scale < 1.0
+            self.diagnostics.on_output(output.stamp_ns)
+        for notice in self.stage.take_notices():
+            self.get_logger().warning(notice)
 
     def on_run_status(self, msg: RunStatus) -> None:
         self.diagnostics.publish_now()
-        counters = self.observer.counters
+        counts = self.stage.counts
         self.get_logger().info(
-            f"run ended ({msg.detail or msg.reason}): {self.published} estimates, rejected "
-            f"{counters.rejected_samples}, bridged gaps {counters.bridged_gaps}, gap resets "
-            f"{counters.gap_resets}, duplicates {self.duplicates}, stamps backwards "
-            f"{self.backwards}")
+            f"run ended ({msg.detail or msg.reason}): {self.published} estimates (observer "
+            f"{counts['observer']}, fusion {counts['fusion']}, speed probes "
+            f"{self.probe_samples}), rejected {counts['rejected']}, bridged gaps "
+            f"{self.observer.counters.bridged_gaps}, gap resets "
+            f"{self.observer.counters.gap_resets}, duplicates "
+            f"{counts['duplicate_wheel_state']}, stamps backwards {counts['stamp_reset']}, imu "
+            f"missing {counts['imu_missing']}")
         if not self.done.done():
             self.done.set_result(EXIT_OK)
 

@@ -3,6 +3,16 @@
 # The vehicle parameters carry the plant's names, so a shared '/**:' file can set both.
 estimator:
   ros__parameters:
+    # which estimator answers: observer (the report's, needs K_b, I, m), fusion (omega and the
+    # accelerometer, needs only R, F_z/m and the tyre) or auto (the fusion on samples with
+    # accelerometer data, else the observer)
+    estimator: auto
+    # imu publishers to wait for; > 0 also pairs each wheel_state with the imu of its stamp
+    # (run_stack sets 1; 0: a stack without accelerometer), and the longest wait for one, s
+    expected_imu_publishers: 0
+    imu_wait_s: 0.5
+    # matched speed_estimate subscribers to wait for as well (run_stack: controller + recorder)
+    expected_speed_estimate_subscribers: 0
     # matched subscribers of the output topic to wait for before subscribing to the inputs
     # (1: the next node; run_stack.sh sets 2, the recorder being the second; 0: do not wait)
     expected_subscribers: 1
