@@ -1,15 +1,22 @@
 """ROS 2 shell of the slip controller: the ``controller`` node (the managed variant, sharing this
 shell, is :mod:`abs_controller.lifecycle_controller_node`).
 
-Subscribes ``wheel_state`` and ``slip_reference``, publishes one ``brake_command`` per
-wheel_state with its stamp (the pairing, waiting and fallbacks are in
+Subscribes ``wheel_state`` and ``slip_reference`` and, where the graph has a speed estimator
+(``expected_speed_estimate_publishers`` > 0; run_stack writes 1 then), ``speed_estimate``;
+publishes one ``brake_command`` per wheel_state with its stamp (the pairing, waiting, fallbacks,
+the choice of the vehicle speed by ``speed_source`` and the speed probe's slip scale are in
 :mod:`abs_controller.command_stage`, the control law in :mod:`abs_controller.dafc` /
 :mod:`abs_controller.baselines`), ``/diagnostics`` every ``diagnostics_period_s`` of sim time
 (``abs_graph.diagnostics``), and exits 0 when the plant's ``run_status`` arrives (or on
 Ctrl-C / SIGTERM, through ``abs_graph.spin.run_node``).  The inputs are subscribed once
 ``brake_command`` has ``expected_subscribers`` matched readers and ``/diagnostics`` has
-``expected_diagnostics_subscribers`` (``abs_graph.gating``).  Topic names are relative
-(remappable, namespaced), QoS is ``graph_qos()``.  ``ros2 param set`` changes the
+``expected_diagnostics_subscribers`` (``abs_graph.gating``).  With the default
+``expected_speed_estimate_publishers`` 0 (a stack with only wheel_state and slip_reference)
+``speed_estimate`` is not subscribed at all and nothing waits for it; the speed then is the
+measured one (a NaN ``vehicle_speed`` is a held sample).  Where it is > 0 the node does not wait
+for the estimator's publisher at start: the estimator waits for this subscription
+(``expected_speed_estimate_subscribers``) before it reads its first wheel_state.  Topic names
+are relative (remappable, namespaced), QoS is ``graph_qos()``.  ``ros2 param set`` changes the
 TUNABLE_PARAMETERS from the next command on; the others are read-only
 (``abs_graph.parameters``).  Interface: README.md.
 
@@ -26,7 +33,8 @@ from rclpy.node import Node
 from rclpy.task import Future
 
 from abs_controller.baselines import DEFAULT_HYSTERESIS_SLIP, PidGains
-from abs_controller.command_stage import BrakeCommandStage, PairingSettings
+from abs_controller.command_stage import (BrakeCommandStage, PairingSettings, SPEED_SOURCES,
+                                          SpeedEstimateSample)
 from abs_controller.dafc import DafcGains
 from abs_controller.laws import CONTROLLER_TYPES, build_command_stage, retune_command_stage
 from abs_controller.slip_control import ActuatorLimits, GuardSettings, VehicleConstants
@@ -38,7 +46,7 @@ from abs_graph.qos import graph_qos
 from abs_graph.spin import EXIT_OK, run_node
 from abs_graph.watchdog import INPUT_TIMEOUT_PARAMETER, InputWatchdog
 from abs_graph.wire import codec_for, subscribe_samples
-from abs_msgs.msg import BrakeCommand, RunStatus, SlipReference, WheelState
+from abs_msgs.msg import BrakeCommand, RunStatus, SlipReference, SpeedEstimate, WheelState
 
 NODE_NAME = "controller"
 #: Resolution of the lockstep wait (wall time), s.
@@ -59,6 +67,13 @@ PARAMETERS = [
      "for its slip_reference before the latest one (or the fallback) is used, s", (0.0, 60.0)),
     ("reference_max_age_s", _PAIRING.reference_max_age_s, "a slip_reference older than this "
      "(by stamps) than the wheel_state is not used: the fallback slip is, s", (0.0, 10.0)),
+    ("speed_source", SPEED_SOURCES[0], f"vehicle speed of the slip ratio and the law: "
+     f"{' | '.join(SPEED_SOURCES)} (auto: wheel_state.vehicle_speed when finite, else the valid "
+     "speed_estimate of the same stamp; with neither the command is held as for a rejected "
+     "sample)", None),
+    ("expected_speed_estimate_publishers", 0, "speed_estimate publishers in the graph (run_stack:"
+     " 1 with an estimator); > 0: speed_estimate is subscribed and, in lockstep, each wheel_state "
+     "waits for the one of its stamp too; 0: speed_estimate is not read", (0, 100)),
     ("fallback_slip_ratio", _GUARD.fallback_slip_ratio, "slip ratio tracked with no usable "
      "slip_reference (none yet, too old, NaN/inf or outside [0, 1])", (0.0, 1.0)),
     ("min_control_speed_m_s", _GUARD.min_control_speed_m_s, "below this vehicle speed slip is "
@@ -121,6 +136,8 @@ TUNABLE_PARAMETERS = frozenset(
 # Counters whose growth during a diagnostics window makes the status WARN.
 _WARN_COUNTERS = ("reference_fallback", "late_references", "invalid_references",
                   "duplicate_wheel_states", "duplicate_slip_references", "stamp_resets",
+                  "speed_none", "speed_estimate_missing", "late_speed_estimates",
+                  "duplicate_speed_estimates", "invalid_slip_scales",
                   "rejected_samples", "time_resets", "time_gaps")
 
 
@@ -162,6 +179,16 @@ class ControllerShell:
         return apply
 
     # --- inputs --------------------------------------------------------------------------------
+    def inputs(self, values: dict) -> list[tuple[type, str, object]]:
+        """(message class, topic, callback) of every input the node subscribes to (its
+        parameter ``values`` say whether speed_estimate is one).
+        """
+        inputs = [(WheelState, topology.WHEEL_STATE.name, self.on_wheel_state),
+                  (SlipReference, topology.SLIP_REFERENCE.name, self.on_slip_reference)]
+        if values["expected_speed_estimate_publishers"] > 0:
+            inputs.append((SpeedEstimate, topology.SPEED_ESTIMATE.name, self.on_speed_estimate))
+        return inputs
+
     def on_wheel_state(self, msg) -> None:
         """A decoded wheel_state (``stamp_ns``, ``omega`` rad/s, ``brake_pressure`` bar,
         ``vehicle_speed`` m/s).
@@ -173,6 +200,14 @@ class ControllerShell:
         """A decoded slip_reference (``stamp_ns``, ``slip_ratio``)."""
         self._publish(self.stage.on_slip_reference(msg.stamp_ns, msg.slip_ratio,
                                                    time.monotonic()))
+
+    def on_speed_estimate(self, msg) -> None:
+        """A decoded speed_estimate (``stamp_ns``, ``vehicle_speed`` m/s, ``slip_scale``,
+        ``valid``; ``vehicle_speed_std`` is not used by the controller).
+        """
+        self._publish(self.stage.on_speed_estimate(
+            msg.stamp_ns, SpeedEstimateSample(msg.vehicle_speed, msg.slip_scale, msg.valid),
+            time.monotonic()))
 
     def on_wait_timer(self) -> None:
         self._publish(self.stage.on_wait_timer(time.monotonic()))
@@ -213,12 +248,8 @@ class ControllerNode(Node):
         watchdog = InputWatchdog(self, values["input_timeout_s"], self.done)
 
         def subscribe_inputs():
-            subscribe_samples(self, WheelState, topology.WHEEL_STATE.name,
-                              watchdog.watch(topology.WHEEL_STATE.name, self.shell.on_wheel_state),
-                              qos)
-            subscribe_samples(self, SlipReference, topology.SLIP_REFERENCE.name,
-                              watchdog.watch(topology.SLIP_REFERENCE.name,
-                                             self.shell.on_slip_reference), qos)
+            for msg_class, topic, callback in self.shell.inputs(values):
+                subscribe_samples(self, msg_class, topic, watchdog.watch(topic, callback), qos)
 
         # No first command (or /diagnostics) lost to discovery: the inputs come once both
         # outputs are matched.
@@ -227,7 +258,10 @@ class ControllerNode(Node):
                    (self.shell.diagnostics.publisher, values["expected_diagnostics_subscribers"])],
             subscribe_inputs)
         self.get_logger().info(f"{values['controller_type']} slip controller, lockstep="
-                               f"{values['lockstep']}, R={values['wheel_radius_m']} m, K_b="
+                               f"{values['lockstep']}, speed_source={values['speed_source']}, "
+                               "speed_estimate publishers="
+                               f"{values['expected_speed_estimate_publishers']}, "
+                               f"R={values['wheel_radius_m']} m, K_b="
                                f"{values['brake_gain_nm_per_bar']} N*m/bar, I="
                                f"{values['wheel_inertia_kg_m2']} kg*m^2")
 

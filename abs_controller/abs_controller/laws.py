@@ -51,7 +51,9 @@ def law_gains(controller_type: str, values: dict):
 def build_command_stage(values: dict) -> BrakeCommandStage:
     """The controller node's core object from its parameter values (names as in
     controller_node.PARAMETERS; ValueError on bad ones).  The node and the one-process loop of
-    the benchmarks both build it here.
+    the benchmarks both build it here.  ``expected_speed_estimate_publishers`` > 0 makes the
+    lockstep pairing wait for the speed_estimate of each stamp too; ``speed_source`` picks the
+    vehicle speed (abs_controller.command_stage).
     """
     vehicle = VehicleConstants(values["wheel_radius_m"], values["brake_gain_nm_per_bar"],
                                values["wheel_inertia_kg_m2"])
@@ -60,9 +62,16 @@ def build_command_stage(values: dict) -> BrakeCommandStage:
                         law_gains(values["controller_type"], values))
     guard = GuardSettings(values["fallback_slip_ratio"], values["min_control_speed_m_s"],
                           values["max_step_s"], values["max_vehicle_speed_m_s"])
+    speed_estimate_expected = values["expected_speed_estimate_publishers"] > 0
+    if values["speed_source"] == "estimated" and not speed_estimate_expected:
+        raise ValueError("speed_source 'estimated' needs expected_speed_estimate_publishers > 0 "
+                         "(without it the node does not read speed_estimate and would never "
+                         "brake)")
     pairing = PairingSettings(values["lockstep"], values["reference_wait_s"],
-                              values["reference_max_age_s"])
-    return BrakeCommandStage(SlipController(law, guard), vehicle.wheel_radius_m, pairing)
+                              values["reference_max_age_s"],
+                              speed_estimate_expected=speed_estimate_expected)
+    return BrakeCommandStage(SlipController(law, guard), vehicle.wheel_radius_m, pairing,
+                             values["speed_source"])
 
 
 def retune_command_stage(stage: BrakeCommandStage, values: dict) -> Callable[[], None]:

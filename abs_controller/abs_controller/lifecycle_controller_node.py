@@ -4,7 +4,9 @@ An ``rclpy.lifecycle.LifecycleNode`` around the same :class:`~abs_controller.con
 ControllerShell` as the plain node: ``on_configure`` reads the parameters (so cleanup -> set ->
 configure takes the new values) and creates the stage, publishers and subscriptions,
 ``on_activate`` starts answering, ``on_deactivate`` stops (wheel states arriving while inactive
-are not answered), ``on_cleanup`` destroys them.  With
+are not answered), ``on_cleanup`` destroys them.  The inputs are the plain node's
+(``ControllerShell.inputs``: speed_estimate only with ``expected_speed_estimate_publishers`` >
+0), and so are the speed choice and the speed probe (abs_controller.command_stage).  With
 ``autostart`` (default true) it configures and activates itself at start; otherwise drive it
 through its ``<node>/change_state`` service.  ``run_status`` ends the process in any state.
 
@@ -29,7 +31,7 @@ from abs_graph.qos import graph_qos
 from abs_graph.spin import EXIT_OK, run_node
 from abs_graph.watchdog import InputWatchdog
 from abs_graph.wire import subscribe_samples
-from abs_msgs.msg import BrakeCommand, RunStatus, SlipReference, WheelState
+from abs_msgs.msg import BrakeCommand, RunStatus
 
 _ALL_PARAMETERS = frozenset(row[0] for row in PARAMETERS)
 
@@ -97,14 +99,9 @@ class LifecycleControllerNode(LifecycleNode):
                 return  # cleaned up (or configured again) before the output was matched
             self._entities += [
                 ("subscription", subscribe_samples(
-                    self, WheelState, topology.WHEEL_STATE.name,
-                    watchdog.watch(topology.WHEEL_STATE.name,
-                                   self._when_active(shell.on_wheel_state)), qos)),
-                ("subscription", subscribe_samples(
-                    self, SlipReference, topology.SLIP_REFERENCE.name,
-                    watchdog.watch(topology.SLIP_REFERENCE.name,
-                                   self._when_active(shell.on_slip_reference)), qos)),
-            ]
+                    self, msg_class, topic,
+                    watchdog.watch(topic, self._when_active(callback)), qos))
+                for msg_class, topic, callback in shell.inputs(values)]
 
         subscribe_when_matched(
             self, [(command_pub, values["expected_subscribers"]),

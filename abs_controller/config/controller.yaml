@@ -7,6 +7,8 @@ controller:
     lockstep: true
     reference_wait_s: 1.0
     reference_max_age_s: 0.02
+    speed_source: auto          # auto | measured | estimated (auto: the measured vehicle_speed when finite, else the speed_estimate of the stamp)
+    expected_speed_estimate_publishers: 0   # speed_estimate publishers (run_stack: 1 with an estimator); 0 = speed_estimate not read, nothing waits for it
     fallback_slip_ratio: 0.08
     min_control_speed_m_s: 1.0
     max_step_s: 0.05
