@@ -395,8 +395,8 @@ class BrakeCommandStage:
         vehicle_speed_m_s, speed_source = self._vehicle_speed(sample.vehicle_speed_m_s, estimate)
         self.counts[speed_source] += 1
         if speed_source == SPEED_NONE:
-            self._notice("speed_none", f"no usable vehicle speed for the wheel_state {stamp_ns} "
-                         f"ns (speed_source {self.speed_source}): command held")
+            self._notice("no_vehicle_speed", f"no usable vehicle speed for the wheel_state "
+                         f"{stamp_ns} ns (speed_source {self.speed_source}): command held")
         reference = self._probe_scaled(stamp_ns, reference, estimate)
         # A division, not timebase.interval_s (its ``* 1e-9`` can differ in the last bit).
         dt_s = 0.0 if self._last_answered_stamp is None else \
