@@ -7,9 +7,10 @@ Per sample k the lockstep graph does (docs/design.md §6; the node callbacks nam
                                                                    [EstimatorNode.on_wheel_state]
     mapping:    SlipReferenceStage.on_wheel_state(t_k, omega_k), then
                 .on_road_estimate(t_k, theta_hat_k, valid_k) -> lambda_d,k     [MappingNode]
-    controller: BrakeCommandStage.on_wheel_state(t_k, omega_k, P_k, v_k), then
+    controller: BrakeCommandStage.on_wheel_state(t_k, omega_k, P_k, v_k), then, given one,
+                .on_speed_estimate(t_k, v_hat_k), then
                 .on_slip_reference(t_k, lambda_d,k) -> u_k (its own dt from the stamps)
-                                                                            [ControllerShell]
+                                                       [ControllerShell; controller_step]
     plant:      PlantRun.advance(u_k), unless sample k ended the run          [PlantNode.apply]
 
 This module calls those cores in that order with the parameter values the graph's nodes get
@@ -40,6 +41,8 @@ from pathlib import Path
 
 import numpy as np
 
+from abs_controller.command_stage import (BrakeCommandOutput, BrakeCommandStage,
+                                          SpeedEstimateSample)
 from abs_controller.laws import build_command_stage
 from abs_estimator.observer import build_observer
 from abs_graph.timebase import NS_PER_S, interval_s
@@ -143,7 +146,11 @@ def run_stack_loop(scenario: Scenario, user: dict | None = None,
     """
     values = graph_parameters(user)
     plant = build_plant_run(scenario, values["plant"])
-    controller = build_command_stage(values["controller"])
+    # The graph's controller waits for a speed_estimate of every stamp (run_stack wires one
+    # publisher, the estimator); this loop hands it none (controller_step's speed_estimate), so
+    # its controller must not wait for one.
+    controller = build_command_stage({**values["controller"],
+                                      "expected_speed_estimate_publishers": 0})
     observer = mapping = None
     if fixed_slip_ratio is None:
         observer = build_observer(values["estimator"])
@@ -174,16 +181,41 @@ def run_stack_loop(scenario: Scenario, user: dict | None = None,
             reference = fixed_slip_ratio
         last_stamp_ns = stamp
         columns.reference.append((stamp, float(reference)))
-        commands = controller.on_wheel_state(stamp, measured.omega_rad_s,
-                                             measured.brake_pressure_bar,
-                                             measured.vehicle_speed_m_s, now_s)
-        commands += controller.on_slip_reference(stamp, float(reference), now_s)
+        commands = controller_step(controller, stamp, measured, float(reference), now_s)
         command = _only(commands, stamp, "brake_command").pressure_rate_bar_s
         columns.command.append((stamp, command))
         if sample.end_reason is not None:
             break
         plant.advance(command)
     return _run_data(columns, sample)
+
+
+def controller_step(controller: BrakeCommandStage, stamp_ns: int, measured, slip_reference: float,
+                    now_s: float, speed_estimate: SpeedEstimateSample | None = None
+                    ) -> list[BrakeCommandOutput]:
+    """The controller node's callbacks for one sample, in the graph's order: the wheel_state,
+    the speed_estimate of the stamp (the estimator publishes it before the mapping publishes
+    the slip_reference), the slip_reference.
+
+    Args:
+        controller: the controller's core (``build_command_stage``).
+        stamp_ns: the sample's stamp, integer ns.
+        measured: the plant's measurement (``omega_rad_s``, ``brake_pressure_bar``,
+            ``vehicle_speed_m_s``: what wheel_state carries).
+        slip_reference: lambda_d of the stamp.
+        now_s: the wall clock of the lockstep wait, s.
+        speed_estimate: the estimator's speed_estimate of the stamp, or None where the loop has
+            none (then the controller must be built with expected_speed_estimate_publishers 0).
+
+    Returns:
+        the commands now due (one, stamped ``stamp_ns``, in lockstep).
+    """
+    commands = controller.on_wheel_state(stamp_ns, measured.omega_rad_s,
+                                         measured.brake_pressure_bar, measured.vehicle_speed_m_s,
+                                         now_s)
+    if speed_estimate is not None:
+        commands += controller.on_speed_estimate(stamp_ns, speed_estimate, now_s)
+    return commands + controller.on_slip_reference(stamp_ns, slip_reference, now_s)
 
 
 def _only(outputs, stamp_ns: int, topic: str):
