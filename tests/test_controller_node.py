@@ -178,6 +178,82 @@ def test_nan_inputs_give_finite_held_commands_and_are_counted(ros_graph):
     assert ros_graph.stop(node) == 0
 
 
+def send_speed_estimate(graph, publisher, stamp_ns, speed, slip_scale=1.0, valid=True):
+    from abs_graph.stamps import ns_to_stamp
+    from abs_msgs.msg import SpeedEstimate
+    msg = SpeedEstimate(vehicle_speed=speed, vehicle_speed_std=0.1, slip_scale=slip_scale,
+                        valid=valid)
+    msg.header.stamp = ns_to_stamp(stamp_ns)
+    publisher.publish(msg)
+
+
+def speed_publisher(graph):
+    from abs_msgs.msg import SpeedEstimate
+    return graph.publisher(SpeedEstimate, "speed_estimate")
+
+
+@pytest.mark.graph
+@pytest.mark.parametrize("what", [PLAIN, MANAGED], ids=["plain", "lifecycle"])
+def test_without_a_speed_sensor_the_estimate_of_the_stamp_brakes_like_the_measured_speed(
+        ros_graph, what):
+    """wheel_state.vehicle_speed NaN, speed_estimate with the true speed: the commands are the
+    core's with the speed measured (and no estimate), the probe's slip_scale applied."""
+    node, probe = start(ros_graph, what, "-p", "expected_speed_estimate_publishers:=1",
+                        "-p", "diagnostics_period_s:=0.005")
+    speed = speed_publisher(ros_graph)
+    ros_graph.wait_for_subscribers(speed, 1, timeout=30)
+    measured = core()
+    expected = []
+    for k in range(25):
+        scale = 0.5 if k >= 20 else 1.0
+        wanted = len(probe.commands) + 1
+        # The graph's order: wheel_state, speed_estimate (estimator), slip_reference (mapping).
+        probe.send_wheel(k * MS, omega_near_reference(k), speed=math.nan)
+        send_speed_estimate(ros_graph, speed, k * MS, SPEED_M_S, slip_scale=scale)
+        probe.send_reference(k * MS, reference_of(k))
+        probe.wait_for(wanted)
+        expected += measured.on_wheel_state(k * MS, omega_near_reference(k), 50.0, SPEED_M_S,
+                                            0.0)
+        expected += measured.on_slip_reference(k * MS, scale * reference_of(k), 0.0)
+    assert probe.command_pairs() == _pairs(expected)
+    assert any(u > 0.0 for _, u in probe.command_pairs())          # it brakes
+    probe.status.publish(probe.RunStatus(detail="end"))  # the last /diagnostics, then exit
+    assert node.wait(timeout=30) == 0
+    probe.settle()
+    diag = probe.last_diagnostics()
+    assert (diag["speed_source"], diag["speed_estimated"], diag["speed_measured"],
+            diag["speed_none"], diag["probe_samples"]) == ("auto", "25", "0", "0", "5")
+    assert diag["rejected_samples"] == "0"
+
+
+@pytest.mark.graph
+@pytest.mark.parametrize("what", [PLAIN, MANAGED], ids=["plain", "lifecycle"])
+def test_by_default_speed_estimate_is_not_read_and_nothing_waits_for_it(ros_graph, what):
+    """expected_speed_estimate_publishers 0 (a stack with only wheel_state and slip_reference):
+    no subscription, a NaN speed is held as today, a measured one gives today's commands."""
+    node, probe = start(ros_graph, what, "-p", "diagnostics_period_s:=0.005")
+    speed = speed_publisher(ros_graph)
+    probe.settle(0.5)
+    assert speed.get_subscription_count() == 0
+    assert ros_graph.node.count_subscribers("speed_estimate") == 0
+    stage = core()
+    expected = []
+    for k in range(12):
+        vehicle_speed = math.nan if k >= 8 else SPEED_M_S
+        send_speed_estimate(ros_graph, speed, k * MS, SPEED_M_S, slip_scale=0.5)
+        probe.exchange(k * MS, omega_of(k), reference_of(k), speed=vehicle_speed)
+        expected += stage.on_wheel_state(k * MS, omega_of(k), 50.0, vehicle_speed, 0.0)
+        expected += stage.on_slip_reference(k * MS, reference_of(k), 0.0)
+    assert probe.command_pairs() == _pairs(expected)
+    assert [o.speed_source for o in expected] == ["speed_measured"] * 8 + ["speed_none"] * 4
+    probe.status.publish(probe.RunStatus(detail="end"))
+    assert node.wait(timeout=30) == 0
+    probe.settle()
+    diag = probe.last_diagnostics()
+    assert (diag["speed_measured"], diag["speed_none"], diag["speed_estimated"],
+            diag["probe_samples"], diag["rejected_samples"]) == ("8", "4", "0", "0", "4")
+
+
 @pytest.mark.graph
 def test_stamps_going_backwards_reset_the_controller(ros_graph):
     node, probe = start(ros_graph)
@@ -423,7 +499,8 @@ def test_the_lifecycle_controller_takes_new_values_from_cleanup_set_configure(ro
 @pytest.mark.graph
 @pytest.mark.parametrize("what", [PLAIN, MANAGED], ids=["plain", "lifecycle"])
 @pytest.mark.parametrize("bad", ["controller_type:=fuzzy", "wheel_radius_m:=-0.3",
-                                 "dafc.slip_error_centres:=[0.1, 0.0]"])
+                                 "dafc.slip_error_centres:=[0.1, 0.0]",
+                                 "speed_source:=estimated", "speed_source:=radar"])
 def test_bad_parameters_refuse_to_start_with_exit_code_2(ros_graph, what, bad):
     node = ros_graph.start(what, args=["--ros-args", "-p", bad])
     node.expected_exit = True
