@@ -19,7 +19,8 @@ topics is not guaranteed), so:
   stamp;
 * not lockstep: every wheel_state is answered at once with its own reference if it is already
   there, else the latest earlier one (same age limit), else none; and with its own speed
-  estimate if that is already there.
+  estimate if that is already there (in the graph it comes after the wheel_state, so a car
+  without a speed sensor needs lockstep).
 
 In a healthy lockstep graph every input arrives, so the wall-time wait never decides anything
 and a run is repeatable bit for bit.  Where the estimate is not expected (a stack with only
