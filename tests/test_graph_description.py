@@ -85,19 +85,24 @@ def test_start_up_wiring_counts_the_described_readers_and_writers():
         "expected_clock_subscribers": 1,            # the recorder
         "expected_wheel_state_subscribers": 4,      # estimator, mapping, controller, recorder
         "expected_plant_state_subscribers": 1,      # the recorder
+        "expected_imu_subscribers": 2,              # estimator, recorder
         "expected_run_status_subscribers": 4,       # estimator, mapping, controller, recorder
         "expected_diagnostics_subscribers": 1,      # the recorder
         "expected_command_publishers": 1}           # the controller
     assert wiring["estimator"] == {"expected_subscribers": 2,
+                                   "expected_speed_estimate_subscribers": 2,  # controller, recorder
+                                   "expected_imu_publishers": 1,
                                    "expected_diagnostics_subscribers": 1}
     assert wiring["mapping"] == {"expected_subscribers": 2,
                                  "expected_diagnostics_subscribers": 1}
     assert wiring["controller"] == {"expected_subscribers": 2,
+                                    "expected_speed_estimate_publishers": 1,  # the estimator
                                     "expected_diagnostics_subscribers": 1}
     assert wiring["recorder"] == {}
     # Without the plant (a re-simulation) only the recorder reads brake_command.
     resim = topology.start_up_wiring(topology.RESIM_CHAIN + (topology.RECORDER,))
     assert resim["controller"] == {"expected_subscribers": 1,
+                                   "expected_speed_estimate_publishers": 1,
                                    "expected_diagnostics_subscribers": 1}
 
 

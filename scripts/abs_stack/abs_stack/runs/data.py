@@ -77,6 +77,18 @@ class RoadEstimateSeries(Series):
 
 
 @dataclass(frozen=True)
+class SpeedEstimateSeries(Series):
+    """``speed_estimate``: v_hat m/s, its standard deviation m/s, the slip scale of a speed
+    probe (1: none), valid flag.
+    """
+
+    vehicle_speed_m_s: np.ndarray = _array("vehicle_speed")
+    vehicle_speed_std_m_s: np.ndarray = _array("vehicle_speed_std")
+    slip_scale: np.ndarray = _array("slip_scale")
+    valid: np.ndarray = _array("valid", bool)
+
+
+@dataclass(frozen=True)
 class SlipReferenceSeries(Series):
     """``slip_reference``: desired slip ratio lambda_d."""
 
@@ -107,7 +119,7 @@ class RunEnd:
 #: the series each becomes (topic names and types from :mod:`abs_graph.topology`).
 _SERIES_CLASSES = {"clock": Series, "wheel_state": WheelStateSeries,
                    "plant_state": PlantStateSeries, "road_estimate": RoadEstimateSeries,
-                   "slip_reference": SlipReferenceSeries, "brake_command": BrakeCommandSeries}
+                   "speed_estimate": SpeedEstimateSeries, "slip_reference": SlipReferenceSeries, "brake_command": BrakeCommandSeries}
 PER_STEP_SERIES = {topic.leaf: (topic.ros_type, _SERIES_CLASSES[topic.leaf])
                    for topic in topology.per_step_topics()}
 #: graph name -> (series attribute, message field, dtype) of every field but the stamp.
@@ -133,6 +145,7 @@ class RunData:
     wheel_state: WheelStateSeries
     plant_state: PlantStateSeries
     road_estimate: RoadEstimateSeries
+    speed_estimate: SpeedEstimateSeries
     slip_reference: SlipReferenceSeries
     brake_command: BrakeCommandSeries
     run_end: RunEnd | None
