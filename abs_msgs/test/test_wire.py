@@ -9,6 +9,7 @@ import pytest
 from hypothesis import given, settings, strategies as st
 from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import Imu
 
 from abs_graph import stamps
 from abs_graph.wire import MessageCodec, WireFormatError, codec_for, stamp_ns
@@ -148,3 +149,64 @@ def test_encode_refuses_wrong_values_and_stamps():
 def test_a_type_with_other_fields_is_refused_when_the_codec_is_built():
     with pytest.raises(TypeError, match=r"steps \(uint64\).*detail \(string\)"):
         MessageCodec(RunStatus)
+
+
+# --- sensor_msgs/Imu: nested messages, fixed double[9] arrays, a non-empty frame_id -------------
+IMU_FRAME = "base_link"
+
+
+def imu_message(stamp_ns: int, values: tuple, frame_id: str) -> Imu:
+    """An Imu whose fields, flattened in the codec's order, are ``values``."""
+    msg = Imu()
+    msg.header.stamp = stamps.ns_to_stamp(stamp_ns)
+    msg.header.frame_id = frame_id
+    values = iter(values)
+    for vector in ("orientation", "angular_velocity", "linear_acceleration"):
+        part = getattr(msg, vector)
+        for axis in ("xyzw" if vector == "orientation" else "xyz"):
+            setattr(part, axis, next(values))
+        setattr(msg, f"{vector}_covariance", [next(values) for _ in range(9)])
+    return msg
+
+
+def test_imu_flattens_into_37_named_float64_fields_in_msg_order():
+    names = codec_for(Imu).field_names
+    assert len(names) == 4 + 9 + 3 + 9 + 3 + 9
+    assert names[:5] == ("orientation_x", "orientation_y", "orientation_z", "orientation_w",
+                         "orientation_covariance_0")
+    assert names[13] == "angular_velocity_x" and names[-10] == "linear_acceleration_z"
+    assert names[-1] == "linear_acceleration_covariance_8"
+
+
+@pytest.mark.parametrize("frame_id", ["", IMU_FRAME, "abc"])
+def test_imu_encode_is_rclpys_serialisation_both_ways(frame_id):
+    codec = MessageCodec(Imu, frame_id)
+    # The frame_id's NUL ends at 16 + len + 1; Fast-CDR leaves the padding to the first
+    # float64 uninitialised, the codec writes zeros.
+    end = 16 + len(frame_id) + 1
+    padding = slice(end, end + (-(end - 4) % 8))
+
+    @settings(max_examples=100, deadline=None)
+    @given(stamp_ns=STAMPS_NS, values=st.tuples(*[ANY_FLOAT] * len(codec.field_names)))
+    def check(stamp_ns, values):
+        encoded = codec.encode(stamp_ns, *values)
+        reference = bytearray(serialize_message(imu_message(stamp_ns, values, frame_id)))
+        assert encoded[padding] == bytes(len(reference[padding]))
+        reference[padding] = encoded[padding]
+        assert encoded == bytes(reference)
+        back = deserialize_message(encoded, Imu)
+        assert back.header.frame_id == frame_id
+        assert stamps.stamp_to_ns(back.header.stamp) == stamp_ns
+        again = codec.decode(serialize_message(back))
+        assert again.stamp_ns == stamp_ns
+        assert all(same(a, b) for a, b in zip(again[1:], values))
+    check()
+
+
+def test_a_frame_id_must_be_ascii_without_nul_and_needs_a_header():
+    with pytest.raises(ValueError, match="frame_id"):
+        MessageCodec(Imu, "a\0b")
+    with pytest.raises(ValueError, match="frame_id"):
+        MessageCodec(Imu, "büro")
+    with pytest.raises(TypeError, match="Clock has no header.frame_id"):
+        MessageCodec(Clock, IMU_FRAME)

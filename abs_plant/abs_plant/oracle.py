@@ -8,10 +8,19 @@ closely as the actuator limits allow.  Its law inverts the slip dynamics
 
 for the pressure that makes lambda_dot = -k_slip*(lambda - lambda_d), and drives P there with a
 first-order pressure loop of bandwidth k_pressure (the command is the pressure rate u).
+
+With a brake actuator (abs_plant.road.BrakeModel: d samples of delay, then the lag tau on the
+applied rate u_a) it inverts both from the state it sees (u_a and the queued commands): it
+predicts u_a and P at the instant the new command reaches the lag (d periods ahead, the queued
+commands through the exact lag, P within its limits), asks the pressure loop for the rate
+u* = k_pressure*(P_wanted - P_predicted), and commands the rate c that brings the lagged u_a to
+u* by the end of that period: u* = c + (u_a - c)*exp(-T/tau).  Without lag and delay this is
+the law above, number for number.
 """
 
 from __future__ import annotations
 
+import math
 from functools import lru_cache
 
 import numpy as np
@@ -63,7 +72,8 @@ class FullStateSlipTracker:
     """Tracks a slip reference with full knowledge of the plant state and the road.
 
     Args:
-        scenario: the road (theta(x) is read at the true distance).
+        scenario: the road (theta(x) is read at the true distance) and the brake; its
+            ``vehicle`` values are applied over ``params`` (the plant's truth).
         params: the plant's parameters (exact, it is an oracle).
         slip_reference: None for the true lambda*(theta, v), or a constant slip ratio.
         slip_bandwidth_per_s: k_slip, 1/s.
@@ -72,9 +82,15 @@ class FullStateSlipTracker:
 
     def __init__(self, scenario: Scenario, params: VehicleParameters | None = None,
                  slip_reference: float | None = None, slip_bandwidth_per_s: float = 60.0,
-                 pressure_bandwidth_per_s: float = 400.0):
-        self.params = params or VehicleParameters()
+                 pressure_bandwidth_per_s: float = 400.0, period_s: float = 1e-3):
+        self.params = (params or VehicleParameters()).with_overrides(**scenario.vehicle)
         self.scenario = scenario
+        self.period_s = period_s
+        lag_s = scenario.brake.lag_s
+        # Over one period T the lag keeps exp(-T/tau) of u_a's distance to its input, and P
+        # gains c*T + (u_a - c)*tau*(1 - exp(-T/tau)) (abs_plant.quarter_car's discretisation).
+        self._lag_decay = math.exp(-period_s / lag_s) if lag_s > 0.0 else 0.0
+        self._lag_gain_s = lag_s * (1.0 - self._lag_decay)
         self.constant_slip = slip_reference
         self.table = None if slip_reference is not None else OptimalSlipTable(
             [segment.theta for segment in scenario.road], self.params,
@@ -98,7 +114,22 @@ class FullStateSlipTracker:
                         * (wanted_slip_rate - (1.0 - slip) * force / (p.mass_kg * v))
                         - p.wheel_radius_m * force)
         wanted_pressure = min(max(brake_torque / p.brake_gain_nm_per_bar, 0.0), p.pressure_max_bar)
-        return self.pressure_bandwidth_per_s * (wanted_pressure - state.brake_pressure_bar)
+        if self.scenario.brake.lag_s == 0.0 and not state.queued_pressure_rates_bar_s:
+            return self.pressure_bandwidth_per_s * (wanted_pressure - state.brake_pressure_bar)
+        pressure, applied = self._predicted_brake(state)
+        wanted_rate = self.pressure_bandwidth_per_s * (wanted_pressure - pressure)
+        return (wanted_rate - self._lag_decay * applied) / (1.0 - self._lag_decay)
+
+    def _predicted_brake(self, state: PlantState) -> tuple[float, float]:
+        """(P bar, u_a bar/s) when the command given now reaches the lag: the queued commands
+        played through the lag, P kept within [0, P_max].
+        """
+        pressure, applied = state.brake_pressure_bar, state.applied_pressure_rate_bar_s
+        for command in state.queued_pressure_rates_bar_s:
+            pressure += command * self.period_s + (applied - command) * self._lag_gain_s
+            pressure = min(max(pressure, 0.0), self.params.pressure_max_bar)
+            applied = command + (applied - command) * self._lag_decay
+        return pressure, applied
 
 
 def constant_pressure_rate(pressure_rate_bar_s: float):

@@ -4,8 +4,19 @@
     I*omega_dot = -R*F - K_b*P - delta_w*omega      (omega >= 0: the brake holds a stopped wheel)
     z_dot       = v_r - theta*sigma0*|v_r|/g(v_r)*z - kappa*R*|omega|*z,   v_r = R*omega - v
     F           = F_z*(sigma0*z + sigma1*z_dot + sigma2*v_r)
-    P_dot       = u,  u clipped to [-U_max, U_max], P clipped to [0, P_max]
+    P_dot       = u_a,  P clipped to [0, P_max]
+    tau*u_a_dot = u_d - u_a,   u_d(t) = u(t - d*T_s),  u clipped to [-U_max, U_max]
     x_dot       = v
+
+The brake actuator (abs_plant.road.BrakeModel): the clipped command u waits d whole samples in a
+queue (PlantState.queued_pressure_rates_bar_s) and the applied rate u_a (PlantState.
+applied_pressure_rate_bar_s) follows the delayed command u_d, held over the period, through the
+first-order lag tau.  Discretisation: u_a is integrated exactly within each sub-step,
+u_a(t) = u_d + (u_a0 - u_d)*exp(-t/tau), so the pressure gains the exact integral
+u_d*h + (u_a0 - u_d)*tau*(1 - exp(-h/tau)) over a sub-step h (then the limits, as before), and
+the sub-steps chain to the exact solution over the period.  u_a is the hydraulics' state: it is
+not reset when P sits at a limit.  With tau = 0 and d = 0, u_a = u and every number is what it
+was without the actuator (the kernel takes the old branch).
 
 One control period is integrated in ``substeps`` equal sub-steps.  In each sub-step v_r and omega
 are frozen, the bristle state gets its exact exponential update (stable however stiff it is), and
@@ -112,6 +123,10 @@ class PlantState:
         distance_m: travelled distance x, m.
         friction_force_n: mean friction force F over the last sub-step, N (negative while
             braking); 0 before the first step.
+        applied_pressure_rate_bar_s: the brake's applied pressure rate u_a at this instant,
+            bar/s (the lag's state; equals the last delayed command without a lag).
+        queued_pressure_rates_bar_s: the clipped commands still in the transport delay, oldest
+            first (the next one applied first); as many as the delay has samples.
     """
 
     vehicle_speed_m_s: float = 33.33
@@ -120,12 +135,18 @@ class PlantState:
     brake_pressure_bar: float = 0.0
     distance_m: float = 0.0
     friction_force_n: float = 0.0
+    applied_pressure_rate_bar_s: float = 0.0
+    queued_pressure_rates_bar_s: tuple[float, ...] = ()
 
 
-def free_rolling_state(vehicle_speed_m_s: float, params: VehicleParameters) -> PlantState:
-    """Wheel rolling freely at speed v: omega = v/R, z = 0, P = 0 (the pinned initial state)."""
+def free_rolling_state(vehicle_speed_m_s: float, params: VehicleParameters,
+                       delay_samples: int = 0) -> PlantState:
+    """Wheel rolling freely at speed v: omega = v/R, z = 0, P = 0 (the pinned initial state),
+    the brake at rest with ``delay_samples`` zero commands in its transport delay.
+    """
     return PlantState(vehicle_speed_m_s=vehicle_speed_m_s,
-                      omega_rad_s=vehicle_speed_m_s / params.wheel_radius_m)
+                      omega_rad_s=vehicle_speed_m_s / params.wheel_radius_m,
+                      queued_pressure_rates_bar_s=(0.0,) * delay_samples)
 
 
 def clip_pressure_rate(pressure_rate_bar_s: float, params: VehicleParameters) -> float:
@@ -140,23 +161,31 @@ class QuarterCar:
     Args:
         params: vehicle and tyre parameters.
         substeps: sub-steps per control period (>= 1).
+        brake_lag_s: time constant tau of the brake's first-order lag, s (0: none).  The
+            transport delay is the length of the state's command queue (free_rolling_state).
     """
 
-    def __init__(self, params: VehicleParameters, substeps: int = 10):
+    def __init__(self, params: VehicleParameters, substeps: int = 10, brake_lag_s: float = 0.0):
         if substeps < 1:
             raise ValueError(f"substeps must be >= 1, got {substeps}")
+        if not brake_lag_s >= 0.0:
+            raise ValueError(f"brake_lag_s must be >= 0, got {brake_lag_s}")
         self.params = params
         self.substeps = int(substeps)
+        self.brake_lag_s = float(brake_lag_s)
         self._constants = plant_constants(params)
         # Load the compiled sub-steps now, for the argument types step() passes (a Scenario's
         # read-only road arrays): the first load in a process starts LLVM, about 0.5 s, which
         # in the first control period would stall a run on the clock.
-        _integrate_period(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0, _WARM_UP_ROAD,
+        _integrate_period(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0, _WARM_UP_ROAD,
                           _WARM_UP_ROAD, self._constants)
 
     def step(self, state: PlantState, pressure_rate_bar_s: float, scenario,
              period_s: float) -> PlantState:
-        """Advance ``state`` by ``period_s`` holding the pressure rate u; returns a new state.
+        """Advance ``state`` by ``period_s`` with the command u; returns a new state.
+
+        The command joins the end of the state's delay queue and the queue's oldest command is
+        held over the period as the lag's input (u itself without a delay).
 
         Args:
             state: state at the start of the period.
@@ -167,13 +196,18 @@ class QuarterCar:
         """
         if not math.isfinite(pressure_rate_bar_s):
             raise ValueError(f"pressure rate must be finite, got {pressure_rate_bar_s}")
-        v, omega, z, pressure, x, force = _integrate_period(
+        queue = state.queued_pressure_rates_bar_s + (
+            clip_pressure_rate(pressure_rate_bar_s, self.params),)
+        v, omega, z, pressure, x, force, applied = _integrate_period(
             state.vehicle_speed_m_s, state.omega_rad_s, state.bristle_deflection_m,
             state.brake_pressure_bar, state.distance_m, state.friction_force_n,
-            clip_pressure_rate(pressure_rate_bar_s, self.params), period_s / self.substeps,
-            self.substeps, scenario.road_starts_m, scenario.road_thetas, self._constants)
+            state.applied_pressure_rate_bar_s, queue[0], self.brake_lag_s,
+            period_s / self.substeps, self.substeps, scenario.road_starts_m,
+            scenario.road_thetas, self._constants)
         return PlantState(vehicle_speed_m_s=v, omega_rad_s=omega, bristle_deflection_m=z,
-                          brake_pressure_bar=pressure, distance_m=x, friction_force_n=force)
+                          brake_pressure_bar=pressure, distance_m=x, friction_force_n=force,
+                          applied_pressure_rate_bar_s=applied,
+                          queued_pressure_rates_bar_s=queue[1:])
 
     def friction_coefficient(self, state: PlantState) -> float:
         """mu = -F/F_z from the mean force of the last sub-step (0 before any step)."""
@@ -204,10 +238,11 @@ def plant_constants(params: VehicleParameters) -> PlantConstants:
 
 
 @compiled
-def _integrate_period(v, omega, z, pressure, x, force, u, h, substeps, road_starts_m,
-                      road_thetas, constants):
+def _integrate_period(v, omega, z, pressure, x, force, applied, u, lag, h, substeps,
+                      road_starts_m, road_thetas, constants):
     """QuarterCar.step's sub-steps (compiled): the state (v m/s, omega rad/s, z m, P bar,
-    x m, F N) after ``substeps`` sub-steps of h s at pressure rate u bar/s (already clipped).
+    x m, F N, applied pressure rate u_a bar/s) after ``substeps`` sub-steps of h s, the brake's
+    input held at the (delayed, clipped) rate u bar/s and its lag tau = ``lag`` s (0: u_a = u).
 
     road_starts_m, road_thetas: the road's breakpoints (sorted) and their theta; constants:
     QuarterCar._constants, a :class:`PlantConstants` (m, R, I, F_z, K_b, delta_w, P_max, then
@@ -219,6 +254,11 @@ def _integrate_period(v, omega, z, pressure, x, force, u, h, substeps, road_star
     sigma0, sigma1, sigma2 = c.sigma0_per_m, c.sigma1_s_per_m, c.sigma2_s_per_m
     mu_c, mu_s, v_s, kappa = c.mu_coulomb, c.mu_static, c.stribeck_speed_m_s, c.kappa_per_m
     uniform = road_starts_m.shape[0] == 1
+    if lag > 0.0:
+        decay = math.exp(-h / lag)          # u_a's exact decay over one sub-step
+        lag_gain = lag * (1.0 - decay)      # integral of exp(-t/tau) over one sub-step
+    else:
+        applied = u
     for _ in range(substeps):
         if uniform:
             theta = road_thetas[0]
@@ -230,8 +270,13 @@ def _integrate_period(v, omega, z, pressure, x, force, u, h, substeps, road_star
         z_new, z_integral = bristle_step(z, v_r, rate, h)
         impulse = fz * (sigma0 * z_integral + sigma1 * (z_new - z) + sigma2 * v_r * h)
         force = impulse / h
-        # Pressure is linear in time within the sub-step unless it hits a limit.
-        pressure_new = pressure + u * h
+        # Pressure is linear in time within the sub-step (without a lag) unless it hits a limit;
+        # with a lag it gains the exact integral of u_a(t) (the module docstring).
+        if lag > 0.0:
+            pressure_new = pressure + u * h + (applied - u) * lag_gain
+            applied = u + (applied - u) * decay
+        else:
+            pressure_new = pressure + u * h
         if pressure_new < 0.0:
             pressure_new = 0.0
         if p_max < pressure_new:
@@ -247,4 +292,4 @@ def _integrate_period(v, omega, z, pressure, x, force, u, h, substeps, road_star
             omega_new = 0.0
         x += 0.5 * (v + v_new) * h
         v, omega, z, pressure = v_new, omega_new, z_new, pressure_new
-    return v, omega, z, pressure, x, force
+    return v, omega, z, pressure, x, force, applied

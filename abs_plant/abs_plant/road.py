@@ -11,7 +11,19 @@ A scenario is a YAML file (docs/design.md §2)::
       omega_noise_std_rad_s: 0.05
       encoder_teeth: 48
       vehicle_speed_noise_std_m_s: 0.1
+      pressure_noise_std_bar: 0.5         # white noise on the measured brake pressure
+      vehicle_speed: false                # no speed sensor: wheel_state.vehicle_speed = NaN
+      accelerometer: {bias_m_s2: 0.1, noise_std_m_s2: 0.05}   # longitudinal, per sample
       seed: 1
+    vehicle:                  # optional: the plant's true constants (VehicleParameters names)
+      brake_gain_nm_per_bar: 21.25
+      tire.sigma0_per_m: 181.54
+    brake:                    # optional: the brake actuator (default: obeys at once)
+      lag_s: 0.010            # first-order lag tau of the applied pressure rate, s
+      delay_s: 0.002          # transport delay, s (a whole number of samples of the run)
+
+The ``vehicle`` block is the plant's truth only (issue 16, "truth separate from belief"): the
+estimator, mapping and controller never read the scenario; they keep their own parameters.
 
 The shipped roads live in ``abs_plant/scenarios/`` and are loaded by name; anything else is a
 path.  Every error names the offending field.
@@ -21,18 +33,68 @@ from __future__ import annotations
 
 import bisect
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from importlib import resources
 from pathlib import Path
+
+from types import MappingProxyType
+from typing import Iterable, Mapping
 
 import numpy as np
 import yaml
 
 DEFAULT_INITIAL_SPEED_M_S = 33.33
 
+#: The plant parameter names a scenario's ``vehicle`` block may set (VehicleParameters.as_dict()
+#: names; kept here as data so that road.py does not import the plant model).
+VEHICLE_FIELDS = (
+    "mass_kg", "wheel_radius_m", "wheel_inertia_kg_m2", "normal_force_n",
+    "brake_gain_nm_per_bar", "wheel_viscous_damping_nms", "pressure_max_bar",
+    "pressure_rate_max_bar_s", "tire.sigma0_per_m", "tire.sigma1_s_per_m",
+    "tire.sigma2_s_per_m", "tire.mu_coulomb", "tire.mu_static", "tire.stribeck_speed_m_s",
+    "tire.kappa_per_m", "tire.patch_length_m")
+
 
 class ScenarioError(ValueError):
     """A scenario that cannot be loaded; the message names the scenario and the field."""
+
+
+@dataclass(frozen=True)
+class AccelerometerModel:
+    """A longitudinal accelerometer: a_x = mean dv/dt over the sample's period + bias + noise.
+
+    Attributes:
+        bias_m_s2: constant bias, m/s^2.
+        noise_std_m_s2: standard deviation of white Gaussian noise per sample, m/s^2.
+    """
+
+    bias_m_s2: float = 0.0
+    noise_std_m_s2: float = 0.0
+
+
+@dataclass(frozen=True)
+class BrakeModel:
+    """The brake actuator between the command and the caliper.
+
+    The command u_cmd (bar/s, clipped to +-U_max) reaches the hydraulics ``delay_s`` later, and
+    the applied pressure rate u_a follows it through a first-order lag,
+    tau*du_a/dt = u_cmd(t - delay) - u_a; P integrates u_a within [0, P_max] as before.
+
+    Attributes:
+        lag_s: the lag's time constant tau, s (0: u_a = the delayed command).
+        delay_s: transport delay, s; a whole number of sample periods (checked by the plant).
+    """
+
+    lag_s: float = 0.0
+    delay_s: float = 0.0
+
+    def delay_samples(self, period_s: float) -> int:
+        """The delay in whole samples of ``period_s``; ValueError if it is not whole."""
+        samples = round(self.delay_s / period_s)
+        if abs(samples * period_s - self.delay_s) > 1e-9 * max(period_s, self.delay_s):
+            raise ValueError(f"scenario field 'brake.delay_s' = {self.delay_s} s is not a whole "
+                             f"number of sample periods ({period_s} s)")
+        return samples
 
 
 @dataclass(frozen=True)
@@ -45,18 +107,26 @@ class SensorModel:
             omega is measured from the time between the last two tooth edges and held until the
             next edge (what a wheel-speed sensor does).
         vehicle_speed_noise_std_m_s: standard deviation of noise on the vehicle speed, m/s.
-        seed: seed of the noise generator (runs are reproducible).
+        pressure_noise_std_bar: standard deviation of white noise on the measured pressure, bar.
+        vehicle_speed: False for a car without a speed sensor (wheel_state.vehicle_speed NaN).
+        accelerometer: the longitudinal accelerometer, or None (the imu topic says "no data").
+        seed: seed of the noise generators (runs are reproducible).
     """
 
     omega_noise_std_rad_s: float = 0.0
     encoder_teeth: int = 0
     vehicle_speed_noise_std_m_s: float = 0.0
+    pressure_noise_std_bar: float = 0.0
+    vehicle_speed: bool = True
+    accelerometer: AccelerometerModel | None = None
     seed: int = 0
 
     @property
     def ideal(self) -> bool:
+        """No noise and no encoder on omega, P and v (the accelerometer is not looked at)."""
         return (self.omega_noise_std_rad_s == 0.0 and self.encoder_teeth == 0
-                and self.vehicle_speed_noise_std_m_s == 0.0)
+                and self.vehicle_speed_noise_std_m_s == 0.0
+                and self.pressure_noise_std_bar == 0.0)
 
 
 @dataclass(frozen=True)
@@ -69,13 +139,18 @@ class RoadSegment:
 
 @dataclass(frozen=True)
 class Scenario:
-    """A braking run: road theta(x), initial speed, sensor models."""
+    """A braking run: road theta(x), initial speed, sensor models, the plant's true vehicle
+    (``vehicle``: plant parameter name -> value, read-only; empty = the plant's own parameters)
+    and its brake actuator.
+    """
 
     name: str
     road: tuple[RoadSegment, ...]
     initial_speed_m_s: float = DEFAULT_INITIAL_SPEED_M_S
     sensors: SensorModel = field(default_factory=SensorModel)
     description: str = ""
+    vehicle: Mapping[str, float] = field(default_factory=dict)
+    brake: BrakeModel = field(default_factory=BrakeModel)
 
     #: The road as arrays (read-only), for theta_at and the plant's compiled sub-steps: each
     #: segment's from_x, m (sorted), and its theta.
@@ -90,6 +165,7 @@ class Scenario:
             array = np.array(values, dtype=float)
             array.flags.writeable = False
             object.__setattr__(self, name, array)
+        object.__setattr__(self, "vehicle", MappingProxyType(dict(self.vehicle)))
 
     def theta_at(self, distance_m: float) -> float:
         """Road parameter theta at travelled distance x (m)."""
@@ -99,15 +175,30 @@ class Scenario:
         return self.road[max(index, 0)].theta
 
 
-_TOP_KEYS = {"name", "description", "v0", "road", "sensors"}
+_TOP_KEYS = {"name", "description", "v0", "road", "sensors", "vehicle", "brake"}
 _SEGMENT_KEYS = {"from_x", "theta"}
-_SENSOR_KEYS = {"omega_noise_std_rad_s", "encoder_teeth", "vehicle_speed_noise_std_m_s", "seed"}
+_SENSOR_KEYS = {"omega_noise_std_rad_s", "encoder_teeth", "vehicle_speed_noise_std_m_s",
+                "pressure_noise_std_bar", "vehicle_speed", "accelerometer", "seed"}
+_BRAKE_KEYS = {"lag_s", "delay_s"}
+_ACCELEROMETER_KEYS = {"bias_m_s2", "noise_std_m_s2"}
+#: Shipped scenarios whose name ends so carry the field vehicle (issue 16).
+FIELD_SUFFIX = "_field"
 
 
 def shipped_scenario_names() -> list[str]:
     """Names of the scenarios shipped with the package, sorted."""
     folder = resources.files("abs_plant") / "scenarios"
     return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".yaml"))
+
+
+def report_scenario_names() -> list[str]:
+    """The shipped scenarios of the report (perfect knowledge: no ``*_field`` ones), sorted."""
+    return [name for name in shipped_scenario_names() if not name.endswith(FIELD_SUFFIX)]
+
+
+def field_scenario_names() -> list[str]:
+    """The shipped ``*_field`` scenarios (the issue 16 field vehicle), sorted."""
+    return [name for name in shipped_scenario_names() if name.endswith(FIELD_SUFFIX)]
 
 
 def shipped_scenario_text(name: str) -> str:
@@ -200,11 +291,23 @@ def parse_scenario(text: str, origin: str = "<scenario>") -> Scenario:
     if "sensors" in data and data["sensors"] is not None:
         raw = _mapping(data["sensors"], "sensors", origin, _SENSOR_KEYS)
         values = {}
-        for key in ("omega_noise_std_rad_s", "vehicle_speed_noise_std_m_s"):
+        for key in ("omega_noise_std_rad_s", "vehicle_speed_noise_std_m_s",
+                    "pressure_noise_std_bar"):
             if key in raw:
-                values[key] = _number(raw[key], f"sensors.{key}", origin)
-                if values[key] < 0.0:
-                    raise ScenarioError(f"{origin}: field 'sensors.{key}' must be >= 0")
+                values[key] = _non_negative(raw[key], f"sensors.{key}", origin)
+        if "vehicle_speed" in raw:
+            if not isinstance(raw["vehicle_speed"], bool):
+                raise ScenarioError(f"{origin}: field 'sensors.vehicle_speed' must be true or "
+                                    f"false, got {raw['vehicle_speed']!r}")
+            values["vehicle_speed"] = raw["vehicle_speed"]
+        if raw.get("accelerometer") is not None:
+            accelerometer = _mapping(raw["accelerometer"], "sensors.accelerometer", origin,
+                                     _ACCELEROMETER_KEYS)
+            values["accelerometer"] = AccelerometerModel(
+                bias_m_s2=_number(accelerometer.get("bias_m_s2", 0.0),
+                                  "sensors.accelerometer.bias_m_s2", origin),
+                noise_std_m_s2=_non_negative(accelerometer.get("noise_std_m_s2", 0.0),
+                                             "sensors.accelerometer.noise_std_m_s2", origin))
         for key in ("encoder_teeth", "seed"):
             if key in raw:
                 if isinstance(raw[key], bool) or not isinstance(raw[key], int) or raw[key] < 0:
@@ -217,4 +320,64 @@ def parse_scenario(text: str, origin: str = "<scenario>") -> Scenario:
     if not isinstance(description, str):
         raise ScenarioError(f"{origin}: field 'description' must be a string")
     return Scenario(name=name, road=tuple(segments), initial_speed_m_s=v0, sensors=sensors,
-                    description=description)
+                    description=description, vehicle=_vehicle(data.get("vehicle"), origin),
+                    brake=_brake(data.get("brake"), origin))
+
+
+def _non_negative(value, where: str, origin: str) -> float:
+    number = _number(value, where, origin)
+    if number < 0.0:
+        raise ScenarioError(f"{origin}: field '{where}' must be >= 0, got {number}")
+    return number
+
+
+def _vehicle(raw, origin: str) -> dict[str, float]:
+    """The ``vehicle`` block: plant parameter name -> value (> 0 except the dampings)."""
+    if raw is None:
+        return {}
+    if isinstance(raw, dict) and isinstance(raw.get("tire"), dict):
+        # The nested form of a ROS parameter file: vehicle: {tire: {sigma0_per_m: ...}}.
+        raw = {**{k: v for k, v in raw.items() if k != "tire"},
+               **{f"tire.{k}": v for k, v in raw["tire"].items()}}
+    raw = _mapping(raw, "vehicle", origin, set(VEHICLE_FIELDS))
+    values = {}
+    for name in VEHICLE_FIELDS:
+        if name in raw:
+            values[name] = _non_negative(raw[name], f"vehicle.{name}", origin)
+    return values
+
+
+def _brake(raw, origin: str) -> BrakeModel:
+    if raw is None:
+        return BrakeModel()
+    raw = _mapping(raw, "brake", origin, _BRAKE_KEYS)
+    return BrakeModel(**{key: _non_negative(raw[key], f"brake.{key}", origin)
+                         for key in sorted(_BRAKE_KEYS) if key in raw})
+
+
+def perfect_knowledge_twin(scenario: Scenario) -> Scenario:
+    """The yardstick of a field scenario (issue 16): the same road, v0, true vehicle and brake,
+    with ideal sensors (no noise, no encoder), the speed sensor on and, if the scenario has an
+    accelerometer, an ideal one (bias 0, noise 0).  Pair it with :func:`belief_of_truth`.
+    """
+    accelerometer = None if scenario.sensors.accelerometer is None else AccelerometerModel()
+    return replace(scenario, name=f"{scenario.name}_perfect_knowledge",
+                   sensors=SensorModel(accelerometer=accelerometer),
+                   vehicle=dict(scenario.vehicle))
+
+
+def belief_of_truth(scenario: Scenario,
+                    declared: Mapping[str, Iterable[str]]) -> dict[str, dict[str, float]]:
+    """Parameter overrides that tell the ABS the plant's truth (the perfect-knowledge run).
+
+    Args:
+        scenario: the field scenario; its ``vehicle`` block is the truth.
+        declared: {node name: the parameter names it declares} of the ABS nodes (e.g.
+            :func:`abs_stack.runs.one_process.graph_parameters` without the plant).
+
+    Returns:
+        {node name: {parameter name: true value}} for every vehicle value a node declares (the
+        ``user`` shape of graph_parameters; a node that declares none gets an empty dict).
+    """
+    return {node: {name: value for name, value in scenario.vehicle.items() if name in names}
+            for node, names in declared.items()}

@@ -1,7 +1,11 @@
-"""Wheel-speed and vehicle-speed measurement models of the plant's wheel_state output.
+"""Measurement models of the plant's wheel_state and imu outputs.
 
-Everything is off by default (ideal sensors).  The noise generator is seeded by the scenario, so
-a run with noise is as repeatable as one without.
+Everything is off by default (ideal sensors, the speed sensor on, no accelerometer).  The noise
+generators are seeded by the scenario, so a run with noise is as repeatable as one without.  The
+omega and vehicle-speed noise share the scenario seed's generator (as before the pressure noise
+and the accelerometer existed); the pressure noise and the accelerometer noise each draw from a
+generator of their own (seeded with (seed, 1) and (seed, 2)), so adding either leaves the other
+sequences as they were.
 """
 
 from __future__ import annotations
@@ -13,20 +17,29 @@ import numpy as np
 
 from abs_plant.road import SensorModel
 
+#: Sub-seeds of the generators added after the first one (see the module docstring).
+_PRESSURE_STREAM, _ACCELEROMETER_STREAM = 1, 2
+
 
 @dataclass(frozen=True)
 class WheelMeasurement:
-    """What the plant publishes on wheel_state.
+    """What the plant publishes on wheel_state and imu.
 
     Attributes:
         omega_rad_s: measured wheel speed, rad/s.
         brake_pressure_bar: measured brake pressure, bar.
-        vehicle_speed_m_s: measured (reference) vehicle speed, m/s.
+        vehicle_speed_m_s: measured (reference) vehicle speed, m/s; NaN without a speed sensor.
+        longitudinal_acceleration_m_s2: accelerometer reading a_x, m/s^2 (negative while
+            braking); NaN without an accelerometer.
+        longitudinal_acceleration_variance_m2_s4: variance of a_x's white noise, m^2/s^4; NaN
+            without an accelerometer.
     """
 
     omega_rad_s: float
     brake_pressure_bar: float
     vehicle_speed_m_s: float
+    longitudinal_acceleration_m_s2: float = math.nan
+    longitudinal_acceleration_variance_m2_s4: float = math.nan
 
 
 class WheelSensor:
@@ -35,6 +48,9 @@ class WheelSensor:
     With ``encoder_teeth = N > 0`` omega comes from a toothed wheel: the wheel angle is integrated
     between samples, the time of each tooth edge is interpolated inside the period, and the
     measurement is (2*pi/N) / (time between the last two edges), held until the next edge.
+
+    The accelerometer reads at sample k the mean acceleration over the period ending at t_k,
+    (v_k - v_{k-1})/T_s (0 at k = 0, the car cruising), plus its bias and white noise.
 
     Args:
         model: the scenario's sensor model.
@@ -45,6 +61,9 @@ class WheelSensor:
         self.model = model
         self.period_s = period_s
         self._rng = np.random.default_rng(model.seed)
+        self._pressure_rng = np.random.default_rng((model.seed, _PRESSURE_STREAM))
+        self._accelerometer_rng = np.random.default_rng((model.seed, _ACCELEROMETER_STREAM))
+        self._previous_speed_m_s: float | None = None
         self._tooth_angle_rad = 2.0 * math.pi / model.encoder_teeth if model.encoder_teeth else 0.0
         self._angle_rad = 0.0
         self._time_s = 0.0
@@ -61,8 +80,27 @@ class WheelSensor:
         speed = vehicle_speed_m_s
         if self.model.vehicle_speed_noise_std_m_s > 0.0:
             speed = speed + self.model.vehicle_speed_noise_std_m_s * self._rng.standard_normal()
-        return WheelMeasurement(omega_rad_s=omega, brake_pressure_bar=brake_pressure_bar,
-                                vehicle_speed_m_s=speed)
+        if not self.model.vehicle_speed:
+            speed = math.nan
+        pressure = brake_pressure_bar
+        if self.model.pressure_noise_std_bar > 0.0:
+            pressure = (pressure + self.model.pressure_noise_std_bar
+                        * self._pressure_rng.standard_normal())
+        acceleration = variance = math.nan
+        accelerometer = self.model.accelerometer
+        if accelerometer is not None:
+            mean_acceleration = (0.0 if self._previous_speed_m_s is None else
+                                 (vehicle_speed_m_s - self._previous_speed_m_s) / self.period_s)
+            acceleration = mean_acceleration + accelerometer.bias_m_s2
+            if accelerometer.noise_std_m_s2 > 0.0:
+                acceleration += (accelerometer.noise_std_m_s2
+                                 * self._accelerometer_rng.standard_normal())
+            variance = accelerometer.noise_std_m_s2 ** 2
+        self._previous_speed_m_s = vehicle_speed_m_s
+        return WheelMeasurement(omega_rad_s=omega, brake_pressure_bar=pressure,
+                                vehicle_speed_m_s=speed,
+                                longitudinal_acceleration_m_s2=acceleration,
+                                longitudinal_acceleration_variance_m2_s4=variance)
 
     def _encoder(self, omega_rad_s: float) -> float:
         if self._previous_omega_rad_s is None:

@@ -37,8 +37,12 @@ class Trajectory:
         time_s, vehicle_speed_m_s, omega_rad_s, slip_ratio, bristle_deflection_m,
         brake_pressure_bar, theta, friction_coefficient, distance_m: true state at t_k
             (friction_coefficient is the mean mu over the sub-step ending at t_k).
-        measured_omega_rad_s, measured_vehicle_speed_m_s: what wheel_state carried.
-        pressure_rate_bar_s: the command applied over [t_k, t_k + T_s) (after clipping).
+        measured_omega_rad_s, measured_vehicle_speed_m_s, measured_brake_pressure_bar: what
+            wheel_state carried (the speed NaN without a speed sensor).
+        measured_acceleration_m_s2: what imu carried (a_x, NaN without an accelerometer).
+        applied_pressure_rate_bar_s: the brake's applied rate u_a at t_k (true state).
+        pressure_rate_bar_s: the command given over [t_k, t_k + T_s) (after clipping; the
+            brake applies it after its delay and lag).
         stop_reason: "stopped" (v <= stop speed) or "time_limit".
     """
 
@@ -53,6 +57,9 @@ class Trajectory:
     distance_m: np.ndarray
     measured_omega_rad_s: np.ndarray
     measured_vehicle_speed_m_s: np.ndarray
+    measured_brake_pressure_bar: np.ndarray
+    measured_acceleration_m_s2: np.ndarray
+    applied_pressure_rate_bar_s: np.ndarray
     pressure_rate_bar_s: np.ndarray
     stop_reason: str
 
@@ -92,13 +99,20 @@ class PlantRun:
     numbers.  Call :meth:`sample` once per step (the sensor models are stateful), then
     :meth:`advance` with the command for that sample, unless the sample ended the run.
 
+    The scenario's ``vehicle`` values replace those of ``params`` (the plant's truth, issue
+    16), and its brake model (lag, delay in whole samples of the period) sits between the
+    command and the caliper.
+
     Args:
-        scenario: road, initial speed and sensor models.
-        params: vehicle parameters.
+        scenario: road, initial speed, sensor models, true vehicle and brake.
+        params: vehicle parameters (the scenario's ``vehicle`` block applied over them).
         period_ns: control period T_s in integer nanoseconds.
         substeps: integration sub-steps per period.
         stop_speed_m_s: the run ends at the first sample with v <= this.
         time_limit_s: the run ends at the first sample with t_k >= this.
+
+    Raises:
+        ValueError: the scenario's brake delay is not a whole number of periods.
     """
 
     def __init__(self, scenario: Scenario, params: VehicleParameters | None = None,
@@ -108,14 +122,16 @@ class PlantRun:
         if period_ns <= 0:
             raise ValueError(f"period_ns must be > 0, got {period_ns}")
         self.scenario = scenario
-        self.params = params or VehicleParameters()
+        self.params = (params or VehicleParameters()).with_overrides(**scenario.vehicle)
         self.period_ns = int(period_ns)
         self.period_s = self.period_ns * 1e-9
         self.stop_speed_m_s = stop_speed_m_s
         self.last_step_index = int(time_limit_s * 1e9) // self.period_ns
-        self.car = QuarterCar(self.params, substeps=substeps)
+        self.delay_samples = scenario.brake.delay_samples(self.period_s)
+        self.car = QuarterCar(self.params, substeps=substeps, brake_lag_s=scenario.brake.lag_s)
         self.sensor = WheelSensor(scenario.sensors, self.period_s)
-        self.state = free_rolling_state(scenario.initial_speed_m_s, self.params)
+        self.state = free_rolling_state(scenario.initial_speed_m_s, self.params,
+                                        self.delay_samples)
         self.step_index = 0
 
     def sample(self) -> Sample:
@@ -154,7 +170,8 @@ def build_plant_run(scenario: Scenario, values: dict) -> PlantRun:
     the one-process loop of the benchmarks both build it here).
 
     Raises:
-        ValueError: ``period_s`` is not a whole number of nanoseconds (stamps are exact ns).
+        ValueError: ``period_s`` is not a whole number of nanoseconds (stamps are exact ns), or
+            the scenario's brake delay is not a whole number of periods.
     """
     period_ns = round(values["period_s"] * 1e9)
     if abs(period_ns - values["period_s"] * 1e9) > 1e-3:
@@ -186,7 +203,9 @@ def simulate(scenario: Scenario, controller: Controller,
         rows.append((sample.time_ns * 1e-9, state.vehicle_speed_m_s, state.omega_rad_s,
                      sample.slip_ratio, state.bristle_deflection_m, state.brake_pressure_bar,
                      sample.theta, sample.friction_coefficient, state.distance_m,
-                     measured.omega_rad_s, measured.vehicle_speed_m_s, command))
+                     measured.omega_rad_s, measured.vehicle_speed_m_s,
+                     measured.brake_pressure_bar, measured.longitudinal_acceleration_m_s2,
+                     state.applied_pressure_rate_bar_s, command))
         if sample.end_reason is not None:
             break
     columns = [np.array(column) for column in zip(*rows)]

@@ -2,7 +2,8 @@
 
 import pytest
 
-from abs_plant.road import ScenarioError, load_scenario, parse_scenario, shipped_scenario_names
+from abs_plant.road import (ScenarioError, field_scenario_names, load_scenario, parse_scenario,
+                            report_scenario_names, shipped_scenario_names)
 
 pytestmark = pytest.mark.unit
 
@@ -10,7 +11,9 @@ SHIPPED = ["dry", "dry_to_ice", "ice", "ice_to_dry", "snow", "wet"]
 
 
 def test_the_six_roads_of_the_design_are_shipped_with_their_theta():
-    assert shipped_scenario_names() == SHIPPED
+    assert report_scenario_names() == SHIPPED
+    assert field_scenario_names() == [f"{name}_field" for name in SHIPPED]
+    assert shipped_scenario_names() == sorted(SHIPPED + field_scenario_names())
     thetas = {name: [s.theta for s in load_scenario(name).road] for name in SHIPPED}
     assert thetas == {"dry": [0.425], "wet": [1.667], "snow": [4.0], "ice": [8.0],
                       "dry_to_ice": [0.425, 8.0], "ice_to_dry": [8.0, 0.425]}

@@ -9,19 +9,27 @@ publish bytes, and this module turns the bytes into a named tuple and back with 
 ``struct`` each way.
 
 What it covers: message types made of a ``std_msgs/Header`` (or a bare ``builtin_interfaces/Time``,
-as ``rosgraph_msgs/Clock``) followed by float64 and bool fields -- every per-step type of the
-graph.  The layout is derived from the generated class's field list, so a field added to a .msg
-file is picked up, and any other field type is refused when the codec is built.  The bytes are
-XCDR1, the encoding rmw_fastrtps uses for ROS 2 types: a 4-byte encapsulation header (little- or
+as ``rosgraph_msgs/Clock``) followed by float64 and bool fields, fixed-size float64 arrays
+(``double[9]``) and nested messages made of those (``geometry_msgs/Vector3``, ``Quaternion``)
+-- every per-step type of the graph, ``sensor_msgs/Imu`` included.  Nested and array fields are
+flattened into scalar fields named ``<field>_<member>`` and ``<field>_<index>`` in .msg order
+(Imu: ``orientation_x`` ... ``orientation_w``, ``orientation_covariance_0`` ... ``_8``, ...).
+The layout is derived from the generated class's field list, so a field added to a .msg file is
+picked up, and any other field type is refused when the codec is built.  The bytes are XCDR1,
+the encoding rmw_fastrtps uses for ROS 2 types: a 4-byte encapsulation header (little- or
 big-endian; both are decoded), then the fields, each aligned to its size relative to the end of
-the encapsulation header.  ``encode`` writes little-endian with an empty ``frame_id`` (what every
-node of the graph publishes); ``decode`` accepts any ``frame_id`` and returns only the stamp.
-``abs_msgs/test/test_wire.py`` holds both directions to rclpy's own serialiser.
+the encapsulation header (a nested message or a fixed array adds no bytes of its own).
+``encode`` writes little-endian with the codec's ``frame_id`` (empty unless the codec is built
+with one: what every node of the graph but the imu publisher sends); ``decode`` accepts any
+``frame_id`` and returns only the stamp.  ``abs_msgs/test/test_wire.py`` holds both directions
+to rclpy's own serialiser.
 """
 
 from __future__ import annotations
 
+import importlib
 import operator
+import re
 import struct
 from collections import namedtuple
 from functools import lru_cache
@@ -37,6 +45,40 @@ _STAMPED = {'std_msgs/Header': True, 'builtin_interfaces/Time': False}  # type -
 _SEC_MIN, _SEC_MAX = -(2**31), 2**31 - 1
 _STAMP = {order: struct.Struct(order + 'iI') for order in '<>'}   # sec, nanosec
 _UINT32 = {order: struct.Struct(order + 'I') for order in '<>'}
+_FIXED_ARRAY = re.compile(r'(double)\[(\d+)\]$')   # 'double[9]'; bounded/unbounded are refused
+
+
+def _flat_fields(type_name: str, fields, prefix: str = '') -> list[tuple[str, str]]:
+    """(flat name, scalar kind) of ``fields`` ((name, rosidl kind) pairs of ``type_name``),
+    nested messages and fixed arrays flattened (see the module docstring); TypeError names
+    every field that is not supported.
+    """
+    flat, unsupported = [], []
+    for name, kind in fields:
+        array = _FIXED_ARRAY.match(kind)
+        nested = _message_class(kind) if '/' in kind and kind not in _STAMPED else None
+        if kind in _SCALARS:
+            flat.append((prefix + name, kind))
+        elif array:
+            flat.extend((f'{prefix}{name}_{index}', array[1]) for index in range(int(array[2])))
+        elif nested is not None:
+            flat.extend(_flat_fields(type_name, nested.get_fields_and_field_types().items(),
+                                     f'{prefix}{name}_'))
+        else:
+            unsupported.append(f'{prefix}{name} ({kind})')
+    if unsupported:
+        raise TypeError(f'{type_name}: fields {", ".join(unsupported)} are not float64, bool, '
+                        'fixed float64 arrays or messages of those')
+    return flat
+
+
+def _message_class(kind: str):
+    """The generated class of rosidl kind ``package/Name``, or None if it does not import."""
+    package, _, type_name = kind.partition('/')
+    try:
+        return getattr(importlib.import_module(f'{package}.msg'), type_name)
+    except (ImportError, AttributeError):
+        return None
 
 
 def stamp_ns(data: bytes) -> int:
@@ -59,36 +101,43 @@ class MessageCodec:
     Args:
         msg_class: the generated rclpy message class (e.g. ``abs_msgs.msg.WheelState``); only
             its field list is used.
+        frame_id: the ``header.frame_id`` that ``encode`` writes (ASCII, no NUL; a message
+            without a Header takes none).
 
     Attributes:
         type_name: the class name, for messages.
-        field_names: the fields after the header, in .msg order.
+        field_names: the fields after the header, flattened (module docstring), in .msg order.
         Sample: the named tuple ``decode`` returns: ``stamp_ns`` (exact integer ns) and then
             ``field_names``.
     """
 
-    def __init__(self, msg_class):
+    def __init__(self, msg_class, frame_id: str = ''):
         fields = list(msg_class.get_fields_and_field_types().items())
         self.type_name = msg_class.__name__
         if not fields or fields[0][1] not in _STAMPED:
             raise TypeError(f'{self.type_name}: the first field must be a std_msgs/Header or '
                             'a builtin_interfaces/Time')
         self._has_frame_id = _STAMPED[fields[0][1]]
-        unsupported = [f'{name} ({kind})' for name, kind in fields[1:] if kind not in _SCALARS]
-        if unsupported:
-            raise TypeError(f'{self.type_name}: fields {", ".join(unsupported)} are not float64 '
-                            'or bool')
-        self.field_names = tuple(name for name, _ in fields[1:])
-        self._kinds = tuple(_SCALARS[kind] for _, kind in fields[1:])
+        if frame_id and not self._has_frame_id:
+            raise TypeError(f'{self.type_name} has no header.frame_id to write {frame_id!r} to')
+        if '\0' in frame_id or not frame_id.isascii():
+            raise ValueError(f'{self.type_name}: frame_id {frame_id!r} must be ASCII without NUL')
+        flat = _flat_fields(self.type_name, fields[1:])
+        self.field_names = tuple(name for name, _ in flat)
+        self._kinds = tuple(_SCALARS[kind] for _, kind in flat)
+        self._frame_id = frame_id.encode('ascii') + b'\0'
         self.Sample = namedtuple(f'{self.type_name}Sample', ('stamp_ns',) + self.field_names)
         self._make = self.Sample._make
         # The fields' padding depends only on where they start modulo 8.
         self._fields = {(order, start): struct.Struct(order + self._fields_format(start))
                         for order in '<>' for start in range(8)}
-        # Body (after the encapsulation header): sec, nanosec, then frame_id as length 1 + b'\0'.
-        fields_start = 8 + 5 if self._has_frame_id else 8
+        # Body (after the encapsulation header): sec, nanosec, then frame_id as its length
+        # (NUL included) and its bytes.
+        length = len(self._frame_id)
+        fields_start = 8 + 4 + length if self._has_frame_id else 8
         self._encode_struct = struct.Struct(
-            '<iI' + ('I1s' if self._has_frame_id else '') + self._fields_format(fields_start))
+            '<iI' + (f'I{length}s' if self._has_frame_id else '')
+            + self._fields_format(fields_start))
 
     def _fields_format(self, start: int) -> str:
         """struct format (no byte order) of the fields starting at body offset ``start``."""
@@ -125,7 +174,8 @@ class MessageCodec:
 
     def encode(self, stamp_ns: int, *values) -> bytes:
         """Little-endian CDR of a message stamped ``stamp_ns`` (integer ns, in the range of
-        builtin_interfaces/Time) with ``values`` in ``field_names`` order; empty frame_id.
+        builtin_interfaces/Time) with ``values`` in ``field_names`` order and the codec's
+        frame_id.
         """
         if len(values) != len(self.field_names):
             raise TypeError(f'{self.type_name}: {len(values)} values for the fields '
@@ -135,16 +185,17 @@ class MessageCodec:
             raise ValueError(f'{stamp_ns} ns is outside the range of builtin_interfaces/Time')
         try:
             if self._has_frame_id:
-                return _CDR_LE + self._encode_struct.pack(sec, nanosec, 1, b'', *values)
+                return _CDR_LE + self._encode_struct.pack(sec, nanosec, len(self._frame_id),
+                                                          self._frame_id, *values)
             return _CDR_LE + self._encode_struct.pack(sec, nanosec, *values)
         except struct.error as error:
             raise TypeError(f'{self.type_name}: {error}') from None
 
 
 @lru_cache(maxsize=None)
-def codec_for(msg_class) -> MessageCodec:
-    """The (shared) codec of a message class."""
-    return MessageCodec(msg_class)
+def codec_for(msg_class, frame_id: str = '') -> MessageCodec:
+    """The (shared) codec of a message class (writing ``frame_id``)."""
+    return MessageCodec(msg_class, frame_id)
 
 
 def subscribe_samples(node, msg_class, topic: str, callback, qos):

@@ -265,7 +265,8 @@ def oracle_run(scenario: Scenario, params: VehicleParameters | None = None,
     lambda*(theta, v), or a constant slip, tracked with full state under the actuator limits;
     its slip_reference series is what it aimed for.
     """
-    tracker = FullStateSlipTracker(scenario, params, slip_reference=constant_slip_ratio)
+    tracker = FullStateSlipTracker(scenario, params, slip_reference=constant_slip_ratio,
+                                   period_s=period_ns * 1e-9)
     trajectory = simulate(scenario, tracker, params, period_s=period_ns * 1e-9)
     if constant_slip_ratio is None:
         target = np.array([tracker.table(theta, v) for theta, v in
