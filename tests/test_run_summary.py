@@ -178,6 +178,8 @@ def test_missing_topics_give_empty_arrays_and_null_metrics(tmp_path):
     for name in ("road_estimate", "slip_reference", "brake_command"):
         assert len(getattr(run, name)) == 0 and getattr(run, name).stamp_ns.dtype == np.int64
     assert run.road_estimate.theta_hat.shape == (0,) and run.run_end is None
+    # No imu topic (a bag recorded before the accelerometer existed): no series, no error.
+    assert run.imu is None and "imu" not in run.topics
     summary = summarize(run, SCENARIO)
     assert summary["stop_time_s"] == pytest.approx(2.438, abs=1e-12)
     assert summary["braking_onset_s"] == 0.25          # from the pressure alone
@@ -187,7 +189,7 @@ def test_missing_topics_give_empty_arrays_and_null_metrics(tmp_path):
     assert summary["steps"] == STEPS                    # the plant_state count
     assert summary["end_reason"] is None
     assert summary["topics_not_matching_steps"] == ["brake_command", "road_estimate",
-                                                    "slip_reference"]
+                                                    "slip_reference", "speed_estimate"]
     assert "steps/s" not in summary_line(summary) and "slip RMS n/a" in summary_line(summary)
 
 
@@ -349,7 +351,9 @@ def test_series_follow_the_graph_description_and_the_messages():
         assert PER_STEP_SERIES[topic.leaf][0] == topic.ros_type
         fields = message.get_fields_and_field_types()
         for _, message_field, _ in MESSAGE_FIELDS[topic.leaf]:
-            assert message_field in fields, (topic.name, message_field)
+            # A path into the message (linear_acceleration.x, ..._covariance[0]): its first
+            # component is a field of the message.
+            assert re.split(r"[.\[]", message_field)[0] in fields, (topic.name, message_field)
 
 
 def _cli(*args):

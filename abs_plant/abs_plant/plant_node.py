@@ -1,7 +1,16 @@
 """ROS 2 shell of the quarter-car plant: the sim clock master of the graph (docs/design.md §6).
 
-Publishes ``/clock``, ``wheel_state`` and ``plant_state`` stamped t_k = k*T_s (exact integer
-nanoseconds) and subscribes ``brake_command``.
+Publishes ``/clock``, ``wheel_state``, ``imu`` and ``plant_state`` stamped t_k = k*T_s (exact
+integer nanoseconds) and subscribes ``brake_command``.
+
+``imu`` (sensor_msgs/Imu, REP 145) is the car's longitudinal accelerometer, one message per step
+with wheel_state's stamp, published right after wheel_state (before /clock and plant_state),
+frame_id ``base_link`` (x forward): ``linear_acceleration.x`` = a_x in m/s^2 (negative while
+braking), y = z = 0, ``linear_acceleration_covariance`` diagonal = the noise variance (all zeros
+for a noise-free accelerometer: exact); orientation and angular velocity are not measured
+(values 0, covariance[0] = -1).  A scenario without an accelerometer publishes
+``linear_acceleration.x`` = NaN, y = z = 0 and ``linear_acceleration_covariance[0]`` = -1 (no
+data), so every reader knows per sample what it has.
 
 Lockstep (default): before the first step the node waits until the expected subscribers of its
 topics and the expected command publishers are matched; after publishing t_k it waits for the
@@ -30,6 +39,7 @@ from pathlib import Path
 from rclpy.node import Node
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import Imu
 
 from abs_graph import stamps, topology
 from abs_graph.diagnostics import DIAGNOSTICS_PARAMETERS, DiagnosticsPublisher
@@ -42,13 +52,15 @@ from abs_graph.wire import codec_for, subscribe_samples
 from abs_msgs.msg import BrakeCommand, PlantState, RunStatus, WheelState
 from abs_plant.quarter_car import VEHICLE_PARAMETERS, VehicleParameters
 from abs_plant.road import ScenarioError, load_scenario
+from abs_plant.sensors import UNKNOWN_COVARIANCE, WheelMeasurement, linear_acceleration_covariance
 from abs_plant.simulation import build_plant_run
 
 _VEHICLE_DEFAULTS = VehicleParameters()
 
 RUN_PARAMETERS = [
-    ("scenario", "dry", "shipped scenario name (dry, wet, snow, ice, dry_to_ice, ice_to_dry) or "
-     "path to a scenario .yaml file", None),
+    ("scenario", "dry", "shipped scenario name (dry, wet, snow, ice, dry_to_ice, ice_to_dry; "
+     "each also as <name>_field: the field vehicle) or path to a scenario .yaml file (its "
+     "vehicle block overrides the vehicle parameters below)", None),
     ("period_s", 0.001, "control period T_s, s (an integer number of nanoseconds)", (1e-5, 0.1)),
     ("substeps", 10, "integration sub-steps per control period", (1, 1000)),
     ("stop_speed_m_s", 0.5, "the run ends at the first sample with v <= this, m/s", (0.0, 10.0)),
@@ -64,6 +76,8 @@ RUN_PARAMETERS = [
      "before the first step, s", (0.1, 600.0)),
     ("expected_wheel_state_subscribers", 3, "matched wheel_state subscribers to wait for before "
      "the first step (estimator, mapping, controller; +1 with a recorder)", (0, 100)),
+    ("expected_imu_subscribers", 0, "matched imu subscribers to wait for before the first step "
+     "(run_stack: the estimator and the recorder)", (0, 100)),
     ("expected_plant_state_subscribers", 0, "matched plant_state subscribers to wait for (the "
      "recorder subscribes plant_state last, so this also waits for the recorder)", (0, 100)),
     ("expected_clock_subscribers", 0, "matched /clock subscribers to wait for", (0, 100)),
@@ -85,6 +99,17 @@ _WARN_COUNTERS = ("resends", "rejected_commands", "clipped_commands", "wrong_sta
 EXIT_RUN_ERROR = 1
 _CLOCK, _WHEEL_STATE, _PLANT_STATE = (codec_for(Clock), codec_for(WheelState),
                                       codec_for(PlantState))
+#: The accelerometer's frame (REP 103/105: the vehicle body, x forward).
+IMU_FRAME_ID = "base_link"
+_IMU = codec_for(Imu, IMU_FRAME_ID)
+
+
+def imu_values(measurement: WheelMeasurement) -> tuple[float, ...]:
+    """The Imu fields (codec order) of one sample's accelerometer (see the module docstring)."""
+    return ((0.0, 0.0, 0.0, 0.0) + UNKNOWN_COVARIANCE      # orientation: not measured
+            + (0.0, 0.0, 0.0) + UNKNOWN_COVARIANCE          # angular velocity: not measured
+            + (measurement.longitudinal_acceleration_m_s2, 0.0, 0.0)
+            + linear_acceleration_covariance(measurement))
 
 
 class PlantNode(Node):
@@ -110,6 +135,7 @@ class PlantNode(Node):
         qos = graph_qos()
         self.clock_pub = self.create_publisher(Clock, topology.CLOCK.name, qos)
         self.wheel_pub = self.create_publisher(WheelState, topology.WHEEL_STATE.name, qos)
+        self.imu_pub = self.create_publisher(Imu, topology.IMU.name, qos)
         self.truth_pub = self.create_publisher(PlantState, topology.PLANT_STATE.name, qos)
         self.status_pub = self.create_publisher(RunStatus, topology.RUN_STATUS.name, qos)
         self.diagnostics = DiagnosticsPublisher(
@@ -137,7 +163,10 @@ class PlantNode(Node):
         self.stepping_started = None
         self.get_logger().info(
             f"scenario '{self.scenario.name}', {self.mode}, T_s = {self.run.period_ns} ns, "
-            f"{values['substeps']} sub-steps; waiting for subscribers and publishers")
+            f"{values['substeps']} sub-steps"
+            + (f", the scenario's vehicle {dict(self.scenario.vehicle)}" if self.scenario.vehicle
+               else "")
+            + "; waiting for subscribers and publishers")
 
     def retune(self, values: dict):
         """The :data:`~abs_graph.parameters.Retune` of the running plant: the watchdog reads
@@ -165,7 +194,8 @@ class PlantNode(Node):
         a match count for (abs_graph.topology.PLANT), the matched count against that count.
         """
         publishers = {publisher.topic_name: publisher
-                      for publisher in (self.wheel_pub, self.truth_pub, self.clock_pub,
+                      for publisher in (self.wheel_pub, self.imu_pub, self.truth_pub,
+                                        self.clock_pub,
                                         self.status_pub, self.diagnostics.publisher)}
         wanted = []
         for topic, parameter in topology.PLANT.publishes.items():
@@ -211,18 +241,21 @@ class PlantNode(Node):
                                     sample.slip_ratio, state.bristle_deflection_m,
                                     state.brake_pressure_bar, sample.theta,
                                     sample.friction_coefficient, state.distance_m)
+        imu = _IMU.encode(stamp_ns, *imu_values(measurement))
         self.sample = sample
-        self.messages = (_CLOCK.encode(stamp_ns), wheel, truth)
+        self.messages = (_CLOCK.encode(stamp_ns), wheel, imu, truth)
         self.send_messages()
         self.last_progress = time.monotonic()
         self.resends = 0
         self.diagnostics.on_output(stamp_ns)
 
     def send_messages(self):
-        clock, wheel, truth = self.messages
+        clock, wheel, imu, truth = self.messages
         # wheel_state starts the step's critical path (estimator -> mapping -> controller):
-        # it goes out first; /clock and the ground truth only feed the recorder.
+        # it goes out first, then imu (the estimator's other input); /clock and the ground
+        # truth only feed the recorder.
         self.wheel_pub.publish(wheel)
+        self.imu_pub.publish(imu)
         self.clock_pub.publish(clock)
         self.truth_pub.publish(truth)
 

@@ -17,6 +17,9 @@ import numpy as np
 
 from abs_plant.road import SensorModel
 
+#: REP 145: covariance[0] = -1 marks an estimate an Imu message does not carry.
+UNKNOWN_COVARIANCE = (-1.0,) + (0.0,) * 8
+
 #: Sub-seeds of the generators added after the first one (see the module docstring).
 _PRESSURE_STREAM, _ACCELEROMETER_STREAM = 1, 2
 
@@ -40,6 +43,17 @@ class WheelMeasurement:
     vehicle_speed_m_s: float
     longitudinal_acceleration_m_s2: float = math.nan
     longitudinal_acceleration_variance_m2_s4: float = math.nan
+
+
+def linear_acceleration_covariance(measurement: WheelMeasurement) -> tuple[float, ...]:
+    """The Imu ``linear_acceleration_covariance`` (row-major 3x3, m^2/s^4) of a measurement:
+    the noise variance on the diagonal (all zeros for a noise-free accelerometer: exact), or
+    :data:`UNKNOWN_COVARIANCE` (no data) without an accelerometer.
+    """
+    variance = measurement.longitudinal_acceleration_variance_m2_s4
+    if math.isnan(variance):
+        return UNKNOWN_COVARIANCE
+    return (variance, 0.0, 0.0, 0.0, variance, 0.0, 0.0, 0.0, variance)
 
 
 class WheelSensor:

@@ -2,7 +2,7 @@
 # (docs/design.md §2). Units are in each parameter's descriptor and below.
 plant:
   ros__parameters:
-    # shipped scenario name (dry, wet, snow, ice, dry_to_ice, ice_to_dry) or path to a scenario .yaml file
+    # shipped scenario name (dry, wet, snow, ice, dry_to_ice, ice_to_dry; each also as <name>_field: the field vehicle) or path to a scenario .yaml file (its vehicle block overrides the vehicle parameters below)
     scenario: dry
     # control period T_s, s (an integer number of nanoseconds)
     period_s: 0.001
@@ -24,6 +24,8 @@ plant:
     start_timeout_s: 30.0
     # matched wheel_state subscribers to wait for before the first step (estimator, mapping, controller; +1 with a recorder)
     expected_wheel_state_subscribers: 3
+    # matched imu subscribers to wait for before the first step (run_stack: the estimator and the recorder)
+    expected_imu_subscribers: 0
     # matched plant_state subscribers to wait for (the recorder subscribes plant_state last, so this also waits for the recorder)
     expected_plant_state_subscribers: 0
     # matched /clock subscribers to wait for

@@ -69,9 +69,16 @@ def synthetic_run() -> dict[str, np.ndarray]:
         "wheel_state.omega": (1.0 - slip) * v / WHEEL_RADIUS_M,
         "wheel_state.brake_pressure": pressure,
         "wheel_state.vehicle_speed": v,
+        # The accelerometer: the true -8 m/s^2 plus a 0.1 m/s^2 bias, noise variance 0.0025.
+        "imu.linear_acceleration.x": np.full(STEPS, -DECELERATION_M_S2 + 0.1),
+        "imu.linear_acceleration_covariance[0]": np.full(STEPS, 0.0025),
         "road_estimate.theta_hat": theta_hat,
         "road_estimate.vehicle_speed_hat": v + 0.1,
         "road_estimate.valid": k >= 100,
+        "speed_estimate.vehicle_speed": v - 0.2,
+        "speed_estimate.vehicle_speed_std": np.full(STEPS, 0.05),
+        "speed_estimate.slip_scale": np.ones(STEPS),
+        "speed_estimate.valid": k >= 50,
         "slip_reference.slip_ratio": np.full(STEPS, SLIP_REFERENCE),
         "brake_command.pressure_rate": np.where(pressure < 150.0, 2000.0, 0.0),
     }
@@ -83,6 +90,25 @@ def _stamp(typestore, ns: int):
 
 def _header(typestore, ns: int):
     return typestore.types["std_msgs/msg/Header"](stamp=_stamp(typestore, ns), frame_id="")
+
+
+def _imu(typestore, header, values: dict):
+    """A sensor_msgs/Imu as the plant sends it (REP 145: orientation and angular velocity
+    unknown) with ``values``' linear_acceleration.x and linear_acceleration_covariance[0].
+    """
+    types = typestore.types
+    unknown = np.array([-1.0] + [0.0] * 8)
+    covariance = np.zeros(9)
+    covariance[[0, 4, 8]] = values["linear_acceleration_covariance[0]"]
+    return types["sensor_msgs/msg/Imu"](
+        header=header,
+        orientation=types["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=0.0),
+        orientation_covariance=unknown,
+        angular_velocity=types["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0),
+        angular_velocity_covariance=unknown,
+        linear_acceleration=types["geometry_msgs/msg/Vector3"](
+            x=values["linear_acceleration.x"], y=0.0, z=0.0),
+        linear_acceleration_covariance=covariance)
 
 
 def write_bag(path: Path, messages: dict[str, tuple[str, list[tuple[int, object]]]]) -> Path:
@@ -112,13 +138,17 @@ def run_messages(arrays: dict[str, np.ndarray], namespace: str = "",
         ros_type = PER_STEP_SERIES[name][0]
         message_class = typestore.types[ros_type]
         topic = "/clock" if name == "clock" else f"{namespace}/{name}"
-        columns = {key.split(".")[1]: values for key, values in arrays.items()
+        columns = {key[len(name) + 1:]: values for key, values in arrays.items()
                    if key.startswith(name + ".")}
         items = []
         for index, ns in enumerate(stamps):
             values = {field: column[index].item() for field, column in columns.items()}
-            message = (message_class(clock=_stamp(typestore, ns)) if name == "clock" else
-                       message_class(header=_header(typestore, ns), **values))
+            if name == "clock":
+                message = message_class(clock=_stamp(typestore, ns))
+            elif name == "imu":
+                message = _imu(typestore, _header(typestore, ns), values)
+            else:
+                message = message_class(header=_header(typestore, ns), **values)
             items.append((ns, message))
         messages[topic] = (ros_type, items)
     if RUN_STATUS.leaf in topics:

@@ -14,7 +14,8 @@ from rosbags.highlevel import AnyReader
 
 from abs_graph import topology
 from abs_graph.timebase import NS_PER_S
-from abs_stack.runs.data import END_REASONS, MESSAGE_FIELDS, PER_STEP_SERIES, RunData, RunEnd
+from abs_stack.runs.data import (END_REASONS, MESSAGE_FIELDS, OPTIONAL_SERIES, PER_STEP_SERIES,
+                                 RunData, RunEnd, message_value)
 
 #: The graph topics the reader decodes: the per-step ones and run_status, by last name component.
 _GRAPH_TYPES = {name: ros_type for name, (ros_type, _) in PER_STEP_SERIES.items()} | {
@@ -119,10 +120,14 @@ def read_run(bag_dir: str | Path, namespace: str | None = None) -> RunData:
     topics, messages, counts = _decoded_messages(bag_dir, namespace)
     series = {}
     for name, (_, series_class) in PER_STEP_SERIES.items():
+        if name in OPTIONAL_SERIES and topics[name] is None:
+            series[name] = None
+            continue
         decoded = messages[name]
         arrays = {"stamp_ns": np.array([_stamp_ns(m) for m in decoded], dtype=np.int64)}
         for column, message_field, dtype in MESSAGE_FIELDS[name]:
-            arrays[column] = np.array([getattr(m, message_field) for m in decoded], dtype=dtype)
+            arrays[column] = np.array([message_value(m, message_field) for m in decoded],
+                                      dtype=dtype)
         arrays = _without_resends(arrays, topics[name], bag_dir)
         _check_increasing(arrays["stamp_ns"], topics[name], bag_dir)
         series[name] = series_class(**arrays)

@@ -19,8 +19,21 @@ END_REASONS = {0: "stopped", 1: "time_limit", 2: "error"}
 
 
 def _array(message_field: str, dtype=float):
-    """A dataclass field holding one message field per sample."""
+    """A dataclass field holding one message field per sample (a path into the message:
+    ``omega``, ``linear_acceleration.x``, ``linear_acceleration_covariance[0]``).
+    """
     return field(metadata={"message_field": message_field, "dtype": dtype})
+
+
+def message_value(message, path: str):
+    """The value at ``path`` (see :func:`_array`) of a decoded message."""
+    value = message
+    for part in path.split("."):
+        name, _, index = part.partition("[")
+        value = getattr(value, name)
+        if index:
+            value = value[int(index.rstrip("]"))]
+    return value
 
 
 @dataclass(frozen=True)
@@ -68,6 +81,26 @@ class PlantStateSeries(Series):
 
 
 @dataclass(frozen=True)
+class ImuSeries(Series):
+    """``imu`` (the longitudinal accelerometer, REP 145): a_x m/s^2 (NaN without an
+    accelerometer) and the message's covariance[0], its noise variance m^2/s^4 (-1: no data).
+    """
+
+    acceleration_m_s2: np.ndarray = _array("linear_acceleration.x")
+    variance_m2_s4: np.ndarray = _array("linear_acceleration_covariance[0]")
+
+
+@dataclass(frozen=True)
+class SpeedEstimateSeries(Series):
+    """``speed_estimate``: v_hat m/s, its standard deviation m/s, slip scale, valid flag."""
+
+    vehicle_speed_m_s: np.ndarray = _array("vehicle_speed")
+    vehicle_speed_std_m_s: np.ndarray = _array("vehicle_speed_std")
+    slip_scale: np.ndarray = _array("slip_scale")
+    valid: np.ndarray = _array("valid", bool)
+
+
+@dataclass(frozen=True)
 class RoadEstimateSeries(Series):
     """``road_estimate``: theta_hat, observer's vehicle speed m/s, valid flag."""
 
@@ -106,8 +139,12 @@ class RunEnd:
 #: The graph's per-step topics by the last component of their name, with the message type and
 #: the series each becomes (topic names and types from :mod:`abs_graph.topology`).
 _SERIES_CLASSES = {"clock": Series, "wheel_state": WheelStateSeries,
-                   "plant_state": PlantStateSeries, "road_estimate": RoadEstimateSeries,
+                   "plant_state": PlantStateSeries, "imu": ImuSeries,
+                   "road_estimate": RoadEstimateSeries, "speed_estimate": SpeedEstimateSeries,
                    "slip_reference": SlipReferenceSeries, "brake_command": BrakeCommandSeries}
+#: Per-step series that are None in a RunData whose bag has no such topic (bags recorded
+#: before the topic existed); every other series is empty then.
+OPTIONAL_SERIES = frozenset({"imu"})
 PER_STEP_SERIES = {topic.leaf: (topic.ros_type, _SERIES_CLASSES[topic.leaf])
                    for topic in topology.per_step_topics()}
 #: graph name -> (series attribute, message field, dtype) of every field but the stamp.
@@ -119,7 +156,8 @@ MESSAGE_FIELDS = {name: [(f.name, f.metadata["message_field"], f.metadata["dtype
 @dataclass(frozen=True)
 class RunData:
     """A recorded run as arrays, one :class:`Series` per per-step topic (empty when the topic
-    is missing from the bag or has no messages).
+    is missing from the bag or has no messages; ``imu`` is None when the bag has no imu topic,
+    e.g. one recorded before the accelerometer existed).
 
     Attributes:
         bag_dir: the bag directory read.
@@ -132,7 +170,9 @@ class RunData:
     clock: Series
     wheel_state: WheelStateSeries
     plant_state: PlantStateSeries
+    imu: ImuSeries | None
     road_estimate: RoadEstimateSeries
+    speed_estimate: SpeedEstimateSeries
     slip_reference: SlipReferenceSeries
     brake_command: BrakeCommandSeries
     run_end: RunEnd | None

@@ -172,5 +172,5 @@ def summarize(run: RunData, scenario: Scenario, wall_s: float | None = None,
         "topic_counts": dict(run.topic_counts),
         "topics_not_matching_steps": sorted(
             run.topics.get(name, name) for name in PER_STEP_SERIES
-            if len(getattr(run, name)) != steps),
+            if getattr(run, name) is not None and len(getattr(run, name)) != steps),
     }

@@ -2,7 +2,8 @@
 
 Per sample k the lockstep graph does (docs/design.md §6; the node callbacks named in brackets):
 
-    plant:      sample k, publish wheel_state (omega_k, P_k, v_k)          [PlantRun.sample]
+    plant:      sample k, publish wheel_state (omega_k, P_k, v_k), imu (a_x,k)
+                                                                           [PlantRun.sample]
     estimator:  ThetaObserver.step(omega_k, P_k, dt) with dt = (t_k - t_{k-1})*1e-9, 0 at k = 0
                                                                    [EstimatorNode.on_wheel_state]
     mapping:    SlipReferenceStage.on_wheel_state(t_k, omega_k), then
@@ -47,11 +48,12 @@ from abs_mapping.slip_reference import build_reference_stage
 from abs_plant.oracle import FullStateSlipTracker
 from abs_plant.quarter_car import VehicleParameters
 from abs_plant.road import Scenario
+from abs_plant.sensors import linear_acceleration_covariance
 from abs_plant.simulation import Trajectory, build_plant_run, simulate
 from abs_stack.parameter_file import run_parameters
-from abs_stack.runs.data import (BrakeCommandSeries, PlantStateSeries, RoadEstimateSeries,
-                                 RunData, RunEnd, Series, SlipReferenceSeries, WheelStateSeries,
-                                 paired_indices)
+from abs_stack.runs.data import (BrakeCommandSeries, ImuSeries, PlantStateSeries,
+                                 RoadEstimateSeries, RunData, RunEnd, Series, SlipReferenceSeries,
+                                 SpeedEstimateSeries, WheelStateSeries, paired_indices)
 
 
 # --- parameters ---------------------------------------------------------------------------------
@@ -122,7 +124,9 @@ class _Columns:
 
     wheel: list
     truth: list
+    imu: list
     estimate: list
+    speed_estimate: list
     reference: list
     command: list
 
@@ -148,7 +152,7 @@ def run_stack_loop(scenario: Scenario, user: dict | None = None,
     if fixed_slip_ratio is None:
         observer = build_observer(values["estimator"])
         mapping = build_reference_stage(values["mapping"])
-    columns = _Columns([], [], [], [], [])
+    columns = _Columns([], [], [], [], [], [], [])
     last_stamp_ns = None
     # The controller's lockstep wait is wall time; a constant clock never lets it run out.
     now_s = 0.0
@@ -161,6 +165,8 @@ def run_stack_loop(scenario: Scenario, user: dict | None = None,
                               sample.slip_ratio, state.bristle_deflection_m,
                               state.brake_pressure_bar, sample.theta,
                               sample.friction_coefficient, state.distance_m))
+        columns.imu.append((stamp, measured.longitudinal_acceleration_m_s2,
+                            linear_acceleration_covariance(measured)[0]))
         if fixed_slip_ratio is None:
             dt_s = interval_s(stamp, last_stamp_ns)
             estimate = observer.step(measured.omega_rad_s, measured.brake_pressure_bar, dt_s)
@@ -211,12 +217,15 @@ def _run_data(columns: _Columns, last_sample) -> RunData:
         "clock": Series(stamp_ns=np.array([row[0] for row in columns.wheel], dtype=np.int64)),
         "wheel_state": _series(WheelStateSeries, columns.wheel),
         "plant_state": _series(PlantStateSeries, columns.truth),
+        # A run that carried no imu (the baselines through simulate) has none, as an old bag.
+        "imu": _series(ImuSeries, columns.imu) if columns.imu else None,
         "road_estimate": _series(RoadEstimateSeries, columns.estimate),
+        "speed_estimate": _series(SpeedEstimateSeries, columns.speed_estimate),
         "slip_reference": _series(SlipReferenceSeries, columns.reference),
         "brake_command": _series(BrakeCommandSeries, columns.command),
     }
     topics = {name: ("/clock" if name == "clock" else f"/{name}") for name, s in series.items()
-              if len(s)}
+              if s is not None and len(s)}
     # The plant's end reasons ("stopped", "time_limit") are RunStatus's names in the summary.
     run_end = RunEnd(steps=steps, reason=last_sample.end_reason,
                      detail=last_sample.end_reason, sim_time_s=last_sample.time_ns / NS_PER_S,
@@ -245,7 +254,7 @@ def trajectory_run(trajectory: Trajectory, period_ns: int,
         truth=list(zip(stamps, t.vehicle_speed_m_s, t.omega_rad_s, t.slip_ratio,
                        t.bristle_deflection_m, t.brake_pressure_bar, t.theta,
                        t.friction_coefficient, t.distance_m)),
-        estimate=[],
+        imu=[], estimate=[], speed_estimate=[],
         reference=[] if slip_reference is None else list(zip(stamps, slip_reference)),
         command=list(zip(stamps, t.pressure_rate_bar_s)))
     last = _LastSample(step_index=t.steps - 1, time_ns=int(stamps[-1]), end_reason=t.stop_reason)
