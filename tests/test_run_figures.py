@@ -20,6 +20,8 @@ REPO = Path(__file__).resolve().parents[1]
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 NAMES = ["fig5_theta.png", "fig6_speeds.png", "fig7_slip.png", "fig8_control.png",
          "brake_pressure.png", "friction.png"]
+#: A bag with accelerometer data (imu) gets one more.
+NAMES_WITH_IMU = NAMES + ["accelerometer.png"]
 
 
 @pytest.fixture
@@ -32,8 +34,8 @@ def kept_figures(monkeypatch):
         close(figure)
 
 
-def _assert_pngs(paths, out_dir):
-    assert [Path(p) for p in paths] == [out_dir / name for name in NAMES]
+def _assert_pngs(paths, out_dir, names=NAMES):
+    assert [Path(p) for p in paths] == [out_dir / name for name in names]
     for path in paths:
         data = Path(path).read_bytes()
         assert data.startswith(PNG_SIGNATURE)
@@ -53,7 +55,7 @@ def _legend(axis) -> list[str]:
 def test_full_run_figures(tmp_path):
     run = read_run(write_synthetic_bag(tmp_path / "bag"))
     paths = draw_run_figures(run, tmp_path / "plots", scenario_name="synthetic")
-    _assert_pngs(paths, tmp_path / "plots")
+    _assert_pngs(paths, tmp_path / "plots", NAMES_WITH_IMU)
 
 
 @pytest.mark.unit
@@ -61,7 +63,7 @@ def test_curves_titles_and_units(tmp_path, kept_figures):
     arrays = synthetic_run()
     run = read_run(write_synthetic_bag(tmp_path / "bag", arrays))
     draw_run_figures(run, tmp_path / "plots", wheel_radius_m=0.3, scenario_name="synthetic")
-    theta, speeds, slip, control, pressure, friction = kept_figures
+    theta, speeds, slip, control, pressure, friction, accelerometer = kept_figures
     with_unit = re.compile(r"\((s|m/s|bar|bar/s|-|%)\)$")
     for figure in kept_figures:
         assert figure.axes[0].get_title().startswith("synthetic: ")
@@ -87,14 +89,28 @@ def test_curves_titles_and_units(tmp_path, kept_figures):
     assert len(pressure.axes[0].get_lines()) == 2
     scatter = friction.axes[1].collections[0]
     np.testing.assert_array_equal(scatter.get_offsets()[:, 0], arrays["plant_state.slip_ratio"])
+    # v_hat against v: the observer's is v + 0.1, the speed estimate's v - 0.2 (synthetic_run),
+    # judged while v > 3 m/s.
+    v = arrays["plant_state.vehicle_speed"]
+    fast = v > 3.0
+    errors = {line.get_label(): line for line in speeds.axes[1].get_lines()}
+    np.testing.assert_allclose(errors[r"observer's $\hat v$"].get_ydata(), 10.0 / v[fast],
+                               rtol=1e-9)
+    np.testing.assert_allclose(errors[r"speed estimate $\hat v$"].get_ydata(), -20.0 / v[fast],
+                               rtol=1e-9)
+    # The accelerometer against the true mean acceleration over each period (-8 m/s^2).
+    measured, true = accelerometer.axes[0].get_lines()
+    np.testing.assert_array_equal(measured.get_ydata(), arrays["imu.linear_acceleration.x"])
+    np.testing.assert_allclose(true.get_ydata()[1:], -8.0, rtol=1e-6)
+    assert true.get_ydata()[0] == 0.0
 
 
 @pytest.mark.unit
 def test_a_bag_without_estimator(tmp_path, kept_figures):
     run = read_run(write_bag_without_estimator(tmp_path / "bag"))
     paths = draw_run_figures(run, tmp_path / "plots", scenario_name="wet")
-    _assert_pngs(paths, tmp_path / "plots")
-    theta, speeds, slip, control, pressure, friction = kept_figures
+    _assert_pngs(paths, tmp_path / "plots", NAMES_WITH_IMU)
+    theta, speeds, slip, control, pressure, friction, _ = kept_figures
     assert _texts(theta) == "no data\n(empty: /road_estimate)"
     assert r"reference $\lambda_d$: no data (/slip_reference)" in _legend(slip.axes[0])
     assert r"observer's $\hat v$: no data (/road_estimate)" in _legend(speeds.axes[0])
@@ -130,8 +146,8 @@ def test_cli_writes_the_figures(tmp_path):
     bag = write_bag_without_estimator(tmp_path / "bag")
     result = _cli(bag, "--out", tmp_path / "plots", "--scenario", "wet")
     assert result.returncode == 0, result.stderr
-    assert result.stdout.split() == [str(tmp_path / "plots" / name) for name in NAMES]
-    assert all((tmp_path / "plots" / name).stat().st_size > 10_000 for name in NAMES)
+    assert result.stdout.split() == [str(tmp_path / "plots" / name) for name in NAMES_WITH_IMU]
+    assert all((tmp_path / "plots" / name).stat().st_size > 10_000 for name in NAMES_WITH_IMU)
 
 
 @pytest.mark.graph

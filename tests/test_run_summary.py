@@ -210,7 +210,8 @@ def test_a_bag_without_estimator(tmp_path):
     assert len(run.plant_state) == run.run_end.steps == STEPS
     summary = summarize(run, SCENARIO)
     assert summary["slip_rms_error"] is None and summary["theta_hat_final"] is None
-    assert summary["topics_not_matching_steps"] == ["/road_estimate", "/slip_reference"]
+    assert summary["topics_not_matching_steps"] == ["/road_estimate", "/slip_reference",
+                                                    "/speed_estimate"]
     assert summary["stop_time_s"] == pytest.approx(2.438, abs=1e-12)
     assert summary["locked_time_s"] == pytest.approx(0.2, abs=1e-12)  # from the plant alone
     assert summary["ideal_stop_distance_m"] == ideal_stop(SCENARIO).stop_distance_m

@@ -169,6 +169,6 @@ def write_bag_without_estimator(path: Path) -> Path:
     and slip_reference (it subscribes to every graph topic) but no message on them, because the
     mapping had no theta_hat to map."""
     messages = run_messages(synthetic_run())
-    for topic in ("/road_estimate", "/slip_reference"):
+    for topic in ("/road_estimate", "/speed_estimate", "/slip_reference"):
         messages[topic] = (messages[topic][0], [])
     return write_bag(path, messages)

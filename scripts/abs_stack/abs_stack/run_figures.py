@@ -9,10 +9,14 @@ prints the paths written; exit status 2 for a bag that cannot be read.
 ``fig5_theta.png``     theta_hat (road_estimate) and the true theta (plant_state), relative error;
                        shaded where the estimate is not valid (:func:`plot_theta.plot_theta`)
 ``fig6_speeds.png``    vehicle speed v and wheel speed R*omega (plant_state), observer's v_hat
+                       (road_estimate) and the speed estimate (speed_estimate); below, each
+                       estimate's error (v_hat - v)/v in % while v > 3 m/s
 ``fig7_slip.png``      slip ratio lambda (plant_state) and its reference lambda_d (slip_reference)
 ``fig8_control.png``   commanded pressure rate u (brake_command), held over each period
 ``brake_pressure.png`` brake pressure P, true (plant_state) and measured (wheel_state)
 ``friction.png``       friction coefficient mu against time, and against lambda
+``accelerometer.png``  only for a bag with accelerometer data (imu): the measured a_x and the
+                       true mean acceleration over each period, (v_k - v_{k-1})/T (plant_state)
 =====================  ==========================================================================
 
 A topic without messages leaves its curve out (its legend entry says "no data"); a figure with
@@ -37,6 +41,7 @@ import numpy as np  # noqa: E402
 from abs_plant.quarter_car import VehicleParameters  # noqa: E402
 from abs_stack.bag_reader import BagError, read_run  # noqa: E402
 from abs_stack.runs.data import RunData, paired_indices  # noqa: E402
+from abs_stack.runs.stops import LOCK_CHECK_MIN_SPEED_M_S  # noqa: E402
 from abs_stack.theta_figure import plot_theta  # noqa: E402
 
 FIGURE_SIZE_IN = (9.0, 5.0)
@@ -136,6 +141,71 @@ def _friction_figure(path: Path, run: RunData, name: str) -> Path:
     return _save(figure, path)
 
 
+def _speed_error_percent(run: RunData, estimate_time_s: np.ndarray, estimate_stamps: np.ndarray,
+                         estimate_m_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(time s, 100*(v_hat - v)/v) at the stamps an estimate shares with plant_state, while
+    v > 3 m/s (where the issue's bounds judge it).
+    """
+    truth = run.plant_state
+    index_truth, index_estimate = paired_indices(truth.stamp_ns, estimate_stamps)
+    v = truth.vehicle_speed_m_s[index_truth]
+    fast = v > LOCK_CHECK_MIN_SPEED_M_S
+    return (estimate_time_s[index_estimate][fast],
+            100.0 * (estimate_m_s[index_estimate][fast] - v[fast]) / v[fast])
+
+
+def _speeds_figure(path: Path, run: RunData, name: str, wheel_radius_m: float) -> Path:
+    truth, topic = run.plant_state, run.topics.get
+    observer, speed = run.road_estimate, run.speed_estimate
+    figure, (over_time, error) = plt.subplots(2, 1, figsize=(9.0, 7.0), sharex=True,
+                                              gridspec_kw={"height_ratios": [3, 2]})
+    observer_style = {"color": "tab:orange", "linestyle": "--", "linewidth": 1.0}
+    estimate_style = {"color": "tab:green", "linestyle": "-.", "linewidth": 1.0}
+    curves = [
+        Curve("vehicle speed $v$", topic("plant_state", "plant_state"), truth.time_s,
+              truth.vehicle_speed_m_s, {"color": "black", "linewidth": 2.0}),
+        Curve(r"wheel speed $R\omega$", topic("plant_state", "plant_state"), truth.time_s,
+              wheel_radius_m * truth.omega_rad_s, {"color": "tab:blue"}),
+        Curve(r"observer's $\hat v$", topic("road_estimate", "road_estimate"),
+              observer.time_s, observer.vehicle_speed_hat_m_s, observer_style)]
+    errors = [Curve(r"observer's $\hat v$", topic("road_estimate", "road_estimate"),
+                    *_speed_error_percent(run, observer.time_s, observer.stamp_ns,
+                                          observer.vehicle_speed_hat_m_s), observer_style)]
+    if len(speed):  # the speed estimate exists only in a graph that has it
+        curves.append(Curve(r"speed estimate $\hat v$", topic("speed_estimate"), speed.time_s,
+                            speed.vehicle_speed_m_s, estimate_style))
+        errors.append(Curve(r"speed estimate $\hat v$", topic("speed_estimate"),
+                            *_speed_error_percent(run, speed.time_s, speed.stamp_ns,
+                                                  speed.vehicle_speed_m_s), estimate_style))
+    _plot_curves(over_time, curves)
+    over_time.set_ylabel("speed (m/s)")
+    over_time.set_title(f"{name}: vehicle and wheel speed")
+    if any(len(curve.values) for curve in errors):  # else the panel above says what is missing
+        _plot_curves(error, [curve for curve in errors if len(curve.values)])
+    error.axhline(0.0, color="grey", linewidth=0.8)
+    error.set_xlabel("time (s)")
+    error.set_ylabel(r"$(\hat v - v)/v$ while $v$ > 3 m/s (%)")
+    return _save(figure, path)
+
+
+def has_accelerometer(run: RunData) -> bool:
+    """True when the run's imu carries accelerometer data (a finite a_x in some sample)."""
+    return run.imu is not None and bool(np.any(np.isfinite(run.imu.acceleration_m_s2)))
+
+
+def _accelerometer_figure(path: Path, run: RunData, name: str) -> Path:
+    truth, imu = run.plant_state, run.imu
+    mean_acceleration = np.zeros(len(truth))   # 0 at the first sample, as the sensor reads
+    mean_acceleration[1:] = np.diff(truth.vehicle_speed_m_s) / np.diff(truth.time_s)
+    return _time_figure(
+        path, f"{name}: longitudinal accelerometer", r"acceleration $a_x$ (m/s$^2$)", [
+            Curve(r"measured $a_x$ (imu)", run.topics.get("imu", "imu"), imu.time_s,
+                  imu.acceleration_m_s2, {"color": "tab:red", "linewidth": 0.6, "alpha": 0.7}),
+            Curve(r"true $(v_k - v_{k-1})/T$", run.topics.get("plant_state", "plant_state"),
+                  truth.time_s, mean_acceleration, {"color": "black", "linewidth": 1.5}),
+        ])
+
+
 def run_name(bag_dir: Path) -> str:
     """Name of a run for titles: the bag directory's, or its parent's if it is called 'bag'."""
     bag_dir = Path(bag_dir).resolve()
@@ -154,7 +224,8 @@ def draw_run_figures(run: RunData, out_dir: str | Path,
         scenario_name: start of every title (default: :func:`run_name` of the bag).
 
     Returns:
-        the PNG paths, in the order of the module docstring.
+        the PNG paths, in the order of the module docstring (accelerometer.png only when
+        :func:`has_accelerometer`).
     """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -162,16 +233,7 @@ def draw_run_figures(run: RunData, out_dir: str | Path,
     truth, measured = run.plant_state, run.wheel_state
     topic = run.topics.get
     paths = [_theta_figure(out_dir / "fig5_theta.png", run, name)]
-    paths.append(_time_figure(
-        out_dir / "fig6_speeds.png", f"{name}: vehicle and wheel speed", "speed (m/s)", [
-            Curve("vehicle speed $v$", topic("plant_state", "plant_state"), truth.time_s,
-                  truth.vehicle_speed_m_s, {"color": "black", "linewidth": 2.0}),
-            Curve(r"wheel speed $R\omega$", topic("plant_state", "plant_state"), truth.time_s,
-                  wheel_radius_m * truth.omega_rad_s, {"color": "tab:blue"}),
-            Curve(r"observer's $\hat v$", topic("road_estimate", "road_estimate"),
-                  run.road_estimate.time_s, run.road_estimate.vehicle_speed_hat_m_s,
-                  {"color": "tab:orange", "linestyle": "--", "linewidth": 1.0}),
-        ]))
+    paths.append(_speeds_figure(out_dir / "fig6_speeds.png", run, name, wheel_radius_m))
     paths.append(_time_figure(
         out_dir / "fig7_slip.png", f"{name}: slip ratio and its reference",
         r"slip ratio $\lambda$ (-)", [
@@ -195,6 +257,8 @@ def draw_run_figures(run: RunData, out_dir: str | Path,
                   measured.brake_pressure_bar, {"color": "tab:orange", "linestyle": "--"}),
         ]))
     paths.append(_friction_figure(out_dir / "friction.png", run, name))
+    if has_accelerometer(run):
+        paths.append(_accelerometer_figure(out_dir / "accelerometer.png", run, name))
     return paths
 
 

@@ -291,9 +291,14 @@ def report(out: Path, scenario, result: RunResult, plots: bool) -> int:
     """Summary and figures from the bag (whatever it holds, also after a failure)."""
     from abs_stack.bag_reader import read_run
     from abs_stack.runs.metrics import summarize
-    from abs_stack.summary import summary_line, write_summary
+    from abs_stack.summary import (node_parameters, summary_line, true_vehicle,
+                                   truth_and_belief, write_summary)
     run = read_run(out / "bag")
-    summary = summarize(run, scenario, result.stepping_wall_s)
+    parameters = node_parameters(out / "params.yaml")
+    summary = summarize(run, scenario, result.stepping_wall_s,
+                        true_vehicle(scenario, parameters.get("plant", {})))
+    # The plant's truth (scenario and plant parameters) and the ABS's belief (its parameters).
+    summary.update(truth_and_belief(scenario, parameters))
     summary["exit_code"] = result.exit_code
     if result.cpu_wakeup_latency is not None:
         summary["cpu_wakeup_latency"] = result.cpu_wakeup_latency.as_dict()
