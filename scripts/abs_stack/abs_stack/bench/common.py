@@ -16,7 +16,7 @@ from pathlib import Path
 
 import yaml
 
-from abs_plant.road import shipped_scenario_names
+from abs_plant.road import report_scenario_names
 from abs_stack.domains import DomainLease
 
 #: The shipped scenarios in the order of the design's road table (docs/design.md §2).
@@ -32,10 +32,11 @@ def repository() -> Path:
 
 
 def shipped_scenarios_in_order() -> list[str]:
-    """Shipped scenario names, the design's roads (docs/design.md §2) first in its order, any
-    others after.
+    """The report's shipped scenario names (not the ``*_field`` ones, whose ABS lacks the
+    estimator's speed until issue 16 is done), the design's roads (docs/design.md §2) first in
+    its order, any others after.
     """
-    names = shipped_scenario_names()
+    names = report_scenario_names()
     return [n for n in SCENARIO_ORDER if n in names] + [n for n in names if n not in SCENARIO_ORDER]
 
 
