@@ -236,3 +236,47 @@ def test_shipped_yaml_holds_every_declared_default():
     assert shipped == expected
     for name, _, description, _ in RUN_PARAMETERS:
         assert description
+
+
+@pytest.mark.graph
+@pytest.mark.parametrize("scenario", ["ice_field", "dry"])
+def test_imu_follows_rep_145_stamped_like_wheel_state(ros_graph, scenario):
+    """Every step's imu has wheel_state's stamp; orientation and angular velocity are marked
+    unknown; ice_field's accelerometer has its variance on the diagonal and reads what the
+    one-process plant reads for the same commands; dry has none (covariance[0] = -1, NaN).
+    ice_field has no speed sensor: wheel_state.vehicle_speed is NaN."""
+    from abs_graph.qos import recorder_qos
+    from abs_plant.road import load_scenario
+    from abs_plant.simulation import PlantRun
+    from sensor_msgs.msg import Imu
+    _, imus = ros_graph.collect(Imu, "imu", recorder_qos())
+    probe = ProbeController(ros_graph, f"scenario:={scenario}", "expected_imu_subscribers:=1")
+    commands = [1500.0] * 6
+    for k, command in enumerate(commands):
+        probe.wait_for_samples(k + 1)
+        probe.answer(k * PERIOD_NS, command)
+    probe.wait_for_samples(len(commands) + 1)
+    ros_graph.spin_until(lambda: len(imus) >= len(commands) + 1, timeout=10.0, what="imu")
+    ros_graph.stop(probe.plant)
+    steps = len(commands) + 1
+    assert [stamp_ns(m) for m in imus[:steps]] == [stamp_ns(m) for m in probe.wheel[:steps]] \
+        == [k * PERIOD_NS for k in range(steps)]
+    reference = PlantRun(load_scenario(scenario))
+    for k, message in enumerate(imus[:steps]):
+        measured = reference.sample().measurement
+        if k < len(commands):
+            reference.advance(commands[k])
+        assert message.header.frame_id == "base_link"
+        assert message.orientation_covariance[0] == -1.0
+        assert message.angular_velocity_covariance[0] == -1.0
+        assert (message.linear_acceleration.y, message.linear_acceleration.z) == (0.0, 0.0)
+        covariance = list(message.linear_acceleration_covariance)
+        if scenario == "ice_field":
+            variance = 0.05 ** 2   # the field accelerometer's noise, squared
+            assert covariance == [variance, 0, 0, 0, variance, 0, 0, 0, variance]
+            assert message.linear_acceleration.x == measured.longitudinal_acceleration_m_s2
+            assert math.isnan(probe.wheel[k].vehicle_speed)
+        else:
+            assert covariance == [-1.0] + [0.0] * 8
+            assert math.isnan(message.linear_acceleration.x)
+            assert probe.wheel[k].vehicle_speed == probe.truth[k].vehicle_speed
