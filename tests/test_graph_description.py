@@ -85,6 +85,7 @@ def test_start_up_wiring_counts_the_described_readers_and_writers():
         "expected_clock_subscribers": 1,            # the recorder
         "expected_wheel_state_subscribers": 4,      # estimator, mapping, controller, recorder
         "expected_plant_state_subscribers": 1,      # the recorder
+        "expected_imu_subscribers": 2,              # estimator, recorder
         "expected_run_status_subscribers": 4,       # estimator, mapping, controller, recorder
         "expected_diagnostics_subscribers": 1,      # the recorder
         "expected_command_publishers": 1}           # the controller

@@ -35,6 +35,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import json
+import math
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -287,7 +288,7 @@ def oracle_run(scenario: Scenario, params: VehicleParameters | None = None,
 
 # --- agreement with a recorded graph run --------------------------------------------------------
 #: The per-step topics compared by :func:`compare_runs` (clock carries only stamps).
-COMPARED_TOPICS = ("wheel_state", "plant_state", "road_estimate", "slip_reference",
+COMPARED_TOPICS = ("wheel_state", "plant_state", "imu", "road_estimate", "slip_reference",
                    "brake_command")
 
 
@@ -296,10 +297,12 @@ def compare_runs(first: RunData, second: RunData) -> dict:
 
     Returns:
         a JSON-ready dict: ``identical`` (every compared topic has the same stamps and
-        bit-equal values), ``steps`` ([first, second]), ``stamps_equal`` (per topic) and
-        ``max_relative_difference`` per ``topic.field``: max |a - b| over the samples both
-        runs have, divided by max |a| of the first (0 for equal arrays; a field missing from
-        one run, or with other stamps, compares over the common stamps).
+        bit-equal values; NaN equals NaN: no speed sensor, no accelerometer), ``steps``
+        ([first, second]), ``stamps_equal`` (per topic) and ``max_relative_difference`` per
+        ``topic.field``: max |a - b| over the samples both runs have, divided by max |a| of
+        the first (0 for equal arrays, inf where only one is NaN; a field missing from one
+        run, or with other stamps, compares over the common stamps).  An optional series
+        (imu) that neither run has is not compared; one that only one run has differs.
     """
     report = {"steps": [first.run_end.steps if first.run_end else None,
                         second.run_end.steps if second.run_end else None],
@@ -307,6 +310,12 @@ def compare_runs(first: RunData, second: RunData) -> dict:
     identical = True
     for topic in COMPARED_TOPICS:
         a, b = getattr(first, topic), getattr(second, topic)
+        if a is None and b is None:
+            continue
+        if a is None or b is None:
+            report["stamps_equal"][topic] = False
+            identical = False
+            continue
         same_stamps = (a.stamp_ns.shape == b.stamp_ns.shape
                        and np.array_equal(a.stamp_ns, b.stamp_ns))
         report["stamps_equal"][topic] = bool(same_stamps)
@@ -317,9 +326,11 @@ def compare_runs(first: RunData, second: RunData) -> dict:
                 continue
             x = getattr(a, field.name)[index_a].astype(float)
             y = getattr(b, field.name)[index_b].astype(float)
-            identical &= same_stamps and bool(np.array_equal(x, y))
-            scale = float(np.max(np.abs(x))) if x.size else 0.0
-            difference = float(np.max(np.abs(x - y))) if x.size else 0.0
+            identical &= same_stamps and bool(np.array_equal(x, y, equal_nan=True))
+            both = ~np.isnan(x) & ~np.isnan(y)
+            scale = float(np.max(np.abs(x[both]), initial=0.0))
+            difference = (math.inf if np.any(np.isnan(x) != np.isnan(y)) else
+                          float(np.max(np.abs(x[both] - y[both]), initial=0.0)))
             report["max_relative_difference"][f"{topic}.{field.name}"] = (
                 0.0 if difference == 0.0 else difference / scale if scale > 0.0 else float("inf"))
     report["identical"] = bool(identical)
