@@ -88,6 +88,7 @@ def test_the_field_scenarios_carry_the_field_vehicle_on_the_report_roads():
     for name in report_scenario_names():
         report, field = load_scenario(name), load_scenario(f"{name}_field")
         assert field.road == report.road and field.initial_speed_m_s == report.initial_speed_m_s
+        assert hash(field) == hash(load_scenario(f"{name}_field"))   # scenarios stay hashable
         assert dict(field.vehicle) == {"brake_gain_nm_per_bar": 21.25, "mass_kg": 330.0,
                                        "normal_force_n": 3234.0}
         assert field.brake == BrakeModel(lag_s=0.010, delay_s=0.002)

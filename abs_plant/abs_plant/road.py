@@ -149,7 +149,8 @@ class Scenario:
     initial_speed_m_s: float = DEFAULT_INITIAL_SPEED_M_S
     sensors: SensorModel = field(default_factory=SensorModel)
     description: str = ""
-    vehicle: Mapping[str, float] = field(default_factory=dict)
+    # Left out of the hash (a mapping has none; equal scenarios still hash equal).
+    vehicle: Mapping[str, float] = field(default_factory=dict, hash=False)
     brake: BrakeModel = field(default_factory=BrakeModel)
 
     #: The road as arrays (read-only), for theta_at and the plant's compiled sub-steps: each
