@@ -2,7 +2,8 @@
 
 Per sample k the lockstep graph does (docs/design.md §6; the node callbacks named in brackets):
 
-    plant:      sample k, publish wheel_state (omega_k, P_k, v_k)          [PlantRun.sample]
+    plant:      sample k, publish wheel_state (omega_k, P_k, v_k), imu (a_x,k)
+                                                                           [PlantRun.sample]
     estimator:  ThetaObserver.step(omega_k, P_k, dt) with dt = (t_k - t_{k-1})*1e-9, 0 at k = 0
                                                                    [EstimatorNode.on_wheel_state]
     mapping:    SlipReferenceStage.on_wheel_state(t_k, omega_k), then
@@ -35,6 +36,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import json
+import math
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -50,11 +52,12 @@ from abs_mapping.slip_reference import build_reference_stage
 from abs_plant.oracle import FullStateSlipTracker
 from abs_plant.quarter_car import VehicleParameters
 from abs_plant.road import Scenario
+from abs_plant.sensors import linear_acceleration_covariance
 from abs_plant.simulation import Trajectory, build_plant_run, simulate
 from abs_stack.parameter_file import run_parameters
-from abs_stack.runs.data import (BrakeCommandSeries, PlantStateSeries, RoadEstimateSeries,
-                                 RunData, RunEnd, Series, SlipReferenceSeries, WheelStateSeries,
-                                 paired_indices)
+from abs_stack.runs.data import (BrakeCommandSeries, ImuSeries, PlantStateSeries,
+                                 RoadEstimateSeries, RunData, RunEnd, Series, SlipReferenceSeries,
+                                 SpeedEstimateSeries, WheelStateSeries, paired_indices)
 
 
 # --- parameters ---------------------------------------------------------------------------------
@@ -125,7 +128,9 @@ class _Columns:
 
     wheel: list
     truth: list
+    imu: list
     estimate: list
+    speed_estimate: list
     reference: list
     command: list
 
@@ -155,7 +160,7 @@ def run_stack_loop(scenario: Scenario, user: dict | None = None,
     if fixed_slip_ratio is None:
         observer = build_observer(values["estimator"])
         mapping = build_reference_stage(values["mapping"])
-    columns = _Columns([], [], [], [], [])
+    columns = _Columns([], [], [], [], [], [], [])
     last_stamp_ns = None
     # The controller's lockstep wait is wall time; a constant clock never lets it run out.
     now_s = 0.0
@@ -168,6 +173,8 @@ def run_stack_loop(scenario: Scenario, user: dict | None = None,
                               sample.slip_ratio, state.bristle_deflection_m,
                               state.brake_pressure_bar, sample.theta,
                               sample.friction_coefficient, state.distance_m))
+        columns.imu.append((stamp, measured.longitudinal_acceleration_m_s2,
+                            linear_acceleration_covariance(measured)[0]))
         if fixed_slip_ratio is None:
             dt_s = interval_s(stamp, last_stamp_ns)
             estimate = observer.step(measured.omega_rad_s, measured.brake_pressure_bar, dt_s)
@@ -243,12 +250,15 @@ def _run_data(columns: _Columns, last_sample) -> RunData:
         "clock": Series(stamp_ns=np.array([row[0] for row in columns.wheel], dtype=np.int64)),
         "wheel_state": _series(WheelStateSeries, columns.wheel),
         "plant_state": _series(PlantStateSeries, columns.truth),
+        # A run that carried no imu (the baselines through simulate) has none, as an old bag.
+        "imu": _series(ImuSeries, columns.imu) if columns.imu else None,
         "road_estimate": _series(RoadEstimateSeries, columns.estimate),
+        "speed_estimate": _series(SpeedEstimateSeries, columns.speed_estimate),
         "slip_reference": _series(SlipReferenceSeries, columns.reference),
         "brake_command": _series(BrakeCommandSeries, columns.command),
     }
     topics = {name: ("/clock" if name == "clock" else f"/{name}") for name, s in series.items()
-              if len(s)}
+              if s is not None and len(s)}
     # The plant's end reasons ("stopped", "time_limit") are RunStatus's names in the summary.
     run_end = RunEnd(steps=steps, reason=last_sample.end_reason,
                      detail=last_sample.end_reason, sim_time_s=last_sample.time_ns / NS_PER_S,
@@ -277,7 +287,7 @@ def trajectory_run(trajectory: Trajectory, period_ns: int,
         truth=list(zip(stamps, t.vehicle_speed_m_s, t.omega_rad_s, t.slip_ratio,
                        t.bristle_deflection_m, t.brake_pressure_bar, t.theta,
                        t.friction_coefficient, t.distance_m)),
-        estimate=[],
+        imu=[], estimate=[], speed_estimate=[],
         reference=[] if slip_reference is None else list(zip(stamps, slip_reference)),
         command=list(zip(stamps, t.pressure_rate_bar_s)))
     last = _LastSample(step_index=t.steps - 1, time_ns=int(stamps[-1]), end_reason=t.stop_reason)
@@ -297,7 +307,8 @@ def oracle_run(scenario: Scenario, params: VehicleParameters | None = None,
     lambda*(theta, v), or a constant slip, tracked with full state under the actuator limits;
     its slip_reference series is what it aimed for.
     """
-    tracker = FullStateSlipTracker(scenario, params, slip_reference=constant_slip_ratio)
+    tracker = FullStateSlipTracker(scenario, params, slip_reference=constant_slip_ratio,
+                                   period_s=period_ns * 1e-9)
     trajectory = simulate(scenario, tracker, params, period_s=period_ns * 1e-9)
     if constant_slip_ratio is None:
         target = np.array([tracker.table(theta, v) for theta, v in
@@ -309,7 +320,7 @@ def oracle_run(scenario: Scenario, params: VehicleParameters | None = None,
 
 # --- agreement with a recorded graph run --------------------------------------------------------
 #: The per-step topics compared by :func:`compare_runs` (clock carries only stamps).
-COMPARED_TOPICS = ("wheel_state", "plant_state", "road_estimate", "slip_reference",
+COMPARED_TOPICS = ("wheel_state", "plant_state", "imu", "road_estimate", "slip_reference",
                    "brake_command")
 
 
@@ -318,10 +329,12 @@ def compare_runs(first: RunData, second: RunData) -> dict:
 
     Returns:
         a JSON-ready dict: ``identical`` (every compared topic has the same stamps and
-        bit-equal values), ``steps`` ([first, second]), ``stamps_equal`` (per topic) and
-        ``max_relative_difference`` per ``topic.field``: max |a - b| over the samples both
-        runs have, divided by max |a| of the first (0 for equal arrays; a field missing from
-        one run, or with other stamps, compares over the common stamps).
+        bit-equal values; NaN equals NaN: no speed sensor, no accelerometer), ``steps``
+        ([first, second]), ``stamps_equal`` (per topic) and ``max_relative_difference`` per
+        ``topic.field``: max |a - b| over the samples both runs have, divided by max |a| of
+        the first (0 for equal arrays, inf where only one is NaN; a field missing from one
+        run, or with other stamps, compares over the common stamps).  An optional series
+        (imu) that neither run has is not compared; one that only one run has differs.
     """
     report = {"steps": [first.run_end.steps if first.run_end else None,
                         second.run_end.steps if second.run_end else None],
@@ -329,6 +342,12 @@ def compare_runs(first: RunData, second: RunData) -> dict:
     identical = True
     for topic in COMPARED_TOPICS:
         a, b = getattr(first, topic), getattr(second, topic)
+        if a is None and b is None:
+            continue
+        if a is None or b is None:
+            report["stamps_equal"][topic] = False
+            identical = False
+            continue
         same_stamps = (a.stamp_ns.shape == b.stamp_ns.shape
                        and np.array_equal(a.stamp_ns, b.stamp_ns))
         report["stamps_equal"][topic] = bool(same_stamps)
@@ -339,9 +358,11 @@ def compare_runs(first: RunData, second: RunData) -> dict:
                 continue
             x = getattr(a, field.name)[index_a].astype(float)
             y = getattr(b, field.name)[index_b].astype(float)
-            identical &= same_stamps and bool(np.array_equal(x, y))
-            scale = float(np.max(np.abs(x))) if x.size else 0.0
-            difference = float(np.max(np.abs(x - y))) if x.size else 0.0
+            identical &= same_stamps and bool(np.array_equal(x, y, equal_nan=True))
+            both = ~np.isnan(x) & ~np.isnan(y)
+            scale = float(np.max(np.abs(x[both]), initial=0.0))
+            difference = (math.inf if np.any(np.isnan(x) != np.isnan(y)) else
+                          float(np.max(np.abs(x[both] - y[both]), initial=0.0)))
             report["max_relative_difference"][f"{topic}.{field.name}"] = (
                 0.0 if difference == 0.0 else difference / scale if scale > 0.0 else float("inf"))
     report["identical"] = bool(identical)
