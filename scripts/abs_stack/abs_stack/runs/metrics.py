@@ -11,7 +11,13 @@ Definitions used by :func:`summarize` (docs/design.md §2, §6):
   order driven), the time from entering the segment to the first judged sample after which
   |theta_hat - theta| / theta <= 5 % holds at every judged sample of the segment; judged samples
   are those with v > 3 m/s and a road_estimate of the same stamp.  ``None`` when the last judged
-  sample is outside the band, or when the segment has no judged sample.
+  sample is outside the band, or when the segment has no judged sample;
+- ``speed_error_max`` and ``speed_error_rms`` (field conditions, docs/design.md §8): max and RMS
+  of |v_hat - v| / v over the plant_state samples paired with speed_estimate, from the onset,
+  while the true v > 3 m/s (a NaN estimate counts as 1, 100 % off);
+- ``theta_error_max``: max |theta_hat - theta| / theta over the samples with v > 3 m/s from
+  0.5 s after the onset and 0.5 s after entering the current road segment
+  (``THETA_JUDGED_AFTER_NS``).
 """
 
 from __future__ import annotations
@@ -30,6 +36,8 @@ from abs_stack.runs.stops import LOCK_CHECK_MIN_SPEED_M_S, ideal_stop, stop_metr
 SLIP_RMS_SKIP_NS = 200_000_000
 #: theta_hat counts as settled within this relative error.
 THETA_SETTLING_TOLERANCE = 0.05
+#: theta_error_max judges theta_hat from this long after the onset and after each road change.
+THETA_JUDGED_AFTER_NS = 500_000_000
 
 
 def braking_onset_ns(run: RunData) -> int | None:
@@ -97,6 +105,47 @@ def theta_settling(run: RunData) -> list[dict]:
     return segments
 
 
+def speed_estimate_error(run: RunData) -> tuple[float | None, float | None]:
+    """(max, RMS) of |v_hat - v| / v (module docstring); (None, None) when nothing is judged
+    (no speed_estimate, no braking).
+    """
+    onset = braking_onset_ns(run)
+    truth, estimate = run.plant_state, run.speed_estimate
+    index_truth, index_estimate = paired_indices(truth.stamp_ns, estimate.stamp_ns)
+    if onset is None or index_truth.size == 0:
+        return None, None
+    speed = truth.vehicle_speed_m_s[index_truth]
+    judged = (truth.stamp_ns[index_truth] >= onset) & (speed > LOCK_CHECK_MIN_SPEED_M_S)
+    if not judged.any():
+        return None, None
+    error = np.abs(estimate.vehicle_speed_m_s[index_estimate[judged]] - speed[judged]) \
+        / speed[judged]
+    # A NaN estimate counts as 100 % off (finite, so the summary stays JSON).
+    error = np.where(np.isnan(error), 1.0, error)
+    return float(error.max()), float(np.sqrt(np.mean(error ** 2)))
+
+
+def theta_estimate_error(run: RunData) -> float | None:
+    """``theta_error_max`` of the module docstring; None when nothing is judged."""
+    onset = braking_onset_ns(run)
+    truth, estimate = run.plant_state, run.road_estimate
+    index_truth, index_estimate = paired_indices(truth.stamp_ns, estimate.stamp_ns)
+    if onset is None or index_truth.size == 0:
+        return None
+    stamps = truth.stamp_ns[index_truth]
+    theta = truth.theta[index_truth]
+    # Stamp at which each sample's road segment was entered.
+    changes = np.concatenate(([0], np.flatnonzero(np.diff(theta) != 0.0) + 1))
+    entered = stamps[changes][np.searchsorted(changes, np.arange(theta.size), side="right") - 1]
+    judged = ((stamps >= onset + THETA_JUDGED_AFTER_NS)
+              & (stamps >= entered + THETA_JUDGED_AFTER_NS)
+              & (truth.vehicle_speed_m_s[index_truth] > LOCK_CHECK_MIN_SPEED_M_S))
+    if not judged.any():
+        return None
+    error = np.abs(estimate.theta_hat[index_estimate[judged]] - theta[judged]) / theta[judged]
+    return float(error.max())
+
+
 def _check_scenario(run: RunData, scenario: Scenario):
     """The recorded road must be the scenario's (else its ideal stop means nothing)."""
     recorded = set(np.unique(run.plant_state.theta).tolist())
@@ -128,6 +177,7 @@ def summarize(run: RunData, scenario: Scenario, wall_s: float | None = None,
         ``ideal_stop_time_s``, ``ideal_stop_distance_m``, ``stop_distance_ratio`` (actual /
         ideal); ``braking_onset_s``; ``slip_rms_error`` and ``slip_rms_samples``;
         ``theta_hat_final`` and ``theta_hat_final_valid`` (last road_estimate);
+        ``speed_error_max``, ``speed_error_rms`` and ``theta_error_max``;
         ``theta_hat_settling_s`` (list, one per entry of ``road_segments``, see
         :func:`theta_settling`); ``steps`` (run_status, else the plant_state count),
         ``end_reason`` (stopped, time_limit, error; None without run_status), ``end_detail``,
@@ -146,6 +196,7 @@ def summarize(run: RunData, scenario: Scenario, wall_s: float | None = None,
     onset = braking_onset_ns(run)
     slip_rms, slip_samples = slip_tracking_error(run)
     segments = theta_settling(run)
+    speed_error_max, speed_error_rms = speed_estimate_error(run)
     estimate = run.road_estimate
     steps = run.run_end.steps if run.run_end is not None else len(truth)
     return {
@@ -163,6 +214,9 @@ def summarize(run: RunData, scenario: Scenario, wall_s: float | None = None,
         "theta_hat_final": float(estimate.theta_hat[-1]) if len(estimate) else None,
         "theta_hat_final_valid": bool(estimate.valid[-1]) if len(estimate) else None,
         "theta_hat_settling_s": [segment["settling_s"] for segment in segments],
+        "speed_error_max": speed_error_max,
+        "speed_error_rms": speed_error_rms,
+        "theta_error_max": theta_estimate_error(run),
         "road_segments": segments,
         "steps": steps,
         "end_reason": run.run_end.reason if run.run_end else None,

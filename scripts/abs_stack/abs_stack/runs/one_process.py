@@ -4,8 +4,9 @@ Per sample k the lockstep graph does (docs/design.md §6; the node callbacks nam
 
     plant:      sample k, publish wheel_state (omega_k, P_k, v_k), imu (a_x,k)
                                                                            [PlantRun.sample]
-    estimator:  ThetaObserver.step(omega_k, P_k, dt) with dt = (t_k - t_{k-1})*1e-9, 0 at k = 0
-                                                                   [EstimatorNode.on_wheel_state]
+    estimator:  EstimationStage.on_wheel_state(t_k, omega_k, P_k), .on_imu(t_k, a_x,k) ->
+                the observer's or the fusion's estimate, dt = (t_k - t_{k-1})*1e-9 (0 at k = 0)
+                -> speed_estimate, road_estimate                  [EstimatorNode.on_wheel_state]
     mapping:    SlipReferenceStage.on_wheel_state(t_k, omega_k), then
                 .on_road_estimate(t_k, theta_hat_k, valid_k) -> lambda_d,k     [MappingNode]
     controller: BrakeCommandStage.on_wheel_state(t_k, omega_k, P_k, v_k), then, given one,
@@ -27,7 +28,8 @@ The baselines (locked wheel, the full-state oracle) run through
 :func:`abs_plant.simulation.simulate` and are converted the same way (:func:`trajectory_run`).
 
 No rclpy import.  Every core comes from its package's builder, which its node uses too
-(``abs_plant.simulation.build_plant_run``, ``abs_estimator.observer.build_observer``,
+(``abs_plant.simulation.build_plant_run``,
+``abs_estimator.estimation_stage.build_estimation_stage``,
 ``abs_mapping.slip_reference.build_reference_stage``, ``abs_controller.laws.build_command_stage``).
 """
 
@@ -46,8 +48,8 @@ import numpy as np
 from abs_controller.command_stage import (BrakeCommandOutput, BrakeCommandStage,
                                           SpeedEstimateSample)
 from abs_controller.laws import build_command_stage
-from abs_estimator.observer import build_observer
-from abs_graph.timebase import NS_PER_S, interval_s
+from abs_estimator.estimation_stage import build_estimation_stage
+from abs_graph.timebase import NS_PER_S
 from abs_mapping.slip_reference import build_reference_stage
 from abs_plant.oracle import FullStateSlipTracker
 from abs_plant.quarter_car import VehicleParameters
@@ -151,18 +153,13 @@ def run_stack_loop(scenario: Scenario, user: dict | None = None,
     """
     values = graph_parameters(user)
     plant = build_plant_run(scenario, values["plant"])
-    # The graph's controller waits for a speed_estimate of every stamp (run_stack wires one
-    # publisher, the estimator); this loop hands it none (controller_step's speed_estimate), so
-    # its controller must not wait for one.
-    controller = build_command_stage({**values["controller"],
-                                      "expected_speed_estimate_publishers": 0})
-    observer = mapping = None
-    if fixed_slip_ratio is None:
-        observer = build_observer(values["estimator"])
-        mapping = build_reference_stage(values["mapping"])
+    controller = build_command_stage(values["controller"])
+    # The estimator runs in the fixed-slip baselines too: a car without a speed sensor needs
+    # its speed estimate.
+    estimator = build_estimation_stage(values["estimator"])
+    mapping = build_reference_stage(values["mapping"]) if fixed_slip_ratio is None else None
     columns = _Columns([], [], [], [], [], [], [])
-    last_stamp_ns = None
-    # The controller's lockstep wait is wall time; a constant clock never lets it run out.
+    # The lockstep waits are wall time; a constant clock never lets them run out.
     now_s = 0.0
     while True:
         sample = plant.sample()
@@ -173,22 +170,29 @@ def run_stack_loop(scenario: Scenario, user: dict | None = None,
                               sample.slip_ratio, state.bristle_deflection_m,
                               state.brake_pressure_bar, sample.theta,
                               sample.friction_coefficient, state.distance_m))
-        columns.imu.append((stamp, measured.longitudinal_acceleration_m_s2,
-                            linear_acceleration_covariance(measured)[0]))
+        variance = linear_acceleration_covariance(measured)[0]
+        columns.imu.append((stamp, measured.longitudinal_acceleration_m_s2, variance))
+        estimates = estimator.on_wheel_state(stamp, measured.omega_rad_s,
+                                             measured.brake_pressure_bar, now_s)
+        estimates += estimator.on_imu(stamp, measured.longitudinal_acceleration_m_s2, variance,
+                                      now_s)
+        estimate = _only(estimates, stamp, "road_estimate")
+        columns.speed_estimate.append((stamp, estimate.vehicle_speed_hat_m_s,
+                                       estimate.vehicle_speed_std_m_s, estimate.slip_scale,
+                                       estimate.speed_valid))
         if fixed_slip_ratio is None:
-            dt_s = interval_s(stamp, last_stamp_ns)
-            estimate = observer.step(measured.omega_rad_s, measured.brake_pressure_bar, dt_s)
             columns.estimate.append((stamp, estimate.theta_hat, estimate.vehicle_speed_hat_m_s,
                                      estimate.valid))
             references = mapping.on_wheel_state(stamp, measured.omega_rad_s)
-            references += mapping.on_road_estimate(stamp, estimate.theta_hat,
-                                                   bool(estimate.valid))
+            references += mapping.on_road_estimate(stamp, estimate.theta_hat, estimate.valid)
             reference = _only(references, stamp, "slip_reference").slip_ratio
         else:
             reference = fixed_slip_ratio
-        last_stamp_ns = stamp
         columns.reference.append((stamp, float(reference)))
-        commands = controller_step(controller, stamp, measured, float(reference), now_s)
+        speed_estimate = SpeedEstimateSample(estimate.vehicle_speed_hat_m_s,
+                                             estimate.slip_scale, estimate.speed_valid)
+        commands = controller_step(controller, stamp, measured, float(reference), now_s,
+                                   speed_estimate)
         command = _only(commands, stamp, "brake_command").pressure_rate_bar_s
         columns.command.append((stamp, command))
         if sample.end_reason is not None:
@@ -320,8 +324,8 @@ def oracle_run(scenario: Scenario, params: VehicleParameters | None = None,
 
 # --- agreement with a recorded graph run --------------------------------------------------------
 #: The per-step topics compared by :func:`compare_runs` (clock carries only stamps).
-COMPARED_TOPICS = ("wheel_state", "plant_state", "imu", "road_estimate", "slip_reference",
-                   "brake_command")
+COMPARED_TOPICS = ("wheel_state", "plant_state", "imu", "road_estimate", "speed_estimate",
+                   "slip_reference", "brake_command")
 
 
 def compare_runs(first: RunData, second: RunData) -> dict:
