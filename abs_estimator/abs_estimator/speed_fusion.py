@@ -71,9 +71,11 @@ class FusionSettings:
         model_error_std_m_s2: standard deviation of the tyre model's prediction of a_x, added
             to the accelerometer's own variance, m/s^2.
         gate_sigma: a normalised innovation above this is a road change (dimensionless).
-        acquisition_share: while theta's uncertainty explains more than this share of the
-            innovation's variance, theta is being learnt (onset, road change): v and the bias
-            are not corrected and the gate is off (dimensionless, in (0, 1]).
+        acquisition_log_theta_std: while std(ln theta) is above this, theta is being learnt
+            (onset, road change): v and the bias are not corrected (for at most
+            acquisition_freeze_max_s) and the gate is off.
+        speed_bias_innovation_max: the innovation v and the bias are corrected with is
+            clipped to this many of its standard deviations (dimensionless).
         acquisition_freeze_max_s: v and the bias are corrected again after this long of
             acquiring (theta and v may each explain the innovation: no deadlock), s.
         consistency_time_constant_s: time constant of the low-passed squared normalised
@@ -81,10 +83,12 @@ class FusionSettings:
         consistency_max: above this low-passed squared normalised innovation the filter is
             inconsistent -- theta_hat is wrong by more than its covariance says (the linearisation
             after a large jump is overconfident): ln(theta) gets the random walk below and v and
-            the bias are not corrected as long as theta's uncertainty dominates (above).
+            the bias are not corrected, as while acquiring.
         inconsistent_log_theta_random_walk_sqrt_s: random-walk density of ln(theta) while
             inconsistent, 1/sqrt(s).
         gate_freeze_s: v and bias corrections frozen for this long after a road change, s.
+        gate_speed_min_m_s: no road-change gate while v_hat is below this (the wheel sensor's
+            resolution makes large innovations there), m/s.
         probe_slip_scale: slip_scale during a speed probe (dimensionless, in (0, 1]).
         probe_duration_s: length of a speed probe, s.
         probe_spacing_s: least time from the start of a probe to the start of the next, s.
@@ -112,12 +116,14 @@ class FusionSettings:
     bristle_random_walk_m_sqrt_s: float = 1e-4
     model_error_std_m_s2: float = 0.05
     gate_sigma: float = 6.0
-    acquisition_share: float = 0.5
+    acquisition_log_theta_std: float = 0.2
+    speed_bias_innovation_max: float = 3.0
     acquisition_freeze_max_s: float = 0.15
     consistency_time_constant_s: float = 0.02
     consistency_max: float = 9.0
     inconsistent_log_theta_random_walk_sqrt_s: float = 5.0
     gate_freeze_s: float = 0.1
+    gate_speed_min_m_s: float = 3.0
     probe_slip_scale: float = 0.3
     probe_duration_s: float = 0.08
     probe_spacing_s: float = 0.4
@@ -145,7 +151,9 @@ class FusionSettings:
             "model_error_std_m_s2": self.model_error_std_m_s2 > 0.0,
             "gate_sigma": self.gate_sigma > 0.0,
             "gate_freeze_s": self.gate_freeze_s >= 0.0,
-            "acquisition_share": 0.0 < self.acquisition_share <= 1.0,
+            "gate_speed_min_m_s": self.gate_speed_min_m_s >= 0.0,
+            "acquisition_log_theta_std": self.acquisition_log_theta_std > 0.0,
+            "speed_bias_innovation_max": self.speed_bias_innovation_max > 0.0,
             "acquisition_freeze_max_s": self.acquisition_freeze_max_s >= 0.0,
             "consistency_time_constant_s": self.consistency_time_constant_s > 0.0,
             "consistency_max": self.consistency_max > 0.0,
@@ -213,7 +221,7 @@ class FusionCounters:
 FusionConstants = namedtuple("FusionConstants", [
     "radius", "gravity", "sigma0", "sigma1", "sigma2", "mu_c", "mu_s", "v_s", "kappa",
     "log_theta_min", "log_theta_max", "q_bias", "q_log_theta", "q_log_theta_inconsistent",
-    "q_bristle", "r_model"])
+    "q_bristle", "r_model", "gate_speed_min"])
 
 _SPEED, _BIAS, _LOG_THETA, _BRISTLE = range(4)
 
@@ -235,7 +243,7 @@ class SpeedFusion:
         # Load the compiled step now (the first load in a process starts LLVM): in the first
         # sample it would stall the lockstep.
         _fuse_interval(np.zeros(4), np.eye(4), 0.0, 0.0, 0.0, 0.0, 1e-3, 1, True, False, False,
-                       6.0, 1.0, 0.5, True, self._constants)
+                       6.0, 1.0, 0.5, True, 3.0, self._constants)
         self._forget()
 
     def _kernel_constants(self) -> FusionConstants:
@@ -252,7 +260,8 @@ class SpeedFusion:
             q_log_theta=float(s.log_theta_random_walk_sqrt_s ** 2),
             q_log_theta_inconsistent=float(s.inconsistent_log_theta_random_walk_sqrt_s ** 2),
             q_bristle=float(s.bristle_random_walk_m_sqrt_s ** 2),
-            r_model=float(s.model_error_std_m_s2 ** 2))
+            r_model=float(s.model_error_std_m_s2 ** 2),
+            gate_speed_min=float(s.gate_speed_min_m_s))
 
     # --- lifecycle -------------------------------------------------------------------------
     def reset(self) -> None:
@@ -338,8 +347,9 @@ class SpeedFusion:
         tripped, self._innovation, acquiring = _fuse_interval(
             self._state, self._covariance, self._last_omega_rad_s, omega, accel,
             variance, dt, substeps, not bridged, freeze, inconsistent, s.gate_sigma,
-            s.log_theta_initial_std ** 2, s.acquisition_share,
-            self._acquiring_s < s.acquisition_freeze_max_s, self._constants)
+            s.log_theta_initial_std ** 2, s.acquisition_log_theta_std ** 2,
+            self._acquiring_s < s.acquisition_freeze_max_s, s.speed_bias_innovation_max,
+            self._constants)
         self._road_change = tripped
         self._acquiring_s = self._acquiring_s + dt if acquiring else 0.0
         if not bridged:
@@ -427,15 +437,16 @@ def _period_map(speed, bias, log_theta, z, omega0, omega1, accel, dt, substeps, 
 @compiled
 def _fuse_interval(x, p, omega0, omega1, accel, accel_variance, dt, substeps, learn,
                    freeze_speed_bias, inconsistent, gate_sigma, log_theta_prior_variance,
-                   acquisition_share, acquisition_freeze, c):
+                   acquisition_variance, acquisition_freeze, speed_bias_innovation_max, c):
     """One sample of SpeedFusion (compiled): x (4,) and p (4, 4) at the previous sample are
     corrected with this sample's a_x (if ``learn``) and propagated to this sample, in place.
 
     The gate: a normalised innovation above ``gate_sigma`` reopens ln(theta)'s variance to
     ``log_theta_prior_variance`` (its cross-covariances cleared) before the correction, and the
     v and b_a rows of the gain are zeroed then and while ``freeze_speed_bias``.
-    While theta's uncertainty explains more than ``acquisition_share`` of the innovation's
-    variance the v and b_a rows are zeroed too, if ``acquisition_freeze``.  ln(theta)'s variance
+    While ln(theta)'s variance is above ``acquisition_variance`` (or the filter is
+    ``inconsistent``) the v and b_a rows are zeroed too, if ``acquisition_freeze``; v and b_a
+    see the innovation clipped to ``speed_bias_innovation_max`` of its standard deviation.  ln(theta)'s variance
     is capped at its prior.  Returns (gate fired, normalised innovation, acquiring).
     """
     gravity = c.gravity
@@ -459,15 +470,16 @@ def _fuse_interval(x, p, omega0, omega1, accel, accel_variance, dt, substeps, le
         h_row = gravity * dforce
         h_row[1] += 1.0
         innovation = accel - (gravity * force + x[1])
+        x_log_theta_prior = x[2]
         ph = p @ h_row
         s = h_row @ ph + r_meas
         innovation_normalised = innovation / math.sqrt(s)
-        # While theta is being learnt (onset, road change) the innovation is the road's: v and
-        # b_a must not absorb it, and the gate has nothing to reopen.  "Being learnt": theta's
-        # uncertainty explains more than ``acquisition_share`` of the innovation's variance
-        # (where theta is not observable -- free rolling -- v and b_a are corrected as usual).
-        acquiring = h_row[2] * h_row[2] * p[2, 2] > acquisition_share * s
-        if not acquiring and abs(innovation_normalised) > gate_sigma:
+        # While theta is being learnt (onset, road change: its variance is above
+        # ``acquisition_variance``) the innovation is the road's: v and b_a must not absorb it
+        # (for a while: ``acquisition_freeze``), and the gate has nothing to reopen.
+        acquiring = inconsistent or p[2, 2] > acquisition_variance
+        if (not acquiring and x[0] > c.gate_speed_min
+                and abs(innovation_normalised) > gate_sigma):
             # A road change: the old theta says nothing about the new road.
             tripped = True
             for i in range(4):
@@ -477,18 +489,34 @@ def _fuse_interval(x, p, omega0, omega1, accel, accel_variance, dt, substeps, le
             ph = p @ h_row
             s = h_row @ ph + r_meas
         gain = ph / s
+        log_theta = x[2] + gain[2] * innovation
+        if log_theta < c.log_theta_min or log_theta > c.log_theta_max:
+            # The update would leave theta's bounds: theta is put on the bound and the others
+            # are corrected as if it were known there (else the clipped part of the innovation,
+            # which theta would have explained, is lost, and nothing explains it).
+            x[2] = c.log_theta_min if log_theta < c.log_theta_min else c.log_theta_max
+            known = p.copy()
+            for i in range(4):
+                known[2, i] = 0.0
+                known[i, 2] = 0.0
+            innovation -= h_row[2] * (x[2] - x_log_theta_prior)
+            ph = known @ h_row
+            s = h_row @ ph + r_meas
+            gain = ph / s
+            gain[2] = 0.0
         if tripped or (acquiring and acquisition_freeze) or freeze_speed_bias:
             gain[0] = 0.0
             gain[1] = 0.0
+        # v and b_a take at most a ``speed_bias_innovation_max`` sigma innovation: a single
+        # sample that the model cannot explain (a road change inside the period) must not move
+        # them far.
+        limit = speed_bias_innovation_max * math.sqrt(s)
+        bounded = min(max(innovation, -limit), limit)
         for i in range(4):
-            x[i] += gain[i] * innovation
+            x[i] += gain[i] * (bounded if i < 2 else innovation)
         # Joseph form: stays symmetric and positive with a gain that is not the optimal one.
         a = np.eye(4) - np.outer(gain, h_row)
         p[:, :] = a @ p @ a.T + r_meas * np.outer(gain, gain)
-        if x[2] < c.log_theta_min:
-            x[2] = c.log_theta_min
-        elif x[2] > c.log_theta_max:
-            x[2] = c.log_theta_max
         # The corrected state's own period (the Jacobians stay those of the prior).
         z_end, force = _period_map(x[0], x[1], x[2], x[3], omega0, omega1, accel, dt,
                                    substeps, c)
