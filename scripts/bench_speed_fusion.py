@@ -82,7 +82,8 @@ def _flat(section: dict, prefix: str = "") -> dict:
 
 
 def closed_loop_run(scenario_name: str, truth: VehicleParameters, bias_m_s2: float,
-                    perfect_knowledge: bool = False, seed: int = 7) -> dict:
+                    perfect_knowledge: bool = False, seed: int = 7,
+                    fusion_values: dict | None = None) -> dict:
     """One closed-loop stop on the plant ``truth``.
 
     The fusion run: belief Table 1, 48-tooth wheel sensor, the accelerometer with ``bias_m_s2``,
@@ -99,7 +100,7 @@ def closed_loop_run(scenario_name: str, truth: VehicleParameters, bias_m_s2: flo
     else:
         scenario = dataclasses.replace(scenario, sensors=dataclasses.replace(
             scenario.sensors, encoder_teeth=ENCODER_TEETH, seed=seed))
-        values = node_values()
+        values = node_values({"estimator": _nest(fusion_values or {})})
         fusion = build_speed_fusion(values["estimator"])
     plant = PlantRun(scenario, truth)
     controller = build_command_stage(values["controller"])
@@ -190,7 +191,8 @@ def judge(run: dict, twin_distance_m: float) -> dict:
     }
 
 
-def bench(scenarios=ROADS, biases=(0.1,), brake_gain_scale=0.85, mass_scale=1.2) -> list[dict]:
+def bench(scenarios=ROADS, biases=(0.1,), brake_gain_scale=0.85, mass_scale=1.2,
+          fusion_values: dict | None = None) -> list[dict]:
     """Every (scenario, bias) run, judged; prints one table row per run as it finishes."""
     truth = true_vehicle(brake_gain_scale, mass_scale)
     print(f"plant: K_b x{brake_gain_scale}, m and F_z x{mass_scale}; ABS believes Table 1; "
@@ -204,7 +206,8 @@ def bench(scenarios=ROADS, biases=(0.1,), brake_gain_scale=0.85, mass_scale=1.2)
         twins[name] = float(closed_loop_run(name, truth, 0.0, perfect_knowledge=True)
                             ["distance"][-1])
         for bias in biases:
-            figures = judge(closed_loop_run(name, truth, bias), twins[name])
+            figures = judge(closed_loop_run(name, truth, bias, fusion_values=fusion_values),
+                            twins[name])
             figures.update(scenario=name, bias_m_s2=bias)
             results.append(figures)
             f = figures
@@ -223,9 +226,15 @@ def main(argv=None) -> int:
     parser.add_argument("--bias", default="0.1", help="accelerometer biases, m/s^2, comma list")
     parser.add_argument("--brake-gain-scale", type=float, default=0.85)
     parser.add_argument("--mass-scale", type=float, default=1.2)
+    parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                        help="a FusionSettings field for the fusion, e.g. probe_spacing_s=0.3")
     args = parser.parse_args(argv)
+    fusion_values = {}
+    for item in args.set:
+        name, _, value = item.partition("=")
+        fusion_values[f"fusion.{name}"] = int(value) if name == "substeps" else float(value)
     bench(args.scenarios.split(","), tuple(float(b) for b in args.bias.split(",")),
-          args.brake_gain_scale, args.mass_scale)
+          args.brake_gain_scale, args.mass_scale, fusion_values)
     return 0
 
 

@@ -72,18 +72,15 @@ class FusionSettings:
             to the accelerometer's own variance, m/s^2.
         gate_sigma: a normalised innovation above this is a road change (dimensionless).
         acquisition_log_theta_std: while std(ln theta) is above this, theta is being learnt
-            (onset, road change): v and the bias are not corrected (for at most
-            acquisition_freeze_max_s) and the gate is off.
+            (onset, road change) and the gate is off (there is nothing to reopen).
         speed_bias_innovation_max: the innovation v and the bias are corrected with is
             clipped to this many of its standard deviations (dimensionless).
-        acquisition_freeze_max_s: v and the bias are corrected again after this long of
-            acquiring (theta and v may each explain the innovation: no deadlock), s.
         consistency_time_constant_s: time constant of the low-passed squared normalised
             innovation, s.
         consistency_max: above this low-passed squared normalised innovation the filter is
             inconsistent -- theta_hat is wrong by more than its covariance says (the linearisation
-            after a large jump is overconfident): ln(theta) gets the random walk below and v and
-            the bias are not corrected, as while acquiring.
+            after a large jump is overconfident): ln(theta) gets the random walk below and the
+            gate is off.
         inconsistent_log_theta_random_walk_sqrt_s: random-walk density of ln(theta) while
             inconsistent, 1/sqrt(s).
         gate_freeze_s: v and bias corrections frozen for this long after a road change, s.
@@ -114,11 +111,10 @@ class FusionSettings:
     bias_random_walk_m_s2_sqrt_s: float = 0.01
     log_theta_random_walk_sqrt_s: float = 0.2
     bristle_random_walk_m_sqrt_s: float = 1e-4
-    model_error_std_m_s2: float = 0.05
+    model_error_std_m_s2: float = 0.3
     gate_sigma: float = 6.0
     acquisition_log_theta_std: float = 0.2
     speed_bias_innovation_max: float = 3.0
-    acquisition_freeze_max_s: float = 0.15
     consistency_time_constant_s: float = 0.02
     consistency_max: float = 9.0
     inconsistent_log_theta_random_walk_sqrt_s: float = 5.0
@@ -129,7 +125,7 @@ class FusionSettings:
     probe_spacing_s: float = 0.4
     probe_speed_min_m_s: float = 5.0
     probe_relative_speed_std: float = 0.01
-    valid_log_theta_std: float = 0.1
+    valid_log_theta_std: float = 0.25
     valid_relative_speed_std: float = 0.03
     max_bridge_s: float = 0.5
     omega_limit_rad_s: float = 1000.0
@@ -154,7 +150,6 @@ class FusionSettings:
             "gate_speed_min_m_s": self.gate_speed_min_m_s >= 0.0,
             "acquisition_log_theta_std": self.acquisition_log_theta_std > 0.0,
             "speed_bias_innovation_max": self.speed_bias_innovation_max > 0.0,
-            "acquisition_freeze_max_s": self.acquisition_freeze_max_s >= 0.0,
             "consistency_time_constant_s": self.consistency_time_constant_s > 0.0,
             "consistency_max": self.consistency_max > 0.0,
             "inconsistent_log_theta_random_walk_sqrt_s":
@@ -243,7 +238,7 @@ class SpeedFusion:
         # Load the compiled step now (the first load in a process starts LLVM): in the first
         # sample it would stall the lockstep.
         _fuse_interval(np.zeros(4), np.eye(4), 0.0, 0.0, 0.0, 0.0, 1e-3, 1, True, False, False,
-                       6.0, 1.0, 0.5, True, 3.0, self._constants)
+                       6.0, 1.0, 0.5, 3.0, self._constants)
         self._forget()
 
     def _kernel_constants(self) -> FusionConstants:
@@ -283,7 +278,6 @@ class SpeedFusion:
         self._since_probe_start_s = math.inf
         self._innovation = 0.0
         self._mean_square_innovation = 0.0
-        self._acquiring_s = 0.0
         self._road_change = False
 
     def _initialise(self, omega_rad_s: float) -> None:
@@ -344,14 +338,12 @@ class SpeedFusion:
         freeze = self._freeze_left_s > 0.0
         self._freeze_left_s = max(self._freeze_left_s - dt, 0.0)
         inconsistent = self._mean_square_innovation > s.consistency_max
-        tripped, self._innovation, acquiring = _fuse_interval(
+        tripped, self._innovation = _fuse_interval(
             self._state, self._covariance, self._last_omega_rad_s, omega, accel,
             variance, dt, substeps, not bridged, freeze, inconsistent, s.gate_sigma,
             s.log_theta_initial_std ** 2, s.acquisition_log_theta_std ** 2,
-            self._acquiring_s < s.acquisition_freeze_max_s, s.speed_bias_innovation_max,
-            self._constants)
+            s.speed_bias_innovation_max, self._constants)
         self._road_change = tripped
-        self._acquiring_s = self._acquiring_s + dt if acquiring else 0.0
         if not bridged:
             weight = 1.0 - math.exp(-dt / s.consistency_time_constant_s)
             self._mean_square_innovation += weight * (self._innovation ** 2
@@ -437,17 +429,17 @@ def _period_map(speed, bias, log_theta, z, omega0, omega1, accel, dt, substeps, 
 @compiled
 def _fuse_interval(x, p, omega0, omega1, accel, accel_variance, dt, substeps, learn,
                    freeze_speed_bias, inconsistent, gate_sigma, log_theta_prior_variance,
-                   acquisition_variance, acquisition_freeze, speed_bias_innovation_max, c):
+                   acquisition_variance, speed_bias_innovation_max, c):
     """One sample of SpeedFusion (compiled): x (4,) and p (4, 4) at the previous sample are
     corrected with this sample's a_x (if ``learn``) and propagated to this sample, in place.
 
     The gate: a normalised innovation above ``gate_sigma`` reopens ln(theta)'s variance to
     ``log_theta_prior_variance`` (its cross-covariances cleared) before the correction, and the
-    v and b_a rows of the gain are zeroed then and while ``freeze_speed_bias``.
-    While ln(theta)'s variance is above ``acquisition_variance`` (or the filter is
-    ``inconsistent``) the v and b_a rows are zeroed too, if ``acquisition_freeze``; v and b_a
-    see the innovation clipped to ``speed_bias_innovation_max`` of its standard deviation.  ln(theta)'s variance
-    is capped at its prior.  Returns (gate fired, normalised innovation, acquiring).
+    v and b_a rows of the gain are zeroed then and while ``freeze_speed_bias``; the gate is off
+    while ln(theta)'s variance is above ``acquisition_variance`` or the filter is
+    ``inconsistent`` (ln(theta) then also gets the larger random walk).  v and b_a see the
+    innovation clipped to ``speed_bias_innovation_max`` of its standard deviation.
+    ln(theta)'s variance is capped at its prior.  Returns (gate fired, normalised innovation).
     """
     gravity = c.gravity
     r_meas = accel_variance + c.r_model
@@ -464,7 +456,6 @@ def _fuse_interval(x, p, omega0, omega1, accel, accel_variance, dt, substeps, le
         dz[i] = (z_i - z_end) / steps[i]
         dforce[i] = (force_i - force) / steps[i]
     tripped = False
-    acquiring = False
     innovation_normalised = 0.0
     if learn:
         h_row = gravity * dforce
@@ -475,8 +466,7 @@ def _fuse_interval(x, p, omega0, omega1, accel, accel_variance, dt, substeps, le
         s = h_row @ ph + r_meas
         innovation_normalised = innovation / math.sqrt(s)
         # While theta is being learnt (onset, road change: its variance is above
-        # ``acquisition_variance``) the innovation is the road's: v and b_a must not absorb it
-        # (for a while: ``acquisition_freeze``), and the gate has nothing to reopen.
+        # ``acquisition_variance``) the gate has nothing to reopen.
         acquiring = inconsistent or p[2, 2] > acquisition_variance
         if (not acquiring and x[0] > c.gate_speed_min
                 and abs(innovation_normalised) > gate_sigma):
@@ -504,7 +494,7 @@ def _fuse_interval(x, p, omega0, omega1, accel, accel_variance, dt, substeps, le
             s = h_row @ ph + r_meas
             gain = ph / s
             gain[2] = 0.0
-        if tripped or (acquiring and acquisition_freeze) or freeze_speed_bias:
+        if tripped or freeze_speed_bias:
             gain[0] = 0.0
             gain[1] = 0.0
         # v and b_a take at most a ``speed_bias_innovation_max`` sigma innovation: a single
@@ -539,7 +529,7 @@ def _fuse_interval(x, p, omega0, omega1, accel, accel_variance, dt, substeps, le
         for i in range(4):
             p[2, i] *= scale
             p[i, 2] *= scale
-    return tripped, innovation_normalised, acquiring
+    return tripped, innovation_normalised
 
 
 def fusion_settings(values: dict) -> FusionSettings:
