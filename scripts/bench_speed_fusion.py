@@ -29,10 +29,9 @@ import dataclasses
 import math
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
-
-from pathlib import Path
 
 from abs_controller.laws import build_command_stage
 from abs_estimator.observer import build_observer
@@ -42,7 +41,7 @@ from abs_plant.quarter_car import VehicleParameters
 from abs_plant.road import load_scenario
 from abs_plant.simulation import PlantRun
 from abs_stack.parameter_file import run_parameters
-from abs_stack.runs.stops import LOCK_CHECK_MIN_SPEED_M_S, LOCKED_SLIP
+from abs_stack.runs.stops import LOCKED_SLIP, LOCK_CHECK_MIN_SPEED_M_S
 
 ROADS = ("dry", "wet", "snow", "ice", "dry_to_ice", "ice_to_dry")
 ACCELEROMETER_NOISE_STD_M_S2 = 0.05

@@ -532,6 +532,64 @@ def _fuse_interval(x, p, omega0, omega1, accel, accel_variance, dt, substeps, le
     return tripped, innovation_normalised
 
 
+#: (description, range) of every FusionSettings field, for the estimator node's parameter table.
+_FIELD_TEXT = {
+    "period_s": ("fusion: nominal sample period T_s, s", (1e-5, 1.0)),
+    "substeps": ("fusion: tyre-model sub-steps per nominal period", (1, 100)),
+    "theta_min": ("fusion: lower bound of theta_hat", (1e-3, 100.0)),
+    "theta_max": ("fusion: upper bound of theta_hat", (1e-3, 100.0)),
+    "theta_initial": ("fusion: theta_hat at brake onset (high = slippery: the conservative "
+                      "side)", (1e-3, 100.0)),
+    "log_theta_initial_std": ("fusion: prior std of ln(theta) at onset", (1e-3, 10.0)),
+    "speed_initial_std_m_s": ("fusion: prior std of v = R*omega at onset, m/s", (1e-4, 10.0)),
+    "bias_initial_std_m_s2": ("fusion: prior std of the accelerometer bias, m/s^2",
+                              (1e-4, 10.0)),
+    "bristle_initial_std_m": ("fusion: prior std of the bristle state z at onset, m",
+                              (1e-9, 1.0)),
+    "bias_random_walk_m_s2_sqrt_s": ("fusion: random-walk density of the accelerometer bias, "
+                                     "m/s^2/sqrt(s)", (0.0, 10.0)),
+    "log_theta_random_walk_sqrt_s": ("fusion: random-walk density of ln(theta), 1/sqrt(s)",
+                                     (0.0, 100.0)),
+    "bristle_random_walk_m_sqrt_s": ("fusion: random-walk density of z, m/sqrt(s)",
+                                     (0.0, 1.0)),
+    "model_error_std_m_s2": ("fusion: std of the tyre model's prediction of a_x (added to the "
+                             "accelerometer's variance), m/s^2", (1e-4, 10.0)),
+    "gate_sigma": ("fusion: normalised innovation above which the road changed", (0.1, 1e3)),
+    "acquisition_log_theta_std": ("fusion: std(ln theta) above which theta is being learnt "
+                                  "and the gate is off", (1e-4, 10.0)),
+    "speed_bias_innovation_max": ("fusion: v and the bias see the innovation clipped to this "
+                                  "many standard deviations", (0.1, 1e9)),
+    "consistency_time_constant_s": ("fusion: time constant of the low-passed squared "
+                                    "normalised innovation, s", (1e-4, 10.0)),
+    "consistency_max": ("fusion: low-passed squared normalised innovation above which ln(theta) "
+                        "gets the larger random walk", (1e-3, 1e9)),
+    "inconsistent_log_theta_random_walk_sqrt_s": ("fusion: random-walk density of ln(theta) "
+                                                  "while inconsistent, 1/sqrt(s)", (0.0, 1e3)),
+    "gate_freeze_s": ("fusion: v and bias corrections frozen this long after a road change, s",
+                      (0.0, 10.0)),
+    "gate_speed_min_m_s": ("fusion: no road-change gate below this v_hat, m/s", (0.0, 100.0)),
+    "probe_slip_scale": ("fusion: slip_scale during a speed probe", (1e-3, 1.0)),
+    "probe_duration_s": ("fusion: length of a speed probe, s", (0.0, 10.0)),
+    "probe_spacing_s": ("fusion: least time between the starts of two speed probes, s",
+                        (0.0, 100.0)),
+    "probe_speed_min_m_s": ("fusion: no speed probe below this v_hat, m/s", (0.0, 100.0)),
+    "probe_relative_speed_std": ("fusion: a speed probe starts when std(v) > this * v_hat",
+                                 (1e-6, 1.0)),
+    "valid_log_theta_std": ("fusion: valid while std(ln theta) is below this", (1e-4, 10.0)),
+    "valid_relative_speed_std": ("fusion: ... and std(v) below this * v_hat", (1e-6, 10.0)),
+    "max_bridge_s": ("fusion: longest gap bridged by the model (longer: restart), s",
+                     (1e-5, 100.0)),
+    "omega_limit_rad_s": ("fusion: |omega| above this is rejected, rad/s", (1.0, 1e5)),
+    "acceleration_limit_m_s2": ("fusion: |a_x| above this is rejected, m/s^2", (1.0, 1e4)),
+}
+
+#: The fusion's rows of the estimator node's parameter table, (name, default, description,
+#: range): ``fusion.<FusionSettings field>``, so the observer's own names (theta_min, ...) do
+#: not collide.
+FUSION_PARAMETERS = tuple((f"fusion.{f.name}", getattr(FusionSettings(), f.name),
+                           *_FIELD_TEXT[f.name]) for f in fields(FusionSettings))
+
+
 def fusion_settings(values: dict) -> FusionSettings:
     """FusionSettings from the estimator node's parameter values (its field names, prefixed
     ``fusion.``; others ignored, missing ones default).
