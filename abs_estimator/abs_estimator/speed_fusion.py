@@ -91,6 +91,9 @@ class FusionSettings:
         probe_spacing_s: least time from the start of a probe to the start of the next, s.
         probe_speed_min_m_s: no probe while v_hat is below this, m/s.
         probe_relative_speed_std: a probe starts when std(v) > this * v_hat (dimensionless).
+        probe_remaining_stop_min_s: ... and the stop, at the present deceleration, is at least
+            this far from its end (a probe costs braking; near the end of a stop its lesson
+            would not be used: on dry the whole stop takes ~1.4 s), s.
         valid_log_theta_std: the estimate is valid while std(ln theta) is below this.
         valid_relative_speed_std: ... and std(v) is below this * v_hat (dimensionless).
         max_bridge_s: longest interval between accepted samples bridged by the model; longer
@@ -125,6 +128,7 @@ class FusionSettings:
     probe_spacing_s: float = 0.4
     probe_speed_min_m_s: float = 5.0
     probe_relative_speed_std: float = 0.01
+    probe_remaining_stop_min_s: float = 0.8
     valid_log_theta_std: float = 0.25
     valid_relative_speed_std: float = 0.03
     max_bridge_s: float = 0.5
@@ -159,6 +163,7 @@ class FusionSettings:
             "probe_spacing_s": self.probe_spacing_s >= self.probe_duration_s,
             "probe_speed_min_m_s": self.probe_speed_min_m_s >= 0.0,
             "probe_relative_speed_std": self.probe_relative_speed_std > 0.0,
+            "probe_remaining_stop_min_s": self.probe_remaining_stop_min_s >= 0.0,
             "valid_log_theta_std": self.valid_log_theta_std > 0.0,
             "valid_relative_speed_std": self.valid_relative_speed_std > 0.0,
             "max_bridge_s": self.max_bridge_s >= self.period_s,
@@ -352,12 +357,14 @@ class SpeedFusion:
             self.counters.road_changes += 1
             self._freeze_left_s = s.gate_freeze_s
         self._last_omega_rad_s = omega
-        self._schedule_probe(dt)
+        self._schedule_probe(dt, accel)
         return self._output()
 
     # --- internals -------------------------------------------------------------------------
-    def _schedule_probe(self, dt: float) -> None:
-        """A speed probe when std(v) is large, spaced and above the speed floor."""
+    def _schedule_probe(self, dt: float, accel: float) -> None:
+        """A speed probe when std(v) is large, spaced, above the speed floor and with enough
+        of the stop left to use what it teaches (v_hat over the deceleration a_x - b_a).
+        """
         s = self.settings
         self._since_probe_start_s += dt
         self._probe_left_s = max(self._probe_left_s - dt, 0.0)
@@ -365,7 +372,8 @@ class SpeedFusion:
         speed_std = math.sqrt(self._covariance[_SPEED, _SPEED])
         if (self._probe_left_s <= 0.0 and self._since_probe_start_s >= s.probe_spacing_s
                 and speed > s.probe_speed_min_m_s
-                and speed_std > s.probe_relative_speed_std * speed):
+                and speed_std > s.probe_relative_speed_std * speed
+                and speed > s.probe_remaining_stop_min_s * (self._state[_BIAS] - accel)):
             self.counters.probes += 1
             self._probe_left_s = s.probe_duration_s
             self._since_probe_start_s = 0.0
@@ -575,6 +583,8 @@ _FIELD_TEXT = {
     "probe_speed_min_m_s": ("fusion: no speed probe below this v_hat, m/s", (0.0, 100.0)),
     "probe_relative_speed_std": ("fusion: a speed probe starts when std(v) > this * v_hat",
                                  (1e-6, 1.0)),
+    "probe_remaining_stop_min_s": ("fusion: no speed probe when the stop, at the present "
+                                   "deceleration, ends sooner than this, s", (0.0, 100.0)),
     "valid_log_theta_std": ("fusion: valid while std(ln theta) is below this", (1e-4, 10.0)),
     "valid_relative_speed_std": ("fusion: ... and std(v) below this * v_hat", (1e-6, 10.0)),
     "max_bridge_s": ("fusion: longest gap bridged by the model (longer: restart), s",
