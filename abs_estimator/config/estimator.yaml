@@ -23,6 +23,40 @@ estimator:
     # wall time without input (after the first) that ends the node with exit 1, s
     # (run_stack sets 5; 0: never)
     input_timeout_s: 0.0
+    # accelerometer fusion (estimator fusion / auto; docs/field_conditions.md)
+    fusion:
+      period_s: 0.001
+      substeps: 2
+      theta_min: 0.3
+      theta_max: 12.0
+      theta_initial: 12.0
+      log_theta_initial_std: 1.5
+      speed_initial_std_m_s: 0.05
+      bias_initial_std_m_s2: 0.2
+      bristle_initial_std_m: 0.0001
+      bias_random_walk_m_s2_sqrt_s: 0.01
+      log_theta_random_walk_sqrt_s: 0.2
+      bristle_random_walk_m_sqrt_s: 0.0001
+      model_error_std_m_s2: 0.3
+      gate_sigma: 6.0
+      acquisition_log_theta_std: 0.2
+      speed_bias_innovation_max: 3.0
+      consistency_time_constant_s: 0.02
+      consistency_max: 9.0
+      inconsistent_log_theta_random_walk_sqrt_s: 5.0
+      gate_freeze_s: 0.1
+      gate_speed_min_m_s: 3.0
+      probe_slip_scale: 0.3
+      probe_duration_s: 0.08
+      probe_spacing_s: 0.4
+      probe_speed_min_m_s: 5.0
+      probe_relative_speed_std: 0.01
+      probe_remaining_stop_min_s: 0.8
+      valid_log_theta_std: 0.25
+      valid_relative_speed_std: 0.03
+      max_bridge_s: 0.5
+      omega_limit_rad_s: 1000.0
+      acceleration_limit_m_s2: 100.0
     # observer
     period_s: 0.001
     substeps: 10
