@@ -220,7 +220,7 @@ class EstimatorNode(Node):
     def on_imu(self, msg) -> None:
         """A decoded imu: the longitudinal acceleration and its variance (REP 145)."""
         self._publish(self.stage.on_imu(msg.stamp_ns, msg.linear_acceleration_x,
-                                        msg.linear_acceleration_covariance[0], time.monotonic()))
+                                        msg.linear_acceleration_covariance_0, time.monotonic()))
 
     def on_wait_timer(self) -> None:
         self._publish(self.stage.on_wait_timer(time.monotonic()))
