@@ -236,6 +236,7 @@ def test_parameters_cover_every_observer_field_and_the_yaml_holds_the_defaults()
     for name, default, description, _ in table:
         assert description, name
     shipped = yaml.safe_load(CONFIG.read_text())["estimator"]["ros__parameters"]
-    flat = {k: v for k, v in shipped.items() if k != "tire"}
-    flat.update({f"tire.{k}": v for k, v in shipped["tire"].items()})
+    flat = {k: v for k, v in shipped.items() if k not in ("tire", "fusion")}
+    for group in ("tire", "fusion"):
+        flat.update({f"{group}.{k}": v for k, v in shipped[group].items()})
     assert flat == {name: default for name, default, _, _ in table}

@@ -17,6 +17,9 @@ EXPECTED_FIELDS = {
     'RoadEstimate': {
         'header': HEADER, 'theta_hat': 'double', 'vehicle_speed_hat': 'double',
         'valid': 'boolean'},
+    'SpeedEstimate': {
+        'header': HEADER, 'vehicle_speed': 'double', 'vehicle_speed_std': 'double',
+        'slip_scale': 'double', 'valid': 'boolean'},
     'SlipReference': {'header': HEADER, 'slip_ratio': 'double'},
     'BrakeCommand': {'header': HEADER, 'pressure_rate': 'double'},
     'PlantState': {
@@ -29,6 +32,7 @@ EXPECTED_FIELDS = {
 }
 EXPECTED_TOPICS = {
     'WheelState': 'wheel_state', 'RoadEstimate': 'road_estimate',
+    'SpeedEstimate': 'speed_estimate',
     'SlipReference': 'slip_reference', 'BrakeCommand': 'brake_command',
     'PlantState': 'plant_state', 'RunStatus': 'run_status',
 }

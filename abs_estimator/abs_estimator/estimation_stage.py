@@ -274,7 +274,7 @@ class EstimationStage:
                 bool(estimate.valid), estimate.vehicle_speed_std_m_s, estimate.slip_scale,
                 bool(estimate.accepted), FUSION, bool(estimate.accepted))
         if not output.accepted:
-            self.notices.notice("rejected", f"rejected sample at {stamp_ns} ns (omega "
+            self.notices.notice("rejected", f"rejected wheel_state at {stamp_ns} ns (omega "
                                 f"{sample.omega_rad_s}, brake_pressure "
                                 f"{sample.brake_pressure_bar}, acceleration {acceleration}): "
                                 "held estimate published with valid = false")

@@ -27,6 +27,7 @@ from rclpy.signals import SignalHandlerOptions
 TOPICS = {
     abs_msg.WheelState: topology.WHEEL_STATE.name,
     abs_msg.RoadEstimate: topology.ROAD_ESTIMATE.name,
+    abs_msg.SpeedEstimate: topology.SPEED_ESTIMATE.name,
     abs_msg.SlipReference: topology.SLIP_REFERENCE.name,
     abs_msg.BrakeCommand: topology.BRAKE_COMMAND.name,
     abs_msg.PlantState: topology.PLANT_STATE.name,
