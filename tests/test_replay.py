@@ -32,6 +32,9 @@ ESTIMATOR = ("abs_estimator", "estimator_node")
 ESTIMATOR_YAML = REPO / "abs_estimator" / "config" / "estimator.yaml"
 PERIOD_NS = 1_000_000
 ANSWER_TOPICS = ("/road_estimate", "/slip_reference", "/brake_command")
+#: What a re-simulation report compares: the fed wheel_state and every per-step output.
+COMPARED_TOPICS = ("/wheel_state", "/road_estimate", "/speed_estimate", "/slip_reference",
+                   "/brake_command")
 
 
 # --- bags ----------------------------------------------------------------------------------------
@@ -356,15 +359,24 @@ def gone(pid: int) -> bool:
     return state == "Z"
 
 
+@pytest.fixture(scope="module")
+def field_stack_run(tmp_path_factory):
+    """The same of ice_field: no speed sensor, the accelerometer on imu, the fusion."""
+    return record_full_stack_run(tmp_path_factory.mktemp("field_stack"), "ice_field")
+
+
 @pytest.mark.slow
-def test_resim_of_a_full_stack_run_reproduces_every_output_exactly(ros_graph, full_stack_run,
-                                                                   tmp_path):
+@pytest.mark.parametrize("recording", ["full_stack_run", "field_stack_run"])
+def test_resim_of_a_full_stack_run_reproduces_every_output_exactly(ros_graph, recording,
+                                                                   tmp_path, request):
+    run = request.getfixturevalue(recording)
     out = tmp_path / "resim"
-    replay = start_replay(ros_graph, full_stack_run / "bag", "--resim", "--out", out)
+    replay = start_replay(ros_graph, run / "bag", "--resim", "--out", out)
     assert wait_for_exit(ros_graph, replay, timeout=120.0) == 0, replay.logs()
     report = read_report(out)
     assert report["ok"] and report["answered"] == report["samples"] == RUN_STEPS
-    for topic in ("/wheel_state",) + ANSWER_TOPICS:
+    assert set(report["topics"]) == set(COMPARED_TOPICS)
+    for topic in COMPARED_TOPICS:
         result = report["topics"][topic]
         assert result["compared"] == RUN_STEPS
         assert result["missing_in_resim"] == result["missing_in_original"] == 0
@@ -372,7 +384,7 @@ def test_resim_of_a_full_stack_run_reproduces_every_output_exactly(ros_graph, fu
             set(result["max_abs_difference"].values()) == {0.0}, (topic, result)
         assert set(result["mismatches"].values()) <= {0}
     counts = bag_counts(out / "bag")
-    for topic in ("/clock", "/wheel_state") + ANSWER_TOPICS:
+    for topic in ("/clock", "/imu") + COMPARED_TOPICS:
         assert counts[topic] == RUN_STEPS
     assert counts["/run_status"] == 1
     assert re.search(r"/road_estimate +theta_hat +0 +501 +0 +0", replay.stdout())

@@ -22,8 +22,8 @@ RUN_STACK = REPO / "scripts" / "run_stack.sh"
 #: Steps of the recorded run (dry, plant time_limit_s 0.5: samples 0 .. 500 ms).
 RUN_STEPS = 501
 #: The per-step topics every complete recording holds RUN_STEPS messages of.
-PER_STEP_TOPICS = ("/clock", "/wheel_state", "/road_estimate", "/slip_reference",
-                   "/brake_command")
+PER_STEP_TOPICS = ("/clock", "/wheel_state", "/imu", "/road_estimate", "/speed_estimate",
+                   "/slip_reference", "/brake_command")
 
 
 def bag_counts(bag: Path) -> dict[str, int]:
@@ -33,9 +33,9 @@ def bag_counts(bag: Path) -> dict[str, int]:
         return {c.topic: c.msgcount for c in reader.connections}
 
 
-def record_full_stack_run(folder: Path) -> Path:
-    """The run folder of a complete run_stack.sh recording (dry, 0.5 s of sim time, RUN_STEPS
-    samples on every per-step topic), made on a domain of its own under ``folder``."""
+def record_full_stack_run(folder: Path, scenario: str = "dry") -> Path:
+    """The run folder of a complete run_stack.sh recording (``scenario``, 0.5 s of sim time,
+    RUN_STEPS samples on every per-step topic), made on a domain of its own under ``folder``."""
     limits = folder / "limits.yaml"
     limits.write_text("plant:\n  ros__parameters:\n    time_limit_s: 0.5\n")
     short = []
@@ -44,7 +44,7 @@ def record_full_stack_run(folder: Path) -> Path:
         lease = DomainLease.acquire()
         try:
             result = subprocess.run(
-                [str(RUN_STACK), "dry", "--out", str(run), "--no-plots", "--ros-args-file",
+                [str(RUN_STACK), scenario, "--out", str(run), "--no-plots", "--ros-args-file",
                  str(limits)], capture_output=True, text=True, timeout=180,
                 env=ros_env(lease.domain_id, folder / "ros_log"), stdin=subprocess.DEVNULL)
         finally:

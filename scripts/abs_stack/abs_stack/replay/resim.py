@@ -18,6 +18,7 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 from rosbags.highlevel import AnyReader
 from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import Imu
 
 from abs_graph import stamps, topology, wire
 from abs_graph.gating import steady_clock
@@ -41,12 +42,17 @@ WATCHDOG_PERIOD_S = 0.02
 NODE_EXIT_TIMEOUT_S = 10.0
 
 
-def resim_processes(log_dir: Path, parameter_file: Path | None) -> list[NodeProcess]:
+def resim_processes(log_dir: Path, parameter_file: Path | None,
+                    feeds_imu: bool = False) -> list[NodeProcess]:
     """The three nodes (not started): installed console scripts with the shipped parameter
     files, the re-simulation's start-up match counts (:func:`abs_graph.topology.
-    start_up_wiring` of :data:`RESIM_GRAPH`), then the user's parameter file.
+    start_up_wiring` of :data:`RESIM_GRAPH`; with ``feeds_imu`` the feeder is the estimator's
+    imu publisher, as the plant was), then the user's parameter file.
     """
     wiring = topology.start_up_wiring(RESIM_GRAPH)
+    if feeds_imu:
+        wiring[topology.ESTIMATOR.name][
+            topology.ESTIMATOR.subscribes[topology.IMU.name]] = 1
     processes = []
     for resim_node in RESIM_NODES:
         node = resim_node.node
@@ -67,15 +73,19 @@ def resim_processes(log_dir: Path, parameter_file: Path | None) -> list[NodeProc
 # --- re-simulation: the feed and the lockstep ----------------------------------------------------
 @dataclasses.dataclass(frozen=True)
 class Sample:
-    """One fed step: the recorded wheel_state and the /clock of its stamp (serialised)."""
+    """One fed step: the recorded wheel_state, and the /clock and imu of its stamp (serialised;
+    None where the bag has none).
+    """
 
     stamp_ns: int
     wheel_state: bytes
     clock: bytes | None
+    imu: bytes | None = None
 
 
 def load_feed(reader: AnyReader) -> tuple[list[Sample], int, object | None]:
-    """The bag's wheel_state samples in recorded order, each with the /clock of its stamp.
+    """The bag's wheel_state samples in recorded order, each with the /clock and the imu of its
+    stamp.
 
     A sample repeating the previous stamp (the plant's re-send of an unanswered step) is skipped:
     the nodes drop duplicates, so it would never be answered.  Returns (samples, skipped
@@ -84,13 +94,16 @@ def load_feed(reader: AnyReader) -> tuple[list[Sample], int, object | None]:
     clocks = {}
     for _, _, data in topic_messages(reader, topology.CLOCK.name):
         clocks.setdefault(wire.stamp_ns(data), data)
+    imus = {}
+    for _, _, data in topic_messages(reader, "/" + topology.IMU.name):
+        imus.setdefault(wire.stamp_ns(data), data)
     samples, duplicates = [], 0
     for _, _, data in topic_messages(reader, "/" + topology.WHEEL_STATE.name):
         stamp_ns = wire.stamp_ns(data)
         if samples and samples[-1].stamp_ns == stamp_ns:
             duplicates += 1
             continue
-        samples.append(Sample(stamp_ns, data, clocks.get(stamp_ns)))
+        samples.append(Sample(stamp_ns, data, clocks.get(stamp_ns), imus.get(stamp_ns)))
     run_status = None
     for connection, _, data in topic_messages(reader, "/" + topology.RUN_STATUS.name):
         run_status = reader.deserialize(data, connection.msgtype)
@@ -145,7 +158,9 @@ class Lockstep:
         self.clock_pub = feeder.create_publisher(Clock, topology.CLOCK.name, qos)
         self.wheel_pub = feeder.create_publisher(WheelState, topology.WHEEL_STATE.name, qos)
         self.status_pub = feeder.create_publisher(RunStatus, topology.RUN_STATUS.name, qos)
+        self.imu_pub = feeder.create_publisher(Imu, topology.IMU.name, qos)
         self.feeds_clock = any(sample.clock is not None for sample in samples)
+        self.feeds_imu = any(sample.imu is not None for sample in samples)
         self.phase = self.STARTING
         self.index = 0  # the sample in flight; every earlier one was answered
         self.pending: set[str] = set()
@@ -172,6 +187,10 @@ class Lockstep:
                                (f" (no subscription from {', '.join(absent)})" if absent else ""))
         if self.feeds_clock and self.clock_pub.get_subscription_count() < 1:
             missing.append(f"{topology.CLOCK.name}: the recorder is not matched")
+        imu_readers = topology.subscribers_of(topology.IMU.name, RESIM_GRAPH)
+        if self.feeds_imu and self.imu_pub.get_subscription_count() < len(imu_readers):
+            missing.append(f"{self.imu_pub.topic_name}: {self.imu_pub.get_subscription_count()} "
+                           f"of {len(imu_readers)} readers matched")
         for node in RESIM_NODES:
             subscription, _ = self.recorder.subscriptions_by_topic[node.output_topic]
             if subscription.get_publisher_count() < 1:
@@ -195,6 +214,8 @@ class Lockstep:
             self.clock_pub.publish(sample.clock)
         self.pending = set(ANSWER_TOPICS)
         self.deadline_s = time.monotonic() + self.answer_timeout_s
+        if sample.imu is not None:
+            self.imu_pub.publish(sample.imu)
         self.wheel_pub.publish(sample.wheel_state)
 
     def on_recorded(self, topic: str, data: bytes) -> None:
@@ -286,7 +307,8 @@ def resim(reader: AnyReader, bag: Path, args, ros_argv: list[str], stop: SignalS
     if args.ros_args_file is not None:
         load_user_parameters(args.ros_args_file)  # UsageError (exit 2) before any node starts
     out = prepare_out_dir(args.out, "resim")
-    nodes = resim_processes(out / "logs", args.ros_args_file)
+    nodes = resim_processes(out / "logs", args.ros_args_file,
+                            feeds_imu=any(sample.imu is not None for sample in samples))
     print(f"resim: {bag} -> {out} ({len(samples)} wheel_state samples"
           f"{f', {duplicates} re-sent duplicates skipped' if duplicates else ''})", flush=True)
     gaps = feed_gaps(samples)

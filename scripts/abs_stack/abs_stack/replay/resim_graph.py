@@ -36,7 +36,10 @@ def _resim_node(node: topology.Node) -> ResimNode:
 #: The chain in the order one wheel_state's answer travels.
 RESIM_NODES = tuple(_resim_node(node) for node in topology.RESIM_CHAIN)
 ANSWER_TOPICS = tuple(node.output_topic for node in RESIM_NODES)
-#: Topics the resim report compares with the original bag (the fed one checks the feed).
-COMPARED_TOPICS = ("/" + topology.WHEEL_STATE.name,) + tuple("/" + topic for topic in ANSWER_TOPICS)
+#: Topics the resim report compares with the original bag (the fed one checks the feed): every
+#: per-step topic the re-simulated nodes publish.
+COMPARED_TOPICS = ("/" + topology.WHEEL_STATE.name,) + tuple(
+    "/" + topic for node in topology.RESIM_CHAIN for topic in node.publishes
+    if topology.TOPICS_BY_NAME[topic].per_step)
 #: Readers of wheel_state and run_status in a re-simulation: the three nodes and the recorder.
 RESIM_READERS = topology.subscribers_of(topology.WHEEL_STATE.name, RESIM_GRAPH)
