@@ -13,13 +13,15 @@ accelerometer is made here from the true state: a_x,k = (v_k - v_{k-1})/T_s + bi
 (omega, a_x); the mapping gets its theta_hat and valid; the controller (the shipped DAFC stage)
 gets v_hat as its vehicle speed and tracks slip_scale * lambda_d.
 
-Yardstick: the perfect-knowledge twin -- the same plant with ideal sensors and the speed sensor
+Yardsticks: /true v -- the same run (same sensors, belief and fusion theta_hat), but the
+controller is given the true v and the plain lambda_d (what v_hat and its probes cost); /twin --
+the perfect-knowledge twin: the same plant with ideal sensors and the speed sensor
 on, the ABS (the report's observer, mapping, controller) told the true constants, the true v
 to the controller (what abs_stack.runs.one_process.run_stack_loop runs).
 
 Per run: the stop completes; locked time while v > 3 m/s; max and RMS of |v_hat - v|/v while
 v > 3 m/s; theta_hat's worst relative error from 0.5 s after the onset and after each road change
-while v > 3 m/s; stop distance / the twin's; probes.  Also the cost of one fusion step.
+while v > 3 m/s; stop distance / both yardsticks; probes.  Also the cost of one fusion step.
 """
 
 from __future__ import annotations
@@ -82,13 +84,16 @@ def _flat(section: dict, prefix: str = "") -> dict:
 
 def closed_loop_run(scenario_name: str, truth: VehicleParameters, bias_m_s2: float,
                     perfect_knowledge: bool = False, seed: int = 7,
-                    fusion_values: dict | None = None) -> dict:
+                    fusion_values: dict | None = None, true_speed: bool = False) -> dict:
     """One closed-loop stop on the plant ``truth``.
 
     The fusion run: belief Table 1, 48-tooth wheel sensor, the accelerometer with ``bias_m_s2``,
     the fusion's v_hat to the controller and its slip_scale on the reference.  With
     ``perfect_knowledge`` the twin: ideal sensors, the report's observer and the controller told
-    the true constants, the true v to the controller.  Returns per-sample arrays and counters.
+    the true constants, the true v to the controller.  ``true_speed``: the fusion run, but the
+    controller is given the true v and the plain lambda_d (no probes): what v_hat alone costs.
+    ``fusion_values``: the fusion's parameters (``fusion.<field>``).  Returns per-sample arrays
+    and counters.
     """
     scenario = load_scenario(scenario_name)
     if perfect_knowledge:
@@ -126,6 +131,8 @@ def closed_loop_run(scenario_name: str, truth: VehicleParameters, bias_m_s2: flo
             estimate = fusion.step(measured.omega_rad_s, accel, variance, dt)
             step_cost_s += time.perf_counter() - started
             speed_hat, slip_scale = estimate.vehicle_speed_hat_m_s, estimate.slip_scale
+            if true_speed:
+                speed_hat, slip_scale = speed_true, 1.0
             bias_hat = estimate.accelerometer_bias_m_s2
         references = mapping.on_wheel_state(stamp, measured.omega_rad_s)
         references += mapping.on_road_estimate(stamp, estimate.theta_hat, bool(estimate.valid))
@@ -161,7 +168,7 @@ def _nest(values: dict) -> dict:
     return nested
 
 
-def judge(run: dict, twin_distance_m: float) -> dict:
+def judge(run: dict, twin_distance_m: float, true_speed_distance_m: float) -> dict:
     """The issue's figures for one run (see the module docstring)."""
     fast = run["speed"] > LOCK_CHECK_MIN_SPEED_M_S
     relative = np.abs(run["speed_hat"] - run["speed"]) / np.maximum(run["speed"], 1e-9)
@@ -183,6 +190,7 @@ def judge(run: dict, twin_distance_m: float) -> dict:
         "theta_error_max": float(theta_error[judged].max()) if judged.any() else math.nan,
         "distance_m": float(run["distance"][-1]),
         "distance_ratio": float(run["distance"][-1] / twin_distance_m),
+        "true_speed_ratio": float(run["distance"][-1] / true_speed_distance_m),
         "probes": run["counters"]["probes"],
         "road_changes": run["counters"]["road_changes"],
         "bias_hat_end": float(run["bias_hat"][-1]),
@@ -197,7 +205,8 @@ def bench(scenarios=ROADS, biases=(0.1,), brake_gain_scale=0.85, mass_scale=1.2,
     print(f"plant: K_b x{brake_gain_scale}, m and F_z x{mass_scale}; ABS believes Table 1; "
           f"{ENCODER_TEETH}-tooth wheel sensor; a_x noise {ACCELEROMETER_NOISE_STD_M_S2} m/s^2")
     print(f"{'road':<11} {'bias':>5} {'stop':>4} {'lock s':>6} {'|dv|/v max':>10} "
-          f"{'rms':>6} {'dth/th max':>10} {'dist m':>7} {'/twin':>7} {'probes':>6} "
+          f"{'rms':>6} {'dth/th max':>10} {'dist m':>7} {'/twin':>7} {'/true v':>7} "
+          f"{'probes':>6} "
           f"{'gates':>5} {'b_hat':>6} {'us/step':>7}")
     results = []
     twins = {}
@@ -205,15 +214,18 @@ def bench(scenarios=ROADS, biases=(0.1,), brake_gain_scale=0.85, mass_scale=1.2,
         twins[name] = float(closed_loop_run(name, truth, 0.0, perfect_knowledge=True)
                             ["distance"][-1])
         for bias in biases:
+            true_speed = closed_loop_run(name, truth, bias, fusion_values=fusion_values,
+                                         true_speed=True)["distance"][-1]
             figures = judge(closed_loop_run(name, truth, bias, fusion_values=fusion_values),
-                            twins[name])
+                            twins[name], true_speed)
             figures.update(scenario=name, bias_m_s2=bias)
             results.append(figures)
             f = figures
             print(f"{name:<11} {bias:>5.2f} {'yes' if f['stopped'] else 'NO':>4} "
                   f"{f['locked_time_s']:>6.3f} {100 * f['speed_error_max']:>9.2f}% "
                   f"{100 * f['speed_error_rms']:>5.2f}% {100 * f['theta_error_max']:>9.1f}% "
-                  f"{f['distance_m']:>7.2f} {f['distance_ratio']:>7.4f} {f['probes']:>6d} "
+                  f"{f['distance_m']:>7.2f} {f['distance_ratio']:>7.4f} "
+                  f"{f['true_speed_ratio']:>7.4f} {f['probes']:>6d} "
                   f"{f['road_changes']:>5d} {f['bias_hat_end']:>6.3f} "
                   f"{f['step_cost_us']:>7.1f}", flush=True)
     return results
