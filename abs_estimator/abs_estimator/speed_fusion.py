@@ -21,11 +21,23 @@ measured mu = -a_x*m/F_z gives the slip, hence v = R*omega/(1 - lambda) and the 
 friction peak dmu/dlambda ~ 0 and neither is observable.  The filter therefore asks for short
 *speed probes*: ``slip_scale`` < 1 for a short time (the controller tracks
 ``slip_scale * lambda_d``) whenever the speed's standard deviation grows past a fraction of v,
-not more often than a minimum spacing and only above a speed floor.
+not more often than a minimum spacing, only above a speed floor and not in the last part of a
+stop (a probe costs braking: on dry, where the whole stop takes ~1.4 s, 2 % of the distance).
 
 Road changes.  A normalised innovation above a gate reopens ln(theta)'s covariance (the road
 changed: the old theta is no information) and freezes the v and bias corrections for a while
-(the innovation is the road's, not the speed's).
+(the innovation is the road's, not the speed's).  The gate is off while theta is still being
+learnt and at low speed (where the wheel sensor's resolution makes large innovations).
+
+Guards against the EKF's linearisation (each found necessary in the closed loop, see
+scripts/bench_speed_fusion.py): when the low-passed squared normalised innovation says the
+filter is inconsistent (after a large jump its covariance is overconfident), ln(theta) gets a
+much larger random walk; an update that would push theta past a bound puts it on the bound and
+corrects the others as if theta were known there; v and the bias see the innovation clipped
+to a few standard deviations; ln(theta)'s variance never exceeds its prior.  The tyre-model
+error (``model_error_std_m_s2``, 0.3 m/s^2) dominates the 0.05 m/s^2 accelerometer noise: with
+a toothed wheel and the bristle damping term sigma1*z_dot following omega at once, a smaller
+value made v_hat drift 4-8 % on ice.
 
 Discretisation.  The measurement of sample k is the mean over the period (t_{k-1}, t_k], so
 it is a function of the state at t_{k-1} and of the inputs over the period: each step first
