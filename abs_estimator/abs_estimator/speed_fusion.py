@@ -120,7 +120,7 @@ class FusionSettings:
     theta_max: float = 12.0
     theta_initial: float = 12.0
     log_theta_initial_std: float = 1.5
-    speed_initial_std_m_s: float = 0.05
+    speed_initial_std_m_s: float = 0.01
     bias_initial_std_m_s2: float = 0.2
     bristle_initial_std_m: float = 1e-4
     bias_random_walk_m_s2_sqrt_s: float = 0.01
