@@ -108,6 +108,11 @@ class FusionSettings:
             would not be used: on dry the whole stop takes ~1.4 s), s.
         valid_log_theta_std: the estimate is valid while std(ln theta) is below this.
         valid_relative_speed_std: ... and std(v) is below this * v_hat (dimensionless).
+        wheel_speed_min_rad_s: no correction while omega is below this (a locked wheel), rad/s.
+        vehicle_speed_min_m_s: no correction while v_hat is below this, m/s: there the wheel
+            sensor's resolution and the wheel's spin-up when the brake lets go (the tyre then
+            pushes the car) make the tyre model's prediction unreliable, and a_x integrated
+            alone stays within a few cm/s to the stop.
         max_bridge_s: longest interval between accepted samples bridged by the model; longer
             gaps restart the filter from free rolling, s.
         omega_limit_rad_s: samples with |omega| above this are rejected, rad/s.
@@ -143,6 +148,8 @@ class FusionSettings:
     probe_remaining_stop_min_s: float = 0.8
     valid_log_theta_std: float = 0.25
     valid_relative_speed_std: float = 0.03
+    wheel_speed_min_rad_s: float = 1.0
+    vehicle_speed_min_m_s: float = 2.0
     max_bridge_s: float = 0.5
     omega_limit_rad_s: float = 1000.0
     acceleration_limit_m_s2: float = 100.0
@@ -178,6 +185,8 @@ class FusionSettings:
             "probe_remaining_stop_min_s": self.probe_remaining_stop_min_s >= 0.0,
             "valid_log_theta_std": self.valid_log_theta_std > 0.0,
             "valid_relative_speed_std": self.valid_relative_speed_std > 0.0,
+            "wheel_speed_min_rad_s": self.wheel_speed_min_rad_s >= 0.0,
+            "vehicle_speed_min_m_s": self.vehicle_speed_min_m_s >= 0.0,
             "max_bridge_s": self.max_bridge_s >= self.period_s,
             "omega_limit_rad_s": self.omega_limit_rad_s > 0.0,
             "acceleration_limit_m_s2": self.acceleration_limit_m_s2 > 0.0,
@@ -351,17 +360,22 @@ class SpeedFusion:
         if bridged:
             # One reading for a long interval: propagate, do not learn from it.
             self.counters.bridged_gaps += 1
+        # A locked wheel (the brake holds it) or a slow car tells nothing reliable about v: the
+        # tyre force then depends on v only through the Stribeck slope, weak and of the sign
+        # that lets an error in v_hat run away.  Integrate a_x there, learn nothing.
+        learn = (not bridged and omega >= s.wheel_speed_min_rad_s
+                 and self._state[_SPEED] >= s.vehicle_speed_min_m_s)
         substeps = max(s.substeps, int(math.ceil(dt / s.period_s * s.substeps - 1e-9)))
         freeze = self._freeze_left_s > 0.0
         self._freeze_left_s = max(self._freeze_left_s - dt, 0.0)
         inconsistent = self._mean_square_innovation > s.consistency_max
         tripped, self._innovation = _fuse_interval(
             self._state, self._covariance, self._last_omega_rad_s, omega, accel,
-            variance, dt, substeps, not bridged, freeze, inconsistent, s.gate_sigma,
+            variance, dt, substeps, learn, freeze, inconsistent, s.gate_sigma,
             s.log_theta_initial_std ** 2, s.acquisition_log_theta_std ** 2,
             s.speed_bias_innovation_max, self._constants)
         self._road_change = tripped
-        if not bridged:
+        if learn:
             weight = 1.0 - math.exp(-dt / s.consistency_time_constant_s)
             self._mean_square_innovation += weight * (self._innovation ** 2
                                                       - self._mean_square_innovation)
@@ -500,20 +514,20 @@ def _fuse_interval(x, p, omega0, omega1, accel, accel_variance, dt, substeps, le
             s = h_row @ ph + r_meas
         gain = ph / s
         log_theta = x[2] + gain[2] * innovation
-        if log_theta < c.log_theta_min or log_theta > c.log_theta_max:
+        on_bound = log_theta < c.log_theta_min or log_theta > c.log_theta_max
+        if on_bound:
             # The update would leave theta's bounds: theta is put on the bound and the others
             # are corrected as if it were known there (else the clipped part of the innovation,
             # which theta would have explained, is lost, and nothing explains it).
             x[2] = c.log_theta_min if log_theta < c.log_theta_min else c.log_theta_max
-            known = p.copy()
+            log_theta_variance = p[2, 2]
             for i in range(4):
-                known[2, i] = 0.0
-                known[i, 2] = 0.0
+                p[2, i] = 0.0
+                p[i, 2] = 0.0
             innovation -= h_row[2] * (x[2] - x_log_theta_prior)
-            ph = known @ h_row
+            ph = p @ h_row
             s = h_row @ ph + r_meas
             gain = ph / s
-            gain[2] = 0.0
         if tripped or freeze_speed_bias:
             gain[0] = 0.0
             gain[1] = 0.0
@@ -527,6 +541,8 @@ def _fuse_interval(x, p, omega0, omega1, accel, accel_variance, dt, substeps, le
         # Joseph form: stays symmetric and positive with a gain that is not the optimal one.
         a = np.eye(4) - np.outer(gain, h_row)
         p[:, :] = a @ p @ a.T + r_meas * np.outer(gain, gain)
+        if on_bound:
+            p[2, 2] = log_theta_variance
         # The corrected state's own period (the Jacobians stay those of the prior).
         z_end, force = _period_map(x[0], x[1], x[2], x[3], omega0, omega1, accel, dt,
                                    substeps, c)
@@ -599,6 +615,10 @@ _FIELD_TEXT = {
                                    "deceleration, ends sooner than this, s", (0.0, 100.0)),
     "valid_log_theta_std": ("fusion: valid while std(ln theta) is below this", (1e-4, 10.0)),
     "valid_relative_speed_std": ("fusion: ... and std(v) below this * v_hat", (1e-6, 10.0)),
+    "wheel_speed_min_rad_s": ("fusion: no correction below this omega (a locked wheel), "
+                              "rad/s", (0.0, 1000.0)),
+    "vehicle_speed_min_m_s": ("fusion: no correction below this v_hat (walking pace), m/s",
+                              (0.0, 100.0)),
     "max_bridge_s": ("fusion: longest gap bridged by the model (longer: restart), s",
                      (1e-5, 100.0)),
     "omega_limit_rad_s": ("fusion: |omega| above this is rejected, rad/s", (1.0, 1e5)),
