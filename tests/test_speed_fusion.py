@@ -219,3 +219,19 @@ def test_node_parameter_table_covers_every_setting_with_its_default_in_range():
         assert description and low <= default <= high, name
     assert fusion_settings({name: default for name, default, _, _ in FUSION_PARAMETERS}) \
         == FusionSettings()
+
+
+@pytest.mark.parametrize("omega_rad_s, start_omega_rad_s", [(0.0, 40.0), (6.0, 6.0)])
+def test_a_locked_wheel_or_a_slow_car_only_integrates_the_accelerometer(
+        omega_rad_s, start_omega_rad_s):
+    # A locked wheel (omega 0 at 10 m/s), or 1.5 m/s (below vehicle_speed_min_m_s): v_hat
+    # follows a_x - b_a, the bias and theta stay where they were.
+    fusion = SpeedFusion(BELIEF, FusionSettings())
+    start = fusion.step(start_omega_rad_s, 0.0, 0.0025, 0.0)
+    out = start
+    for _ in range(200):
+        out = fusion.step(omega_rad_s, -3.0, 0.0025, PERIOD_S)
+    assert out.vehicle_speed_hat_m_s == pytest.approx(
+        start.vehicle_speed_hat_m_s - 3.0 * 200 * PERIOD_S, abs=1e-9)
+    assert out.accelerometer_bias_m_s2 == start.accelerometer_bias_m_s2
+    assert out.theta_hat == start.theta_hat
