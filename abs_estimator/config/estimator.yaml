@@ -31,7 +31,7 @@ estimator:
       theta_max: 12.0
       theta_initial: 12.0
       log_theta_initial_std: 1.5
-      speed_initial_std_m_s: 0.05
+      speed_initial_std_m_s: 0.01
       bias_initial_std_m_s2: 0.2
       bristle_initial_std_m: 0.0001
       bias_random_walk_m_s2_sqrt_s: 0.01
@@ -54,6 +54,8 @@ estimator:
       probe_remaining_stop_min_s: 0.8
       valid_log_theta_std: 0.25
       valid_relative_speed_std: 0.03
+      wheel_speed_min_rad_s: 1.0
+      vehicle_speed_min_m_s: 2.0
       max_bridge_s: 0.5
       omega_limit_rad_s: 1000.0
       acceleration_limit_m_s2: 100.0
