@@ -3,8 +3,8 @@
 against its yardsticks on the same plant (issue 16; docs/field_conditions.md).
 
     . scripts/env.sh
-    python scripts/bench_field.py [--workers 2] [--out bench_results/field]
-                                  [--set NODE.PARAMETER=VALUE ...] [--no-sweep]
+    python scripts/bench_field.py [--sweep] [--workers 2] [--out OUT]
+                                  [--set NODE.PARAMETER=VALUE ...]
 
 Part 1, the shipped ``*_field`` scenarios (the field vehicle of docs/design.md §8: K_b 15 %
 below the belief, mass +20 % with its load, a 10 ms + 2 ms brake, a 48-tooth wheel sensor,
@@ -15,13 +15,13 @@ issue 16 (stop <= 1.01 x twin and <= 1.03 x oracle; while v > 3 m/s no lock, |v_
 <= 4 % at every sample and <= 2.5 % RMS, theta_hat within 10 % from 0.5 s after the onset and
 after each road change) are marked per row.
 
-Part 2, the sweep (unless --no-sweep): the six roads x true brake gain 0.8/1.0/1.2 x mass
+Part 2, with ``--sweep`` instead: the six roads x true brake gain 0.8/1.0/1.2 x mass
 0.8/1.0/1.2 x accelerometer bias -0.2/0/+0.2 m/s^2 x brake lag 0/10/20 ms with delays
 0/2/5 ms (486 field vehicles, :func:`abs_stack.bench.field.field_grid`), each against its twin:
 the distribution of stop / twin, the worst cases, stops completed.
 
-Writes OUT/results.json and OUT.md (beside OUT: bench_results/field.md is committed) and prints
-the tables.
+Writes OUT/results.json and OUT.md beside it (OUT: bench_results/field, with --sweep
+bench_results/field_sweep; both .md files are committed) and prints the tables.
 """
 
 from __future__ import annotations
@@ -41,6 +41,7 @@ from abs_stack.bench.field import field_grid, run_field
 
 REPO = repository()
 DEFAULT_OUT = REPO / "bench_results" / "field"
+DEFAULT_SWEEP_OUT = REPO / "bench_results" / "field_sweep"
 #: Issue 16's targets.
 TWIN_RATIO_TARGET, ORACLE_RATIO_TARGET = 1.01, 1.03
 SPEED_ERROR_MAX_TARGET, SPEED_ERROR_RMS_TARGET, THETA_ERROR_TARGET = 0.04, 0.025, 0.10
@@ -58,7 +59,8 @@ def _mark(value, target) -> str:
 
 
 def shipped_table(rows: list[dict]) -> str:
-    header = ["scenario", "stop m", "÷ twin", "÷ oracle", "no lag ÷ twin", "locked s",
+    header = ["scenario", "stop m", "÷ twin", "÷ oracle", "no lag: ÷ twin", "no lag: locked s",
+              "locked s",
               "max |v̂−v|/v", "RMS |v̂−v|/v", "max θ̂ err", "end"]
     lines = []
     for row in rows:
@@ -70,6 +72,7 @@ def shipped_table(rows: list[dict]) -> str:
             number(twin_ratio, ".4f") + _mark(twin_ratio, TWIN_RATIO_TARGET),
             number(oracle_ratio, ".4f") + _mark(oracle_ratio, ORACLE_RATIO_TARGET),
             number(None if no_lag is None else no_lag / row["twin"]["stop_distance_m"], ".4f"),
+            number(row["stack_no_lag"]["locked_time_s"], ".3f"),
             number(stack["locked_time_s"], ".3f") + _mark(stack["locked_time_s"], 0.0),
             number(stack["speed_error_max"], ".2%")
             + _mark(stack["speed_error_max"], SPEED_ERROR_MAX_TARGET),
@@ -109,44 +112,51 @@ def sweep_tables(rows: list[dict]) -> str:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--workers", type=int, default=2)
-    parser.add_argument("--out", type=Path, default=DEFAULT_OUT)
+    parser.add_argument("--out", type=Path, default=None,
+                        help="default bench_results/field (--sweep: bench_results/field_sweep)")
     parser.add_argument("--set", dest="overrides", action="append", default=[],
                         metavar="NODE.PARAMETER=VALUE")
-    parser.add_argument("--no-sweep", action="store_true", help="only the shipped scenarios")
+    parser.add_argument("--sweep", action="store_true",
+                        help="the 486-vehicle sweep instead of the shipped scenarios")
     args = parser.parse_args(argv)
     try:
         user = parse_overrides(args.overrides)
     except ValueError as error:
         parser.error(str(error))
     machine = machine_summary()
+    results = {"machine": machine, "overrides": user, "workers": args.workers}
     started = time.perf_counter()
-    shipped = run_field([load_scenario(name) for name in field_scenario_names()], user,
-                        workers=args.workers, yardsticks=True)
-    shipped_wall = time.perf_counter() - started
-    text = (f"Measured {machine_line(machine)}.\n\n"
-            f"## Shipped field scenarios ({shipped_wall:.0f} s)\n\n"
-            "Targets (issue 16): stop ≤ 1.01 × the perfect-knowledge twin and ≤ 1.03 × the "
-            "oracle on the same plant; while v > 3 m/s no lock, |v̂ − v|/v ≤ 4 % at every "
-            "sample and ≤ 2.5 % RMS, θ̂ within 10 % from 0.5 s after the onset and after each "
-            "road change. ✗ marks a miss.  *no lag ÷ twin*: the same run with an ideal brake "
-            "against the (lagged) twin.\n\n" + shipped_table(shipped) + "\n")
-    results = {"machine": machine, "overrides": user, "workers": args.workers,
-               "shipped": shipped, "shipped_wall_s": shipped_wall}
-    if not args.no_sweep:
-        started = time.perf_counter()
+    if args.sweep:
+        out = args.out or DEFAULT_SWEEP_OUT
         sweep = run_field(field_grid(), user, workers=args.workers)
-        sweep_wall = time.perf_counter() - started
-        results.update(sweep=sweep, sweep_wall_s=sweep_wall)
-        text += (f"\n## Sweep over the field family ({len(sweep)} vehicles, {sweep_wall:.0f} s "
-                 f"with {args.workers} workers; target ≤ {SWEEP_WALL_TARGET_S:.0f} s)\n\n"
-                 "Roads dry, wet, snow, ice, dry_to_ice, ice_to_dry × true K_b 0.8/1.0/1.2 × "
-                 "mass 0.8/1.0/1.2 × accelerometer bias −0.2/0/+0.2 m/s² × brake lag 0/10/20 ms "
-                 "with delays 0/2/5 ms; the belief is Table 1; each against its twin.\n\n"
-                 + sweep_tables(sweep) + "\n")
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "results.json").write_text(json.dumps(results, indent=1) + "\n")
-    (args.out.parent / f"{args.out.name}.md").write_text(
-        "# Field conditions (scripts/bench_field.py)\n\n" + text)
+        wall = time.perf_counter() - started
+        results.update(sweep=sweep, sweep_wall_s=wall)
+        title = "Field conditions: the sweep over the field family"
+        text = (f"Measured {machine_line(machine)}: {len(sweep)} vehicles in {wall:.0f} s with "
+                f"{args.workers} workers (target ≤ {SWEEP_WALL_TARGET_S:.0f} s).\n\n"
+                "Roads dry, wet, snow, ice, dry_to_ice, ice_to_dry (the shipped `*_field` "
+                "scenarios' sensors) × true K_b 0.8/1.0/1.2 × mass 0.8/1.0/1.2 (F_z with it) × "
+                "accelerometer bias −0.2/0/+0.2 m/s² × brake lag 0/10/20 ms with delays 0/2/5 ms; "
+                "the belief is Table 1; each against its perfect-knowledge twin.\n\n"
+                + sweep_tables(sweep) + "\n")
+    else:
+        out = args.out or DEFAULT_OUT
+        shipped = run_field([load_scenario(name) for name in field_scenario_names()], user,
+                            workers=args.workers, yardsticks=True)
+        wall = time.perf_counter() - started
+        results.update(shipped=shipped, shipped_wall_s=wall)
+        title = "Field conditions: the shipped field scenarios"
+        text = (f"Measured {machine_line(machine)} ({wall:.0f} s).\n\n"
+                "Targets (issue 16): stop ≤ 1.01 × the perfect-knowledge twin and ≤ 1.03 × the "
+                "oracle on the same plant; while v > 3 m/s no lock, |v̂ − v|/v ≤ 4 % at every "
+                "sample and ≤ 2.5 % RMS, θ̂ within 10 % from 0.5 s after the onset and after "
+                "each road change. ✗ marks a miss. *no lag*: the same run with an ideal brake "
+                "(its stop against the twin, which keeps the lag, and its locked time).\n\n"
+                + shipped_table(shipped) + "\n")
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "results.json").write_text(json.dumps(results, indent=1) + "\n")
+    (out.parent / f"{out.name}.md").write_text(
+        f"# {title} (scripts/bench_field.py{' --sweep' if args.sweep else ''})\n\n" + text)
     print(text)
     return 0
 

@@ -56,8 +56,8 @@ def test_one_process_loop_reproduces_the_graph_exactly(graph_run):
     _, graph = graph_run
     loop = run_stack_loop(load_scenario("dry"), OVERRIDES)
     assert graph.run_end.steps == loop.run_end.steps == 501  # t = 0 .. 0.5 s
-    for topic in ("wheel_state", "plant_state", "road_estimate", "slip_reference",
-                  "brake_command"):
+    for topic in ("wheel_state", "plant_state", "imu", "road_estimate", "speed_estimate",
+                  "slip_reference", "brake_command"):
         a, b = getattr(graph, topic), getattr(loop, topic)
         for field in dataclasses.fields(a):
             np.testing.assert_array_equal(getattr(a, field.name), getattr(b, field.name),
@@ -69,6 +69,34 @@ def test_one_process_loop_reproduces_the_graph_exactly(graph_run):
     scenario = load_scenario("dry")
     for key in ("stop_distance_m", "slip_rms_error", "theta_hat_settling_s", "locked_time_s"):
         assert summarize(graph, scenario)[key] == summarize(loop, scenario)[key], key
+
+
+@pytest.mark.slow
+def test_one_process_loop_reproduces_a_field_run_exactly(tmp_path):
+    """No speed sensor, the accelerometer, the brake's lag, a toothed wheel and noise: the
+    graph (fusion on imu, the controller on speed_estimate) against the loop, bit for bit."""
+    from support.ros_harness import DomainLease, ros_env
+    params = tmp_path / "limits.yaml"
+    params.write_text("plant:\n  ros__parameters:\n    time_limit_s: 0.8\n")
+    lease = DomainLease.acquire()
+    try:
+        result = subprocess.run(
+            [str(REPO / "scripts" / "run_stack.sh"), "dry_to_ice_field", "--out",
+             str(tmp_path / "run"), "--no-plots", "--ros-args-file", str(params)],
+            env=ros_env(lease.domain_id, tmp_path / "ros_log"), capture_output=True, text=True,
+            timeout=240)
+    finally:
+        lease.release()
+    assert result.returncode == 0, result.stdout + result.stderr
+    graph = read_run(tmp_path / "run" / "bag")
+    loop = run_stack_loop(load_scenario("dry_to_ice_field"), {"plant": {"time_limit_s": 0.8}})
+    comparison = compare_runs(graph, loop)
+    assert comparison["identical"], comparison
+    assert graph.run_end.steps == 801 and len(graph.speed_estimate) == 801
+    # The field run used what a car has: no measured speed, the fusion's estimate instead.
+    assert np.all(np.isnan(graph.wheel_state.vehicle_speed_m_s))
+    assert np.all(graph.imu.variance_m2_s4 == pytest.approx(0.05 ** 2))
+    assert np.all(graph.speed_estimate.valid[100:])
 
 
 @pytest.mark.slow

@@ -168,6 +168,12 @@ class Scenario:
             object.__setattr__(self, name, array)
         object.__setattr__(self, "vehicle", MappingProxyType(dict(self.vehicle)))
 
+    def __reduce__(self):
+        # A mappingproxy does not pickle: rebuild from a plain dict (benchmark workers get
+        # scenarios through multiprocessing).
+        return (Scenario, (self.name, self.road, self.initial_speed_m_s, self.sensors,
+                           self.description, dict(self.vehicle), self.brake))
+
     def theta_at(self, distance_m: float) -> float:
         """Road parameter theta at travelled distance x (m)."""
         if len(self.road) == 1:

@@ -85,3 +85,14 @@ def test_invalid_scenarios_name_the_field(text, field):
 def test_malformed_yaml_is_a_clear_error(text):
     with pytest.raises(ScenarioError, match="bad.yaml"):
         parse_scenario(text, origin="bad.yaml")
+
+
+@pytest.mark.unit
+def test_a_field_scenario_pickles_to_an_equal_one():
+    """Benchmark workers receive scenarios through multiprocessing."""
+    import pickle
+
+    scenario = load_scenario("dry_to_ice_field")
+    copy = pickle.loads(pickle.dumps(scenario))
+    assert copy == scenario and dict(copy.vehicle) == dict(scenario.vehicle)
+    assert copy.brake == scenario.brake and copy.theta_at(50.0) == scenario.theta_at(50.0)
