@@ -8,6 +8,7 @@
   <license>Apache-2.0</license>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>abs_msgs</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
   <!-- the tyre and vehicle model (abs_plant.tire, abs_plant.quarter_car) is the plant's: the observer uses the same equations and parameter set, so it stays there, and the observer depends on it -->
   <exec_depend>abs_plant</exec_depend>
   <exec_depend>python3-numpy</exec_depend>

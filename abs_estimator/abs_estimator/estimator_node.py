@@ -26,6 +26,7 @@ import time
 
 from rclpy.node import Node
 from rclpy.task import Future
+from sensor_msgs.msg import Imu
 
 from abs_estimator.estimation_stage import (ESTIMATOR_CHOICES, StageSettings,
                                             build_estimation_stage)
@@ -42,7 +43,6 @@ from abs_graph.watchdog import INPUT_TIMEOUT_PARAMETER, InputWatchdog
 from abs_graph.wire import codec_for, subscribe_samples
 from abs_msgs.msg import RoadEstimate, RunStatus, SpeedEstimate, WheelState
 from abs_plant.quarter_car import VEHICLE_PARAMETERS as PLANT_VEHICLE_PARAMETERS, VehicleParameters
-from sensor_msgs.msg import Imu
 
 _ROAD_ESTIMATE = codec_for(RoadEstimate)
 _SPEED_ESTIMATE = codec_for(SpeedEstimate)

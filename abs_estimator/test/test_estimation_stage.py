@@ -1,6 +1,7 @@
 """abs_estimator.estimation_stage: pairing wheel_state with imu, the choice of estimator per
 sample, stamps -- with recording stand-ins for the two cores (what each was asked, with which dt)
-and the real observer for the report's path."""
+and the real observer for the report's path.
+"""
 
 from __future__ import annotations
 
@@ -9,10 +10,10 @@ from dataclasses import dataclass
 
 import pytest
 
-from abs_estimator.estimation_stage import (FUSION, OBSERVER, EstimationStage, StageSettings,
+from abs_estimator.estimation_stage import (EstimationStage, FUSION, OBSERVER, StageSettings,
                                             build_estimation_stage)
-from abs_estimator.observer import build_observer
 from abs_estimator.estimator_node import parameter_table
+from abs_estimator.observer import build_observer
 
 MS = 1_000_000  # ns
 
