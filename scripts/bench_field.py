@@ -6,7 +6,7 @@ against its yardsticks on the same plant (issue 16; docs/field_conditions.md).
     python scripts/bench_field.py [--sweep] [--workers 2] [--out OUT]
                                   [--set NODE.PARAMETER=VALUE ...]
 
-Part 1, the shipped ``*_field`` scenarios (the field vehicle of docs/design.md §8: K_b 15 %
+Part 1, the shipped ``*_field`` scenarios (the field vehicle of docs/field_conditions.md: K_b 15 %
 below the belief, mass +20 % with its load, a 10 ms + 2 ms brake, a 48-tooth wheel sensor,
 0.5 bar pressure noise, accelerometer bias 0.1 m/s^2 and noise 0.05 m/s^2, no speed sensor):
 each run of the graph's cores in one process against its perfect-knowledge twin and the

@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """Accuracy of the speed fusion (abs_estimator.speed_fusion) in a closed loop without a speed
-sensor, on a vehicle the ABS does not know (issue 16, docs/design.md §8).
+sensor, on a vehicle the ABS does not know (issue 16, docs/field_conditions.md).
 
     . scripts/env.sh
     python scripts/bench_speed_fusion.py [--scenarios dry,ice] [--bias 0.1,-0.2,0.2]

@@ -1,4 +1,4 @@
-"""The accelerometer speed fusion (abs_estimator.speed_fusion, docs/design.md §8, issue 16)."""
+"""The accelerometer speed fusion (abs_estimator.speed_fusion, docs/field_conditions.md, issue 16)."""
 
 import dataclasses
 import math

@@ -14,7 +14,7 @@ with the measured omega.  Measurement: the accelerometer's reading over the peri
     a_x = (F_z/m)*(mean over the period of sigma0*z + sigma1*z_dot + sigma2*v_r) + b_a,
 
 so the filter needs only R, F_z/m (= g = 9.8 m/s^2 for every load) and the tyre parameters:
-never K_b, I or m alone (docs/design.md §8 "What a prototype found").
+never K_b, I or m alone (docs/field_conditions.md).
 
 Observability.  At low slip the tyre curve's slope is sigma0/kappa on every road, so the
 measured mu = -a_x*m/F_z gives the slip, hence v = R*omega/(1 - lambda) and the bias; at the
@@ -64,7 +64,7 @@ from abs_plant.tire import bristle_decay_rate, bristle_step, compiled, stribeck_
 
 @dataclass(frozen=True)
 class FusionSettings:
-    """Tuning of :class:`SpeedFusion` (defaults: docs/design.md §8).
+    """Tuning of :class:`SpeedFusion` (defaults: docs/field_conditions.md).
 
     Attributes:
         period_s: nominal sample period T_s, s.

@@ -12,7 +12,7 @@ Definitions used by :func:`summarize` (docs/design.md §2, §6):
   |theta_hat - theta| / theta <= 5 % holds at every judged sample of the segment; judged samples
   are those with v > 3 m/s and a road_estimate of the same stamp.  ``None`` when the last judged
   sample is outside the band, or when the segment has no judged sample;
-- ``speed_error_max`` and ``speed_error_rms`` (field conditions, docs/design.md §8): max and RMS
+- ``speed_error_max`` and ``speed_error_rms`` (docs/field_conditions.md): max and RMS
   of |v_hat - v| / v over the plant_state samples paired with speed_estimate, from the onset,
   while the true v > 3 m/s (a NaN estimate counts as 1, 100 % off);
 - ``theta_error_max``: max |theta_hat - theta| / theta over the samples with v > 3 m/s from
