@@ -1,10 +1,11 @@
 """Field conditions in the one-process loop: a scenario's run against its yardsticks on the same
 plant, and the grid of field vehicles (scripts/bench_field.py writes the tables).
 
-Yardsticks (docs/field_conditions.md): the *perfect-knowledge twin* -- the same road, true vehicle and
-brake with ideal sensors, the speed sensor on and the ABS told the true constants through its
-parameters (:func:`abs_plant.road.perfect_knowledge_twin`, :func:`abs_plant.road.belief_of_truth`)
--- and the full-state *oracle* on the same plant (true constants, actuator state included).
+Yardsticks (docs/field_conditions.md): the *perfect-knowledge twin* -- the same road, true
+vehicle and brake with ideal sensors, the speed sensor on and the ABS told the true constants
+through its parameters (:func:`abs_plant.road.perfect_knowledge_twin`,
+:func:`abs_plant.road.belief_of_truth`) -- and the full-state *oracle* on the same plant (true
+constants, actuator state included).
 """
 
 from __future__ import annotations
