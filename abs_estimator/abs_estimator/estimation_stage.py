@@ -162,7 +162,7 @@ class EstimationStage:
                                     f"dropped a duplicate wheel_state stamped {stamp_ns} ns")
                 return outputs
             self.notices.notice("stamp_reset", f"wheel_state stamp went back from "
-                                f"{self._last_wheel_stamp} to {stamp_ns} ns: estimators reset "
+                                f"{self._last_wheel_stamp} to {stamp_ns} ns: observer reset and fusion reset "
                                 "(a looped replay?)")
             outputs += self._answer_all()
             self._reset()
