@@ -162,8 +162,8 @@ class EstimationStage:
                                     f"dropped a duplicate wheel_state stamped {stamp_ns} ns")
                 return outputs
             self.notices.notice("stamp_reset", f"wheel_state stamp went back from "
-                                f"{self._last_wheel_stamp} to {stamp_ns} ns: observer reset and fusion reset "
-                                "(a looped replay?)")
+                                f"{self._last_wheel_stamp} to {stamp_ns} ns: observer reset and "
+                                "fusion reset (a looped replay?)")
             outputs += self._answer_all()
             self._reset()
         self._last_wheel_stamp = stamp_ns

@@ -113,6 +113,12 @@ class FusionSettings:
             sensor's resolution and the wheel's spin-up when the brake lets go (the tyre then
             pushes the car) make the tyre model's prediction unreliable, and a_x integrated
             alone stays within a few cm/s to the stop.
+        free_rolling_acceleration_m_s2: below ``vehicle_speed_min_m_s``, an |a_x - b_a| under
+            this means the tyre carries no force, so the wheel rolls freely and v = R*omega:
+            v_hat is set to it.  Without, a car the brake has let go of at walking pace keeps
+            the v_hat that a_x integrated with a slightly wrong bias gives, which drifts above
+            R*omega; the controller then reads a slip the wheel does not have, keeps the brake
+            off, and the car rolls on to the time limit.
         max_bridge_s: longest interval between accepted samples bridged by the model; longer
             gaps restart the filter from free rolling, s.
         omega_limit_rad_s: samples with |omega| above this are rejected, rad/s.
@@ -150,6 +156,7 @@ class FusionSettings:
     valid_relative_speed_std: float = 0.03
     wheel_speed_min_rad_s: float = 1.0
     vehicle_speed_min_m_s: float = 2.0
+    free_rolling_acceleration_m_s2: float = 0.5
     max_bridge_s: float = 0.5
     omega_limit_rad_s: float = 1000.0
     acceleration_limit_m_s2: float = 100.0
@@ -187,6 +194,7 @@ class FusionSettings:
             "valid_relative_speed_std": self.valid_relative_speed_std > 0.0,
             "wheel_speed_min_rad_s": self.wheel_speed_min_rad_s >= 0.0,
             "vehicle_speed_min_m_s": self.vehicle_speed_min_m_s >= 0.0,
+            "free_rolling_acceleration_m_s2": self.free_rolling_acceleration_m_s2 >= 0.0,
             "max_bridge_s": self.max_bridge_s >= self.period_s,
             "omega_limit_rad_s": self.omega_limit_rad_s > 0.0,
             "acceleration_limit_m_s2": self.acceleration_limit_m_s2 > 0.0,
@@ -236,6 +244,7 @@ class FusionCounters:
     resets: int = 0
     road_changes: int = 0
     probes: int = 0
+    free_rolling_samples: int = 0
 
 
 #: The constants of the compiled kernels, by name (see abs_plant.quarter_car.PlantConstants).
@@ -375,6 +384,11 @@ class SpeedFusion:
             s.log_theta_initial_std ** 2, s.acquisition_log_theta_std ** 2,
             s.speed_bias_innovation_max, self._constants)
         self._road_change = tripped
+        if (not learn and not bridged and omega >= s.wheel_speed_min_rad_s
+                and abs(accel - self._state[_BIAS]) < s.free_rolling_acceleration_m_s2):
+            # No tyre force: no slip (see FusionSettings.free_rolling_acceleration_m_s2).
+            self._state[_SPEED] = self.vehicle.wheel_radius_m * omega
+            self.counters.free_rolling_samples += 1
         if learn:
             weight = 1.0 - math.exp(-dt / s.consistency_time_constant_s)
             self._mean_square_innovation += weight * (self._innovation ** 2
@@ -619,6 +633,9 @@ _FIELD_TEXT = {
                               "rad/s", (0.0, 1000.0)),
     "vehicle_speed_min_m_s": ("fusion: no correction below this v_hat (walking pace), m/s",
                               (0.0, 100.0)),
+    "free_rolling_acceleration_m_s2": ("fusion: below vehicle_speed_min_m_s, |a_x - b_a| under "
+                                       "this is a freely rolling wheel: v_hat = R*omega, m/s^2",
+                                       (0.0, 100.0)),
     "max_bridge_s": ("fusion: longest gap bridged by the model (longer: restart), s",
                      (1e-5, 100.0)),
     "omega_limit_rad_s": ("fusion: |omega| above this is rejected, rad/s", (1.0, 1e5)),

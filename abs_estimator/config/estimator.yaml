@@ -56,6 +56,7 @@ estimator:
       valid_relative_speed_std: 0.03
       wheel_speed_min_rad_s: 1.0
       vehicle_speed_min_m_s: 2.0
+      free_rolling_acceleration_m_s2: 0.5
       max_bridge_s: 0.5
       omega_limit_rad_s: 1000.0
       acceleration_limit_m_s2: 100.0
