@@ -45,7 +45,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import expm
 
-from abs_controller.identification import (SCHEDULE_STARTING_POINT, IdentificationSettings,
+from abs_controller.identification import (IdentificationSettings, SCHEDULE_STARTING_POINT,
                                            Schedule, VehicleBounds, VehicleIdentifier)
 from abs_controller.slip_control import ActuatorLimits, VehicleConstants, limit_pressure_rate
 
@@ -192,8 +192,12 @@ def project_onto_ball(theta: np.ndarray, theta_rate: np.ndarray, bound: float) -
 #: Onset: full pressure rate until the slip reaches this fraction of lambda_d (DESIGN §9: a
 #: law that starts tracking earlier stops 1-2 % longer).
 ONSET_SLIP_FRACTION = 0.6
-#: The lag is inverted towards a first-order response of T_des = this * (delay + T_s).
-LAG_TARGET_PER_DELAY = 1.5
+#: The lag is inverted towards a first-order response of T_des = this * (delay + T_s) (DESIGN
+#: §9's prototype used 1.5; on its grid's light wheels with 20 ms + 5 ms, 0.8 keeps the slip
+#: within 0.004 RMS where 1.5 left 0.03).
+LAG_TARGET_PER_DELAY = 0.8
+#: The inversion never multiplies the difference wanted - applied by more than this.
+MAX_LAG_INVERSION_GAIN = 10.0
 #: Bandwidth rule: omega_n = min(nominal, this / (tau_eff + delay + 1.5*T_s)), rad.
 BANDWIDTH_PER_DEAD_TIME = 0.5
 
@@ -250,9 +254,12 @@ class DafcSlipLaw:
                                        g.observer_gain_2_per_s2 * r * r])
         #: Consequents at the start: the linear law K_c^T e at each rule centre, 1/s^2.
         self.initial_consequents = self.basis.rule_centres() @ self.feedback_gain
-        #: M, the bound of ||theta_c||, 1/s^2.
+        #: M, the bound of ||theta_c||, 1/s^2: the ratio times the linear law's norm at the
+        #: nominal bandwidth (the schedule only lowers the bandwidth, so the bound always holds
+        #: the linear law of the moment).
+        nominal = np.array([g.slip_error_gain_per_s2, g.slip_rate_error_gain_per_s])
         self.adaptation_bound = g.adaptation_bound_ratio * float(
-            np.linalg.norm(self.initial_consequents))
+            np.linalg.norm(self.basis.rule_centres() @ nominal))
         a_matrix = np.array([[0.0, 1.0], [0.0, 0.0]])
         b_vector = np.array([0.0, 1.0])
         c_vector = np.array([1.0, 0.0])
@@ -303,6 +310,8 @@ class DafcSlipLaw:
     # --- state ---------------------------------------------------------------------------------
     def reset(self) -> None:
         self.identifier.reset()
+        #: the sample period T_s of the bandwidth rule, s (inf before the first step).
+        self.period_s = math.inf
         if self._scale != 1.0:
             self._scale = 1.0
             self._configure(self.gains)
@@ -354,14 +363,19 @@ class DafcSlipLaw:
 
     # --- one sample ----------------------------------------------------------------------------
     def _bandwidth_scale(self, schedule: Schedule, dt_s: float) -> float:
-        """omega_n/omega_n0 of the schedule (DESIGN §9's rule) for the period dt_s."""
+        """omega_n/omega_n0 of the schedule (DESIGN §9's rule).  The sample period T_s is the
+        shortest step seen since the reset (a gap or one long step is not a slower loop).
+        """
         if dt_s <= 0.0:
             return self._scale
-        lag = (LAG_TARGET_PER_DELAY * (schedule.delay_s + dt_s)) if schedule.invert_lag \
+        self.period_s = min(self.period_s, dt_s)
+        period = self.period_s
+        lag = (LAG_TARGET_PER_DELAY * (schedule.delay_s + period)) if schedule.invert_lag \
             else schedule.lag_s
         nominal = math.sqrt(self.gains.slip_error_gain_per_s2)
-        omega_n = min(nominal, BANDWIDTH_PER_DEAD_TIME / (lag + schedule.delay_s + 1.5 * dt_s))
-        return omega_n / nominal
+        omega_n = min(nominal, BANDWIDTH_PER_DEAD_TIME / (lag + schedule.delay_s + 1.5 * period))
+        # In steps of 1 %: each new scale costs a matrix exponential (the observer's).
+        return round(100.0 * omega_n / nominal) / 100.0
 
     def update(self, slip_error: float, vehicle_speed_m_s: float, dt_s: float,
                brake_pressure_bar: float, slip_ratio: float = math.nan) -> float:
@@ -376,14 +390,21 @@ class DafcSlipLaw:
         if scale != self._scale:
             self._rescale(scale)
         if self.onset:
+            # The slip one dead time ahead (what the brake still has in its lag and delay keeps
+            # raising it) is what must not pass 0.6*lambda_d yet.
+            dead_time_s = schedule.lag_s + schedule.delay_s
+            predicted = slip_ratio + max(ident.slip_rate_per_s(), 0.0) * dead_time_s
             if math.isfinite(slip_ratio) \
-                    and slip_ratio < ONSET_SLIP_FRACTION * (slip_error + slip_ratio):
+                    and predicted < ONSET_SLIP_FRACTION * (slip_error + slip_ratio):
                 command, effective = limit_pressure_rate(self.limits.pressure_rate_max_bar_s,
                                                          self.limits, brake_pressure_bar)
                 self._saturated = effective != command
                 self._last_command = command
                 return command
             self.onset = False
+            # The onset's slope is a chord from zero slip, far steeper than the tyre's slope at
+            # lambda_d: the pole is learned from the tracking data only.
+            ident.slope.reset()
             if math.isfinite(slip_ratio):
                 # Tracking starts from the slip rate the onset left (e_dot = -lambda_dot).
                 self.error_estimate = np.array([slip_error, -ident.slip_rate_per_s()])
@@ -406,7 +427,8 @@ class DafcSlipLaw:
         wanted = (slip_acceleration + self.pole_integral_per_s2) * per_slip_acceleration
         applied = ident.applied_rate() if schedule.invert_lag else None
         if applied is not None and dt_s > 0.0:
-            lag_gain = schedule.lag_s / (LAG_TARGET_PER_DELAY * (schedule.delay_s + dt_s))
+            lag_gain = min(schedule.lag_s / (LAG_TARGET_PER_DELAY * (schedule.delay_s + dt_s)),
+                           MAX_LAG_INVERSION_GAIN)
             wanted = applied + lag_gain * (wanted - applied)
         else:
             lag_gain = 1.0
@@ -417,7 +439,10 @@ class DafcSlipLaw:
         self._last_correction = (wanted - effective) / (per_slip_acceleration * lag_gain)
         self._last_phi = phi
         self._adapt = not self._saturated
-        self._pole_rate = 0.0 if self._saturated else schedule.pole_per_s * slip_acceleration
+        # The compensator's zero is kept at or below the loop's bandwidth: above it, an
+        # overestimated pole (the tyre's slope seen through its transient) only adds gain.
+        pole = min(schedule.pole_per_s, self._scale * math.sqrt(g.slip_error_gain_per_s2))
+        self._pole_rate = 0.0 if self._saturated else pole * slip_acceleration
         self._last_command = command
         return command
 

@@ -97,7 +97,8 @@ class IdentificationSettings:
             the safe schedule takes over, s.
         slope_memory_s: memory of the tyre-slope fit, s.
         slope_excitation_slip: a window enters the slope fit only if lambda changed by at least
-            this over it.
+            this over it, and the slope is re-estimated only while the remembered slips spread
+            (standard deviation) by at least this.
         pole_max_per_s: upper bound of the pole estimate, 1/s.
         brake_anchor_s: time constant with which every candidate actuator's pressure is pulled
             to the measurement (so a pressure offset or a leak does not accumulate), s.
@@ -108,7 +109,7 @@ class IdentificationSettings:
     """
 
     balance_window_s: float = 0.005
-    excitation_pressure_bar: float = 1.0
+    excitation_pressure_bar: float = 0.2
     gain_trust_relative_std: float = 0.02
     trust_deadline_s: float = 0.3
     slope_memory_s: float = 0.1
@@ -165,21 +166,29 @@ class WheelBalanceFit:
 
 
 class TyreSlopeFit:
-    """Exponentially forgetting fit of v_dot = c0 + s*lambda (s = d(v_dot)/d(lambda), m/s^2)."""
+    """Exponentially forgetting fit of v_dot = c0 + s*lambda (s = d(v_dot)/d(lambda), m/s^2).
 
-    def __init__(self):
+    The memory decays every sample; a sample enters only when the slip moved (``excited``),
+    and the slope is re-estimated only while the remembered slips spread by at least
+    ``min_spread`` (standard deviation): otherwise the last estimate is held.
+    """
+
+    def __init__(self, min_spread: float):
+        self.min_spread = min_spread
         self.reset()
 
     def reset(self) -> None:
         self._moments = np.zeros(5)   # sum w, sum w*x, sum w*x^2, sum w*y, sum w*x*y
         self.slope_m_s2: float | None = None
 
-    def add(self, slip: float, deceleration_m_s2: float, forget: float) -> None:
+    def add(self, slip: float, deceleration_m_s2: float, forget: float, excited: bool) -> None:
         self._moments *= forget
+        if not excited:
+            return
         self._moments += (1.0, slip, slip * slip, deceleration_m_s2, slip * deceleration_m_s2)
         w, sx, sxx, sy, sxy = self._moments
         spread = w * sxx - sx * sx
-        if w > 0.0 and spread > 1e-12 * max(w * sxx, 1e-300) and spread > 0.0:
+        if spread >= (self.min_spread * w) ** 2:
             self.slope_m_s2 = (w * sxy - sx * sy) / spread
 
 
@@ -339,12 +348,14 @@ class VehicleIdentifier:
         self.gain_range = bounds.gain_constant_range(wheel_radius_m)
         start_gain = wheel_radius_m * brake_gain_nm_per_bar / wheel_inertia_kg_m2
         self.starting_gain = min(max(start_gain, self.gain_range[0]), self.gain_range[1])
-        # Prior: a1 = R*m/I at a nominal quarter-car mass, a2 = K_b/I; weights of about two
-        # windows of onset data (delta_v ~ 0.05 m/s, integral P ~ 0.1 bar*s).
+        # Prior: a1 = R*m/I at a nominal quarter-car mass, a2 = K_b/I.  Its weight is a
+        # millionth of one onset window (delta_v ~ 0.05 m/s, integral P ~ 0.1 bar*s): it only
+        # defines the estimate before data; the onset data are nearly collinear, so a heavier
+        # prior on the (unknown) mass term would pull the gain along the weak direction.
         prior_a = np.array([wheel_radius_m * mass_kg / wheel_inertia_kg_m2,
                             self.starting_gain / wheel_radius_m])
-        self.balance = WheelBalanceFit(prior_a, np.array([1e-4, 1e-5]))
-        self.slope = TyreSlopeFit()
+        self.balance = WheelBalanceFit(prior_a, np.array([2.5e-9, 1e-8]))
+        self.slope = TyreSlopeFit(s.slope_excitation_slip)
         self.brake = BrakeModelFit(bounds.brake_lag_max_s, bounds.brake_delay_max_s,
                                    pressure_max_bar, s.brake_anchor_s)
         self._window: deque = deque()
@@ -377,10 +388,14 @@ class VehicleIdentifier:
                 last_command_bar_s: float, dt_s: float) -> None:
         """The sample now (lambda, v m/s, measured P bar or NaN) and the command sent dt_s ago."""
         s = self.settings
+        if not math.isfinite(slip_ratio):
+            # Nothing to identify from (a caller that does not give the slip): the starting
+            # point stays, and the deadline does not run.
+            self._window.clear()
+            return
         if dt_s > 0.0:
             self.braking_time_s += dt_s
-        pressure_known = math.isfinite(brake_pressure_bar)
-        if not (pressure_known and math.isfinite(slip_ratio)):
+        if not math.isfinite(brake_pressure_bar):
             self._window.clear()
             self._check_failure()
             return
@@ -412,10 +427,9 @@ class VehicleIdentifier:
             self.balance.add(np.array([speed_change, pressure_integral]), first[1] - last[1])
         else:
             self.balance.frozen_samples += 1
-        slip_change = abs(last[4] - first[4])
-        if slip_change >= s.slope_excitation_slip:
-            forget = math.exp(-last[0] / s.slope_memory_s)
-            self.slope.add(0.5 * (first[4] + last[4]), speed_change / span_s, forget)
+        self.slope.add(0.5 * (first[4] + last[4]), speed_change / span_s,
+                       math.exp(-last[0] / s.slope_memory_s),
+                       abs(last[4] - first[4]) >= s.slope_excitation_slip)
 
     def _update_trust(self) -> None:
         s = self.settings
