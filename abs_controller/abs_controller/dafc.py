@@ -45,8 +45,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import expm
 
-from abs_controller.identification import (IdentificationSettings, SCHEDULE_STARTING_POINT,
-                                           Schedule, VehicleBounds, VehicleIdentifier)
+from abs_controller.identification import (IdentificationSettings, SCHEDULE_SAFE,
+                                           SCHEDULE_STARTING_POINT, Schedule, VehicleBounds,
+                                           VehicleIdentifier)
 from abs_controller.slip_control import ActuatorLimits, VehicleConstants, limit_pressure_rate
 
 
@@ -310,6 +311,8 @@ class DafcSlipLaw:
     # --- state ---------------------------------------------------------------------------------
     def reset(self) -> None:
         self.identifier.reset()
+        #: samples commanded on the safe fallback schedule since the reset.
+        self.fallback_samples = 0
         #: the sample period T_s of the bandwidth rule, s (inf before the first step).
         self.period_s = math.inf
         if self._scale != 1.0:
@@ -351,6 +354,8 @@ class DafcSlipLaw:
         lag, delay = ident.brake.lag_and_delay() if ident.brake.best is not None else (0.0, 0.0)
         return {
             "identified_gain_constant_m_per_bar_s2": ident.gain_constant,
+            "schedule_gain_constant_m_per_bar_s2": (schedule.gain_constant if schedule
+                                                    else ident.gain_constant),
             "identified_pole_per_s": schedule.pole_per_s if schedule else 0.0,
             "identified_brake_lag_s": lag,
             "identified_brake_delay_s": delay,
@@ -359,6 +364,7 @@ class DafcSlipLaw:
             "identification_failed": bool(ident.failed),
             "control_schedule": schedule.source if schedule else SCHEDULE_STARTING_POINT,
             "bandwidth_rad_s": self._scale * math.sqrt(self.gains.slip_error_gain_per_s2),
+            "identification_fallbacks": self.fallback_samples,
         }
 
     # --- one sample ----------------------------------------------------------------------------
@@ -386,6 +392,7 @@ class DafcSlipLaw:
         ident.observe(slip_ratio, vehicle_speed_m_s, brake_pressure_bar, self._last_command,
                       dt_s)
         schedule = ident.schedule(slip_ratio, vehicle_speed_m_s)
+        self.fallback_samples += int(schedule.source == SCHEDULE_SAFE)
         scale = self._bandwidth_scale(schedule, dt_s)
         if scale != self._scale:
             self._rescale(scale)
