@@ -249,6 +249,12 @@ def main(argv=None) -> int:
                   f"RMS {_fmt(result['slip_rms'], '.4f')} stop {result['stop_distance_m']:.2f} "
                   f"locked {result['locked_s'] or 0.0:.3f}", flush=True)
     args.out.mkdir(parents=True, exist_ok=True)
+    # Results of the sensor sets not run this time are kept (a run per sensor set).
+    stored = args.out / "results.json"
+    if stored.exists():
+        results += [r for r in json.loads(stored.read_text())["results"]
+                    if r["sensors"] not in sensor_sets]
+    sensor_sets = [s for s in SENSORS if s in {r["sensors"] for r in results}]
     facts = {}
     lines = [f"Measured {machine_line(machine)}; {time.monotonic() - started:.0f} s in all "
              f"({args.workers} workers).", "",

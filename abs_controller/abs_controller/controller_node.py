@@ -152,7 +152,8 @@ TUNABLE_PARAMETERS = frozenset(
     + [row[0] for row in PARAMETERS if row[0].startswith(("dafc.", "pid."))])
 
 # Counters whose growth during a diagnostics window makes the status WARN.
-_WARN_COUNTERS = ("identification_fallbacks", "reference_fallback", "late_references", "invalid_references",
+_WARN_COUNTERS = ("identification_fallbacks", "reference_fallback", "late_references",
+                  "invalid_references",
                   "duplicate_wheel_states", "duplicate_slip_references", "stamp_resets",
                   "speed_none", "speed_estimate_missing", "late_speed_estimates",
                   "duplicate_speed_estimates", "invalid_slip_scales",

@@ -199,8 +199,13 @@ ONSET_SLIP_FRACTION = 0.6
 LAG_TARGET_PER_DELAY = 0.8
 #: The inversion never multiplies the difference wanted - applied by more than this.
 MAX_LAG_INVERSION_GAIN = 10.0
-#: Bandwidth rule: omega_n = min(nominal, this / (tau_eff + delay + 1.5*T_s)), rad.
-BANDWIDTH_PER_DEAD_TIME = 0.5
+#: Bandwidth rule: omega_n = min(nominal, this / (tau_eff + delay + 1.5*T_s)), rad (DESIGN §9's
+#: prototype: 0.5; with the tighter lag inversion 0.4 keeps the light wheel on ice at low speed
+#: out of a limit cycle).
+BANDWIDTH_PER_DEAD_TIME = 0.4
+#: Release: full pressure decrease while the slip predicted one dead time ahead is more than
+#: this above lambda_d (a mu drop: the brake's lag and delay leave no time for the linear law).
+RELEASE_SLIP_MARGIN = 0.2
 
 
 class DafcSlipLaw:
@@ -396,11 +401,13 @@ class DafcSlipLaw:
         scale = self._bandwidth_scale(schedule, dt_s)
         if scale != self._scale:
             self._rescale(scale)
+        # The slip one dead time ahead (what the brake still has in its lag and delay keeps
+        # moving it): judged at the onset and for the release.
+        predicted_slip = slip_ratio + ident.slip_rate_per_s() * (schedule.lag_s
+                                                                 + schedule.delay_s)
         if self.onset:
-            # The slip one dead time ahead (what the brake still has in its lag and delay keeps
-            # raising it) is what must not pass 0.6*lambda_d yet.
-            dead_time_s = schedule.lag_s + schedule.delay_s
-            predicted = slip_ratio + max(ident.slip_rate_per_s(), 0.0) * dead_time_s
+            predicted = slip_ratio + max(ident.slip_rate_per_s(), 0.0) * (schedule.lag_s
+                                                                          + schedule.delay_s)
             if math.isfinite(slip_ratio) \
                     and predicted < ONSET_SLIP_FRACTION * (slip_error + slip_ratio):
                 command, effective = limit_pressure_rate(self.limits.pressure_rate_max_bar_s,
@@ -439,11 +446,16 @@ class DafcSlipLaw:
             wanted = applied + lag_gain * (wanted - applied)
         else:
             lag_gain = 1.0
+        if math.isfinite(slip_ratio) and predicted_slip - (slip_error + slip_ratio) \
+                > RELEASE_SLIP_MARGIN:
+            wanted_law, wanted = wanted, -self.limits.pressure_rate_max_bar_s
+        else:
+            wanted_law = wanted
         command, effective = limit_pressure_rate(wanted, self.limits, brake_pressure_bar)
-        self._saturated = effective != wanted
+        self._saturated = effective != wanted_law
         # Held over the next interval: the observer input, the compensator and the adaptation.
         self._last_error = slip_error
-        self._last_correction = (wanted - effective) / (per_slip_acceleration * lag_gain)
+        self._last_correction = (wanted_law - effective) / (per_slip_acceleration * lag_gain)
         self._last_phi = phi
         self._adapt = not self._saturated
         # The compensator's zero is kept at or below the loop's bandwidth: above it, an

@@ -117,7 +117,8 @@ def test_without_a_pressure_measurement_it_falls_back_and_says_so():
 
 def test_a_gain_that_never_becomes_trusted_falls_back():
     """Pressure measured but never changing (no excitation at all): no trusted gain by the
-    deadline, the safe schedule."""
+    deadline, the safe schedule.
+    """
     ident = identifier()
     for k in range(400):
         ident.observe(0.05, 20.0, 30.0, 0.0, 0.0 if k == 0 else PERIOD_S)
