@@ -109,8 +109,15 @@ def tracking(run, road: str) -> dict:
     recovery_s = None
     if road == "dry_to_ice":
         jump = np.flatnonzero(truth.distance_m >= 10.0)
+        # Recovery: back within 0.02 of lambda_d after the excursion the jump causes (at the
+        # jump itself the slip has not reacted yet).
+        excursion = jump[:1]
         if jump.size:
-            after = jump[0] + np.flatnonzero(np.abs(slip_error[jump[0]:]) <= RECOVERY_SLIP)
+            outside = np.flatnonzero(np.abs(slip_error[jump[0]:]) > RECOVERY_SLIP)
+            excursion = jump[0] + outside[:1] if outside.size else jump[:1]
+        if jump.size:
+            after = excursion[0] + np.flatnonzero(np.abs(slip_error[excursion[0]:])
+                                                  <= RECOVERY_SLIP)
             if after.size:
                 recovery_s = float(t[after[0]] - t[jump[0]])
                 start_s = max(start_s, float(t[after[0]]))
@@ -204,6 +211,13 @@ def summary_rows(results: list[dict], sensors: str) -> tuple[list[list], dict]:
     return rows, facts
 
 
+def _plain(value):
+    """numpy scalars as Python numbers (json)."""
+    if isinstance(value, np.generic):
+        return value.item()
+    raise TypeError(f"{type(value).__name__} is not JSON serializable")
+
+
 def _fmt(value, spec):
     return "–" if value is None else f"{value:{spec}}"
 
@@ -234,12 +248,14 @@ def main(argv=None) -> int:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--sensors", default="ideal,noisy")
     parser.add_argument("--laws", default="dafc,pid")
+    parser.add_argument("--roads", default=",".join(ROADS))
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT)
     args = parser.parse_args(argv)
     machine = machine_summary()
     started = time.monotonic()
     sensor_sets = args.sensors.split(",")
-    todo = list(cases(sensor_sets, args.laws.split(",")))
+    roads = args.roads.split(",")
+    todo = [case for case in cases(sensor_sets, args.laws.split(",")) if case[0] in roads]
     with Pool(args.workers) as pool:
         results = []
         for k, result in enumerate(pool.imap_unordered(run_case, todo), 1):
@@ -249,11 +265,11 @@ def main(argv=None) -> int:
                   f"RMS {_fmt(result['slip_rms'], '.4f')} stop {result['stop_distance_m']:.2f} "
                   f"locked {result['locked_s'] or 0.0:.3f}", flush=True)
     args.out.mkdir(parents=True, exist_ok=True)
-    # Results of the sensor sets not run this time are kept (a run per sensor set).
+    # Results of the sensor sets and roads not run this time are kept (runs may be split).
     stored = args.out / "results.json"
     if stored.exists():
         results += [r for r in json.loads(stored.read_text())["results"]
-                    if r["sensors"] not in sensor_sets]
+                    if r["sensors"] not in sensor_sets or r["road"] not in roads]
     sensor_sets = [s for s in SENSORS if s in {r["sensors"] for r in results}]
     facts = {}
     lines = [f"Measured {machine_line(machine)}; {time.monotonic() - started:.0f} s in all "
@@ -273,11 +289,12 @@ def main(argv=None) -> int:
                   "<details><summary>every case</summary>", "", case_table(results, sensors),
                   "", "</details>", ""]
     (args.out / "results.json").write_text(json.dumps({"machine": machine, "facts": facts,
-                                                       "results": results}, indent=1))
+                                                       "results": results}, indent=1,
+                                                      default=_plain))
     args.out.with_suffix(".md").write_text("\n".join(lines))
     print("\n".join(lines[:12]))
     for sensors in sensor_sets:
-        print(sensors, json.dumps(facts[sensors], indent=1))
+        print(sensors, json.dumps(facts[sensors], indent=1, default=_plain))
     return 0
 
 
