@@ -185,7 +185,8 @@ def summary_rows(results: list[dict], sensors: str) -> tuple[list[list], dict]:
         gain_times = [r.get("gain_within_10pct_s") for r in mine if "gain_final_ratio" in r]
         facts[law] = {
             "cases": len(mine), "reachable": len(reachable),
-            "rms_le_0.01": sum(x <= 0.01 for x in rms), "rms_le_0.015": sum(x <= 0.015 for x in rms),
+            "rms_le_0.01": sum(x <= 0.01 for x in rms),
+            "rms_le_0.015": sum(x <= 0.015 for x in rms),
             "rms_median": float(np.median(rms)) if rms else None,
             "rms_max": max(rms) if rms else None,
             "locked_cases": sum((r["locked_s"] or 0.0) > 0.0 for r in mine),
@@ -253,6 +254,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     machine = machine_summary()
     started = time.monotonic()
+    wall_note = ""
     sensor_sets = args.sensors.split(",")
     roads = args.roads.split(",")
     todo = [case for case in cases(sensor_sets, args.laws.split(",")) if case[0] in roads]
@@ -268,12 +270,17 @@ def main(argv=None) -> int:
     # Results of the sensor sets and roads not run this time are kept (runs may be split).
     stored = args.out / "results.json"
     if stored.exists():
-        results += [r for r in json.loads(stored.read_text())["results"]
+        previous = json.loads(stored.read_text())
+        results += [r for r in previous["results"]
                     if r["sensors"] not in sensor_sets or r["road"] not in roads]
+        if not todo:   # only the tables written again: the record of the measurement stays
+            machine = previous["machine"]
+            wall_note = previous.get("wall_note", "")
     sensor_sets = [s for s in SENSORS if s in {r["sensors"] for r in results}]
     facts = {}
-    lines = [f"Measured {machine_line(machine)}; {time.monotonic() - started:.0f} s in all "
-             f"({args.workers} workers).", "",
+    if todo:
+        wall_note = f"{time.monotonic() - started:.0f} s in all ({args.workers} workers)"
+    lines = [f"Measured {machine_line(machine)}; {wall_note}.", "",
              "`python scripts/bench_unknown_vehicle.py` (issue 17, DESIGN §9 grid). Every law "
              "told the nominal constants (I 12.891, K_b 25, R 0.25), the estimator the truth; "
              "RMS of true λ − λ_d from 0.3 s after onset while v > 3 m/s (dry_to_ice: from "
@@ -285,10 +292,16 @@ def main(argv=None) -> int:
               "stop ÷ PID mean", "stop ÷ PID max", "gain ±10 % by 50 ms after onset"]
     for sensors in sensor_sets:
         rows, facts[sensors] = summary_rows(results, sensors)
-        lines += [f"## {sensors} sensors", "", markdown_table(header, rows), "",
+        covered = [road for road in ROADS if any(r["road"] == road and r["sensors"] == sensors
+                                                 for r in results)]
+        note = "" if covered == list(ROADS) else \
+            f"Only the roads {', '.join(covered)} were run with these sensors. "
+        lines += [f"## {sensors} sensors", "", note + "RMS counts are of the reachable cases "
+                  "run; stop ÷ PID of every case run.", "", markdown_table(header, rows), "",
                   "<details><summary>every case</summary>", "", case_table(results, sensors),
                   "", "</details>", ""]
     (args.out / "results.json").write_text(json.dumps({"machine": machine, "facts": facts,
+                                                       "wall_note": wall_note,
                                                        "results": results}, indent=1,
                                                       default=_plain))
     args.out.with_suffix(".md").write_text("\n".join(lines))
