@@ -21,7 +21,8 @@ Part 2, with ``--sweep`` instead: the six roads x true brake gain 0.8/1.0/1.2 x 
 the distribution of stop / twin, the worst cases, stops completed.
 
 Writes OUT/results.json and OUT.md beside it (OUT: bench_results/field, with --sweep
-bench_results/field_sweep; both .md files are committed) and prints the tables.
+bench_results/field_sweep; both .md files are committed) and prints the tables;
+``--tables-only`` rewrites OUT.md from OUT/results.json.
 """
 
 from __future__ import annotations
@@ -109,6 +110,32 @@ def sweep_tables(rows: list[dict]) -> str:
     return summary + "\n\n" + worst_table
 
 
+def report(results: dict) -> str:
+    """The Markdown of a results.json (a sweep's, or the shipped scenarios'): its first line says
+    when and where it was measured, as every bench_results table.
+    """
+    machine, workers = results["machine"], results["workers"]
+    if "sweep" in results:
+        sweep, wall = results["sweep"], results["sweep_wall_s"]
+        return (f"Measured {machine_line(machine)}: {len(sweep)} vehicles in {wall:.0f} s with "
+                f"{workers} workers (target ≤ {SWEEP_WALL_TARGET_S:.0f} s).\n\n"
+                "# Field conditions: the sweep over the field family "
+                "(scripts/bench_field.py --sweep)\n\n"
+                "Roads dry, wet, snow, ice, dry_to_ice, ice_to_dry (the shipped `*_field` "
+                "scenarios' sensors) × true K_b 0.8/1.0/1.2 × mass 0.8/1.0/1.2 (F_z with it) × "
+                "accelerometer bias −0.2/0/+0.2 m/s² × brake lag 0/10/20 ms with delays 0/2/5 ms; "
+                "the belief is Table 1; each against its perfect-knowledge twin.\n\n"
+                + sweep_tables(sweep) + "\n")
+    return (f"Measured {machine_line(machine)} ({results['shipped_wall_s']:.0f} s).\n\n"
+            "# Field conditions: the shipped field scenarios (scripts/bench_field.py)\n\n"
+            "Targets (issue 16): stop ≤ 1.01 × the perfect-knowledge twin and ≤ 1.03 × the "
+            "oracle on the same plant; while v > 3 m/s no lock, |v̂ − v|/v ≤ 4 % at every "
+            "sample and ≤ 2.5 % RMS, θ̂ within 10 % from 0.5 s after the onset and after "
+            "each road change. ✗ marks a miss. *no lag*: the same run with an ideal brake "
+            "(its stop against the twin, which keeps the lag, and its locked time).\n\n"
+            + shipped_table(results["shipped"]) + "\n")
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--workers", type=int, default=2)
@@ -118,45 +145,31 @@ def main(argv=None) -> int:
                         metavar="NODE.PARAMETER=VALUE")
     parser.add_argument("--sweep", action="store_true",
                         help="the 486-vehicle sweep instead of the shipped scenarios")
+    parser.add_argument("--tables-only", action="store_true",
+                        help="rewrite OUT.md from OUT/results.json without running anything")
     args = parser.parse_args(argv)
-    try:
-        user = parse_overrides(args.overrides)
-    except ValueError as error:
-        parser.error(str(error))
-    machine = machine_summary()
-    results = {"machine": machine, "overrides": user, "workers": args.workers}
-    started = time.perf_counter()
-    if args.sweep:
-        out = args.out or DEFAULT_SWEEP_OUT
-        sweep = run_field(field_grid(), user, workers=args.workers)
-        wall = time.perf_counter() - started
-        results.update(sweep=sweep, sweep_wall_s=wall)
-        title = "Field conditions: the sweep over the field family"
-        text = (f"Measured {machine_line(machine)}: {len(sweep)} vehicles in {wall:.0f} s with "
-                f"{args.workers} workers (target ≤ {SWEEP_WALL_TARGET_S:.0f} s).\n\n"
-                "Roads dry, wet, snow, ice, dry_to_ice, ice_to_dry (the shipped `*_field` "
-                "scenarios' sensors) × true K_b 0.8/1.0/1.2 × mass 0.8/1.0/1.2 (F_z with it) × "
-                "accelerometer bias −0.2/0/+0.2 m/s² × brake lag 0/10/20 ms with delays 0/2/5 ms; "
-                "the belief is Table 1; each against its perfect-knowledge twin.\n\n"
-                + sweep_tables(sweep) + "\n")
+    out = args.out or (DEFAULT_SWEEP_OUT if args.sweep else DEFAULT_OUT)
+    if args.tables_only:
+        results = json.loads((out / "results.json").read_text())
     else:
-        out = args.out or DEFAULT_OUT
-        shipped = run_field([load_scenario(name) for name in field_scenario_names()], user,
-                            workers=args.workers, yardsticks=True)
-        wall = time.perf_counter() - started
-        results.update(shipped=shipped, shipped_wall_s=wall)
-        title = "Field conditions: the shipped field scenarios"
-        text = (f"Measured {machine_line(machine)} ({wall:.0f} s).\n\n"
-                "Targets (issue 16): stop ≤ 1.01 × the perfect-knowledge twin and ≤ 1.03 × the "
-                "oracle on the same plant; while v > 3 m/s no lock, |v̂ − v|/v ≤ 4 % at every "
-                "sample and ≤ 2.5 % RMS, θ̂ within 10 % from 0.5 s after the onset and after "
-                "each road change. ✗ marks a miss. *no lag*: the same run with an ideal brake "
-                "(its stop against the twin, which keeps the lag, and its locked time).\n\n"
-                + shipped_table(shipped) + "\n")
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "results.json").write_text(json.dumps(results, indent=1) + "\n")
-    (out.parent / f"{out.name}.md").write_text(
-        f"# {title} (scripts/bench_field.py{' --sweep' if args.sweep else ''})\n\n" + text)
+        try:
+            user = parse_overrides(args.overrides)
+        except ValueError as error:
+            parser.error(str(error))
+        results = {"machine": machine_summary(), "overrides": user, "workers": args.workers}
+        started = time.perf_counter()
+        if args.sweep:
+            results["sweep"] = run_field(field_grid(), user, workers=args.workers)
+            results["sweep_wall_s"] = time.perf_counter() - started
+        else:
+            results["shipped"] = run_field(
+                [load_scenario(name) for name in field_scenario_names()], user,
+                workers=args.workers, yardsticks=True)
+            results["shipped_wall_s"] = time.perf_counter() - started
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "results.json").write_text(json.dumps(results, indent=1) + "\n")
+    text = report(results)
+    (out.parent / f"{out.name}.md").write_text(text)
     print(text)
     return 0
 
