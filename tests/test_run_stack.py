@@ -65,14 +65,22 @@ def run_stack(out: Path, *args: str, timeout: float = 240.0,
 
 
 def decoded_messages(bag: Path) -> dict[str, list]:
-    """Every message of the bag, decoded with rosbags (no type registration), as field tuples."""
+    """Every message of the bag, decoded with rosbags (no type registration), as field tuples
+    (fixed arrays, which rosbags gives as numpy arrays, as tuples; NaN as the string "nan", so
+    that equal runs compare equal: the imu of a car without accelerometer carries NaN).
+    """
+    import math
+
+    import numpy as np
     from rosbags.highlevel import AnyReader
 
     def values(msg):
         if hasattr(msg, "__dataclass_fields__"):
             return tuple(values(getattr(msg, name)) for name in msg.__dataclass_fields__)
-        if isinstance(msg, list):
-            return tuple(values(item) for item in msg)
+        if isinstance(msg, (list, np.ndarray)):
+            return tuple(values(item) for item in list(msg))
+        if isinstance(msg, (float, np.floating)) and math.isnan(msg):
+            return "nan"
         return msg
 
     messages: dict[str, list] = {}

@@ -13,6 +13,11 @@ valid", "rcl_shutdown already called").  So rclpy gets no signal handler, a Pyth
 a flag (:class:`abs_graph.signal_stop.SignalStop`), and the executor spins in bounded slices
 that check it.
 
+A node stopped by a signal may still have messages that its DDS readers took (and so
+acknowledged) but that no callback has seen yet.  A node that must not lose them (the recorder:
+the bag) sets ``signal_drain_s`` and a ``received()`` counter; ``run_node`` then keeps spinning
+until a short slice passes without a new message, at most that long, before the teardown.
+
 When the node ends by itself (not by a signal), ``run_node`` waits (bounded) until every
 reliable subscriber has acknowledged every message the node published: a node that exits on
 ``run_status`` right after its last publish would otherwise take that message with it from a
@@ -57,6 +62,8 @@ ACK_TIMEOUT_S = 2.0
 #: the silent side's readers will never acknowledge, and the live ones (a recorder on the same
 #: host) need milliseconds, s.
 LOST_PEER_ACK_TIMEOUT_S = 0.5
+#: A signal's drain (``signal_drain_s``) ends after a slice this long without a new message, s.
+DRAIN_QUIET_S = 0.05
 #: Longest destroy_node + rclpy shutdown may take before the process is ended (exit code 1), s.
 TEARDOWN_TIMEOUT_S = 10.0
 
@@ -72,6 +79,25 @@ def spin_until_done(node, done: Future, stop: StopFlag | None = None) -> None:
     try:
         while not (done.done() or (stop is not None and stop.is_set())) and node.context.ok():
             executor.spin_until_future_complete(done, timeout_sec=SPIN_SLICE_S)
+    finally:
+        executor.remove_node(node)
+        executor.shutdown()
+
+
+def drain_after_signal(node, budget_s: float, quiet_s: float = DRAIN_QUIET_S) -> None:
+    """Spin ``node`` until a slice of ``quiet_s`` passes without ``node.received()`` growing, at
+    most ``budget_s`` wall seconds in all (the signal's stop flag is already set: this ignores it).
+    """
+    executor = EventsExecutor(context=node.context)
+    executor.add_node(node)
+    never = Future()
+    deadline = time.monotonic() + budget_s
+    try:
+        while node.context.ok() and time.monotonic() < deadline:
+            before = node.received()
+            executor.spin_until_future_complete(never, timeout_sec=quiet_s)
+            if node.received() == before:
+                break
     finally:
         executor.remove_node(node)
         executor.shutdown()
@@ -125,7 +151,11 @@ def run_node(create_node: Callable[[], object], args=None, name: str = "node",
             node = create_node()
             spin_until_done(node, node.done, stop.event)
             if not node.done.done():
-                return EXIT_OK  # stopped by a signal: the run is torn down, nobody waits for it
+                # Stopped by a signal: the run is torn down, nobody waits for it; only what the
+                # readers already hold is taken (a node that asks for it).
+                if getattr(node, "signal_drain_s", 0.0) > 0.0:
+                    drain_after_signal(node, node.signal_drain_s)
+                return EXIT_OK
             # An orderly end: a reader that lags may still lack the last messages.
             wait_for_acknowledgements(node, getattr(node, "exit_ack_timeout_s", ACK_TIMEOUT_S))
             return int(node.done.result())

@@ -85,6 +85,8 @@ class Recorder(Node):
         self.writer.open()
         self.done = Future()
         self.counts: dict[str, int] = {}
+        #: On SIGINT/SIGTERM, what the readers hold is still written (abs_graph.spin), s.
+        self.signal_drain_s = 0.5
         self.expected_steps = None
         self.last_message = time.monotonic()
         qos = recorder_qos()
@@ -152,6 +154,10 @@ class Recorder(Node):
                                                 offered_qos_profiles=profiles, **definition)
         self.subscriptions_by_topic[topic] = (subscription, connection)
         return connection
+
+    def received(self) -> int:
+        """Messages received so far, every topic (abs_graph.spin's drain after a signal)."""
+        return sum(self.counts.values())
 
     def on_message(self, topic: str, data: bytes):
         _, connection = self.subscriptions_by_topic[topic]
