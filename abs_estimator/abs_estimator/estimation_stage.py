@@ -89,7 +89,6 @@ class EstimationOutput:
         valid: theta_hat may be trusted (road_estimate.valid).
         vehicle_speed_std_m_s: standard deviation of v_hat, m/s (NaN: the observer has none).
         slip_scale: 1, or below 1 while the fusion asks for a speed probe.
-        speed_valid: v_hat may be used for the slip ratio (speed_estimate.valid).
         source: OBSERVER or FUSION.
         accepted: False when the core rejected the sample (its held estimate is answered).
     """
@@ -100,9 +99,13 @@ class EstimationOutput:
     valid: bool
     vehicle_speed_std_m_s: float
     slip_scale: float
-    speed_valid: bool
     source: str
     accepted: bool
+
+    @property
+    def speed_valid(self) -> bool:
+        """v_hat may be used for the slip ratio (speed_estimate.valid): the sample was accepted."""
+        return self.accepted
 
 
 @dataclass
@@ -134,7 +137,6 @@ class EstimationStage:
         self.settings = settings
         #: Every event counted by kind (also which core answered), each kind noticed once.
         self.notices = NoticeCounter()
-        self.answered = 0
         self._waiting: OrderedDict[int, _Waiting] = OrderedDict()
         self._imu: OrderedDict[int, tuple[float, float]] = OrderedDict()
         self._last_wheel_stamp: int | None = None
@@ -257,13 +259,11 @@ class EstimationStage:
         dt_s = interval_s(stamp_ns, self._last_stepped[source])
         self._last_stepped[source] = stamp_ns
         self.counts[source] += 1
-        self.answered += 1
         if source == OBSERVER:
             estimate = self.observer.step(sample.omega_rad_s, sample.brake_pressure_bar, dt_s)
             output = EstimationOutput(
                 stamp_ns, estimate.theta_hat, estimate.vehicle_speed_hat_m_s,
-                bool(estimate.valid), math.nan, 1.0, bool(estimate.accepted), OBSERVER,
-                bool(estimate.accepted))
+                bool(estimate.valid), math.nan, 1.0, OBSERVER, bool(estimate.accepted))
         else:
             if not has_accelerometer:
                 self.notices.notice("no_accelerometer", f"the imu of {stamp_ns} ns carries no "
@@ -272,7 +272,7 @@ class EstimationStage:
             output = EstimationOutput(
                 stamp_ns, estimate.theta_hat, estimate.vehicle_speed_hat_m_s,
                 bool(estimate.valid), estimate.vehicle_speed_std_m_s, estimate.slip_scale,
-                bool(estimate.accepted), FUSION, bool(estimate.accepted))
+                FUSION, bool(estimate.accepted))
         if not output.accepted:
             self.notices.notice("rejected", f"rejected wheel_state at {stamp_ns} ns (omega "
                                 f"{sample.omega_rad_s}, brake_pressure "
