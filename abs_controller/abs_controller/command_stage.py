@@ -36,6 +36,12 @@ guard is NaN, so the sample is answered as a rejected sample (the last command h
 increase made 0; slip_control.SlipController).  The slip ratio is computed with the chosen
 speed.
 
+Wheel speed: with ``extrapolate_held_wheel_speed`` the slip uses omega from
+:class:`~abs_controller.held_wheel_speed.HeldWheelSpeed`: while the wheel_state's omega repeats
+the previous value (a toothed wheel between its edges) and the wheel was slowing down, omega
+extrapolated along its last slope; otherwise omega as received.  The number of such samples is
+``extrapolated_wheel_speeds`` in the diagnostics.
+
 Speed probe: when the estimate of the stamp carries a finite ``slip_scale`` in (0, 1], the law
 tracks slip_scale * lambda_d (a reference given and in [0, 1]; the guard's fallback slip is not
 scaled); a scale below 1 counts as a probe sample.  Any other slip_scale is ignored (counted).
@@ -57,6 +63,7 @@ import math
 from collections import OrderedDict
 from dataclasses import dataclass
 
+from abs_controller.held_wheel_speed import HeldWheelSpeed
 from abs_controller.slip_control import SlipController
 from abs_graph.kinematics import slip_ratio
 from abs_graph.notices import NoticeCounter
@@ -223,6 +230,7 @@ class BrakeCommandStage:
         wheel_radius_m: R, m, to compute lambda = (v - R*omega)/v.
         settings: pairing settings.
         speed_source: one of SPEED_SOURCES (the module docstring says what each takes).
+        extrapolate_held_wheel_speed: extrapolate a held omega (the module docstring).
 
     ``on_wheel_state``, ``on_slip_reference``, ``on_speed_estimate`` and ``on_wait_timer``
     return the commands now due, oldest first; ``next_deadline_s`` says when ``on_wait_timer``
@@ -231,7 +239,8 @@ class BrakeCommandStage:
     """
 
     def __init__(self, controller: SlipController, wheel_radius_m: float,
-                 settings: PairingSettings | None = None, speed_source: str = SPEED_SOURCES[0]):
+                 settings: PairingSettings | None = None, speed_source: str = SPEED_SOURCES[0],
+                 extrapolate_held_wheel_speed: bool = True):
         if not (math.isfinite(wheel_radius_m) and wheel_radius_m > 0.0):
             raise ValueError(f"wheel_radius_m must be > 0, got {wheel_radius_m}")
         if speed_source not in SPEED_SOURCES:
@@ -254,6 +263,7 @@ class BrakeCommandStage:
                                         self.settings.buffer_size)
         self._last_wheel_stamp: int | None = None
         self._last_answered_stamp: int | None = None
+        self._held_wheel_speed = HeldWheelSpeed() if extrapolate_held_wheel_speed else None
 
     # --- notices -------------------------------------------------------------------------------
     @property
@@ -286,6 +296,8 @@ class BrakeCommandStage:
                          "replay?): pending samples answered, later references dropped, law "
                          "reset")
             outputs += self._answer_waiting_before(None)
+            if self._held_wheel_speed is not None:
+                self._held_wheel_speed.reset()
             self._references.on_wheel_state_reset()
             self._estimates.on_wheel_state_reset()
         self._references.reset_since_wheel_state = False
@@ -405,7 +417,9 @@ class BrakeCommandStage:
         self._last_answered_stamp = stamp_ns
         # NaN where slip is undefined (standstill, bad input, no speed): the guard rejects that
         # sample.
-        slip = slip_ratio(vehicle_speed_m_s, sample.omega_rad_s, self.wheel_radius_m)
+        omega_rad_s = sample.omega_rad_s if self._held_wheel_speed is None else \
+            self._held_wheel_speed.update(stamp_ns / NS_PER_S, sample.omega_rad_s)
+        slip = slip_ratio(vehicle_speed_m_s, omega_rad_s, self.wheel_radius_m)
         command = self.controller.step(slip, reference, vehicle_speed_m_s, dt_s,
                                        sample.brake_pressure_bar)
         self.commands += 1
@@ -514,6 +528,8 @@ class BrakeCommandStage:
             "duplicate_speed_estimates": self.counts["duplicate_speed_estimate"],
             PROBE_SAMPLES: self.counts[PROBE_SAMPLES],
             "invalid_slip_scales": self.counts["invalid_slip_scale"],
+            "extrapolated_wheel_speeds": (0 if self._held_wheel_speed is None else
+                                          self._held_wheel_speed.extrapolated_samples),
             "rejected_samples": diag.rejected_samples,
             "low_speed_samples": diag.low_speed_samples,
             "time_resets": diag.time_resets,

@@ -74,6 +74,10 @@ PARAMETERS = [
     ("expected_speed_estimate_publishers", 0, "speed_estimate publishers in the graph (run_stack:"
      " 1 with an estimator); > 0: speed_estimate is subscribed and, in lockstep, each wheel_state "
      "waits for the one of its stamp too; 0: speed_estimate is not read", (0, 100)),
+    ("extrapolate_held_wheel_speed", True, "between the updates of a held wheel-speed signal "
+     "(a toothed wheel at low speed) the slip uses omega extrapolated downwards along its last "
+     "slope (abs_controller.held_wheel_speed); a signal that changes every sample is used as "
+     "it is", None),
     ("fallback_slip_ratio", _GUARD.fallback_slip_ratio, "slip ratio tracked with no usable "
      "slip_reference (none yet, too old, NaN/inf or outside [0, 1])", (0.0, 1.0)),
     ("min_control_speed_m_s", _GUARD.min_control_speed_m_s, "below this vehicle speed slip is "
