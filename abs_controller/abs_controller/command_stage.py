@@ -39,7 +39,8 @@ speed.
 Wheel speed: with ``extrapolate_held_wheel_speed`` the slip uses omega from
 :class:`~abs_controller.held_wheel_speed.HeldWheelSpeed`: while the wheel_state's omega repeats
 the previous value (a toothed wheel between its edges) and the wheel was slowing down, omega
-extrapolated along its last slope; otherwise omega as received.  The number of such samples is
+extrapolated along its slope over at least ``held_wheel_speed_slope_window_s``; otherwise omega
+as received.  The number of such samples is
 ``extrapolated_wheel_speeds`` in the diagnostics.
 
 Speed probe: when the estimate of the stamp carries a finite ``slip_scale`` in (0, 1], the law
@@ -63,7 +64,7 @@ import math
 from collections import OrderedDict
 from dataclasses import dataclass
 
-from abs_controller.held_wheel_speed import HeldWheelSpeed
+from abs_controller.held_wheel_speed import HeldWheelSpeed, SLOPE_WINDOW_S
 from abs_controller.slip_control import SlipController
 from abs_graph.kinematics import slip_ratio
 from abs_graph.notices import NoticeCounter
@@ -231,6 +232,8 @@ class BrakeCommandStage:
         settings: pairing settings.
         speed_source: one of SPEED_SOURCES (the module docstring says what each takes).
         extrapolate_held_wheel_speed: extrapolate a held omega (the module docstring).
+        held_wheel_speed_slope_window_s: least time between the two updates of omega whose
+            slope is extrapolated, s.
 
     ``on_wheel_state``, ``on_slip_reference``, ``on_speed_estimate`` and ``on_wait_timer``
     return the commands now due, oldest first; ``next_deadline_s`` says when ``on_wait_timer``
@@ -240,7 +243,8 @@ class BrakeCommandStage:
 
     def __init__(self, controller: SlipController, wheel_radius_m: float,
                  settings: PairingSettings | None = None, speed_source: str = SPEED_SOURCES[0],
-                 extrapolate_held_wheel_speed: bool = True):
+                 extrapolate_held_wheel_speed: bool = True,
+                 held_wheel_speed_slope_window_s: float = SLOPE_WINDOW_S):
         if not (math.isfinite(wheel_radius_m) and wheel_radius_m > 0.0):
             raise ValueError(f"wheel_radius_m must be > 0, got {wheel_radius_m}")
         if speed_source not in SPEED_SOURCES:
@@ -263,7 +267,8 @@ class BrakeCommandStage:
                                         self.settings.buffer_size)
         self._last_wheel_stamp: int | None = None
         self._last_answered_stamp: int | None = None
-        self._held_wheel_speed = HeldWheelSpeed() if extrapolate_held_wheel_speed else None
+        self._held_wheel_speed = (HeldWheelSpeed(held_wheel_speed_slope_window_s)
+                                  if extrapolate_held_wheel_speed else None)
 
     # --- notices -------------------------------------------------------------------------------
     @property

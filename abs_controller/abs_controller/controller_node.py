@@ -36,6 +36,7 @@ from abs_controller.baselines import DEFAULT_HYSTERESIS_SLIP, PidGains
 from abs_controller.command_stage import (BrakeCommandStage, PairingSettings, SPEED_SOURCES,
                                           SpeedEstimateSample)
 from abs_controller.dafc import DafcGains
+from abs_controller.held_wheel_speed import SLOPE_WINDOW_S
 from abs_controller.laws import CONTROLLER_TYPES, build_command_stage, retune_command_stage
 from abs_controller.slip_control import ActuatorLimits, GuardSettings, VehicleConstants
 from abs_graph import topology
@@ -75,9 +76,11 @@ PARAMETERS = [
      " 1 with an estimator); > 0: speed_estimate is subscribed and, in lockstep, each wheel_state "
      "waits for the one of its stamp too; 0: speed_estimate is not read", (0, 100)),
     ("extrapolate_held_wheel_speed", True, "between the updates of a held wheel-speed signal "
-     "(a toothed wheel at low speed) the slip uses omega extrapolated downwards along its last "
+     "(a toothed wheel at low speed) the slip uses omega extrapolated downwards along its recent "
      "slope (abs_controller.held_wheel_speed); a signal that changes every sample is used as "
      "it is", None),
+    ("held_wheel_speed_slope_window_s", SLOPE_WINDOW_S, "that slope is taken between two "
+     "updates of omega at least this far apart, s", (1e-3, 0.1)),
     ("fallback_slip_ratio", _GUARD.fallback_slip_ratio, "slip ratio tracked with no usable "
      "slip_reference (none yet, too old, NaN/inf or outside [0, 1])", (0.0, 1.0)),
     ("min_control_speed_m_s", _GUARD.min_control_speed_m_s, "below this vehicle speed slip is "

@@ -71,7 +71,8 @@ def build_command_stage(values: dict) -> BrakeCommandStage:
                               values["reference_max_age_s"],
                               speed_estimate_expected=speed_estimate_expected)
     return BrakeCommandStage(SlipController(law, guard), vehicle.wheel_radius_m, pairing,
-                             values["speed_source"], values["extrapolate_held_wheel_speed"])
+                             values["speed_source"], values["extrapolate_held_wheel_speed"],
+                             values["held_wheel_speed_slope_window_s"])
 
 
 def retune_command_stage(stage: BrakeCommandStage, values: dict) -> Callable[[], None]:

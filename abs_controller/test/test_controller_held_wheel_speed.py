@@ -36,14 +36,37 @@ def test_a_signal_that_changes_every_sample_passes_unchanged():
 
 
 def test_a_held_falling_wheel_is_extrapolated_along_its_slope():
-    """A wheel slowing at 400 rad/s^2 whose signal updates every 10 ms: between the updates the
-    extrapolation follows the line exactly (after the first two updates), the held value lags.
+    """A wheel slowing at 400 rad/s^2 whose signal updates every 10 ms (longer than the 5 ms
+    window): between the updates the extrapolation follows the line exactly (after the first
+    two updates), the held value lags.
     """
     true = [40.0 - 400.0 * k * PERIOD_S for k in range(80)]
     estimate = run(held(true, 10))
     after_two_updates = slice(11, 80)
     np.testing.assert_allclose(estimate[after_two_updates], true[after_two_updates], atol=1e-9)
     assert max(abs(h - t) for h, t in zip(held(true, 10)[11:], true[11:])) > 3.5
+
+
+def test_the_slope_is_taken_over_the_window_not_over_one_period():
+    """Two updates one period apart (two edges in one period, or a sensor lowering an overdue
+    reading) after a long hold: the slope reaches back to the update at least the window
+    before, so one period's step is not extrapolated as a rate.
+    """
+    values = [30.0] * 10 + [29.0] * 9 + [28.9, 28.8] + [28.8] * 5
+    estimate = run(values)
+    # From (10 ms, 29.0) back to (0 ms, 30.0): -100 rad/s^2 until the next update; from
+    # (20 ms, 28.8) back to (10 ms, 29.0), not to (19 ms, 28.9): -20 rad/s^2.
+    assert estimate[18] == pytest.approx(29.0 - 100.0 * 8 * PERIOD_S)
+    assert estimate[25] == pytest.approx(28.8 - 20.0 * 5 * PERIOD_S)
+    one_period = HeldWheelSpeed(slope_window_s=PERIOD_S)
+    short = [one_period.update(k * PERIOD_S, value) for k, value in enumerate(values)]
+    assert short[25] == pytest.approx(28.8 - 100.0 * 5 * PERIOD_S)   # the 1 ms step as a rate
+
+
+@pytest.mark.parametrize("window_s", [0.0, -1.0, math.nan, math.inf])
+def test_a_bad_window_is_refused(window_s):
+    with pytest.raises(ValueError, match="slope_window_s"):
+        HeldWheelSpeed(window_s)
 
 
 def test_a_held_rising_wheel_is_not_extrapolated():
