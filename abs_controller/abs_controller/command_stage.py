@@ -40,8 +40,7 @@ Wheel speed: with ``extrapolate_held_wheel_speed`` the slip uses omega from
 :class:`~abs_controller.held_wheel_speed.HeldWheelSpeed`: while the wheel_state's omega repeats
 the previous value (a toothed wheel between its edges) and the wheel was slowing down, omega
 extrapolated along its slope over at least ``held_wheel_speed_slope_window_s``; otherwise omega
-as received.  The number of such samples is
-``extrapolated_wheel_speeds`` in the diagnostics.
+as received.  The number of such samples is ``extrapolated_wheel_speeds`` in the diagnostics.
 
 Speed probe: when the estimate of the stamp carries a finite ``slip_scale`` in (0, 1], the law
 tracks slip_scale * lambda_d (a reference given and in [0, 1]; the guard's fallback slip is not
