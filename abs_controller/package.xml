@@ -17,6 +17,7 @@
   <test_depend>python3-yaml</test_depend>
   <test_depend>lifecycle_msgs</test_depend>
   <test_depend>diagnostic_msgs</test_depend>
+  <test_depend>rosgraph_msgs</test_depend>
   <test_depend>ament_flake8</test_depend>
   <test_depend>ament_pep257</test_depend>
 

@@ -540,4 +540,6 @@ class BrakeCommandStage:
             "adaptation_bound": float(getattr(law, "adaptation_bound", 0.0)),
             "last_status": diag.last_status,
             "last_command_bar_s": diag.last_command_bar_s,
+            # What a self-tuning law identified (the DAFC: abs_controller.identification).
+            **(law.identification_values() if hasattr(law, "identification_values") else {}),
         }

@@ -36,6 +36,7 @@ from abs_controller.baselines import DEFAULT_HYSTERESIS_SLIP, PidGains
 from abs_controller.command_stage import (BrakeCommandStage, PairingSettings, SPEED_SOURCES,
                                           SpeedEstimateSample)
 from abs_controller.dafc import DafcGains
+from abs_controller.identification import VehicleBounds
 from abs_controller.laws import CONTROLLER_TYPES, build_command_stage, retune_command_stage
 from abs_controller.slip_control import ActuatorLimits, GuardSettings, VehicleConstants
 from abs_graph import topology
@@ -54,6 +55,7 @@ WAIT_TIMER_PERIOD_S = 0.005
 
 _VEHICLE, _LIMITS, _GUARD = VehicleConstants(), ActuatorLimits(), GuardSettings()
 _PAIRING, _DAFC, _PID = PairingSettings(), DafcGains(), PidGains()
+_BOUNDS = VehicleBounds()
 _BRAKE_COMMAND = codec_for(BrakeCommand)
 
 #: (name, default, description, range or None) of every parameter of both variants.
@@ -87,12 +89,28 @@ PARAMETERS = [
      "restarts the law's error state instead of integrating over it, s", (1e-6, 10.0)),
     ("max_vehicle_speed_m_s", _GUARD.max_vehicle_speed_m_s, "a vehicle_speed above this is a "
      "sensor fault (sample rejected), m/s", (1.0, 1000.0)),
-    ("wheel_radius_m", _VEHICLE.wheel_radius_m, "rolling radius R, m (slip ratio and b(v))",
+    ("wheel_radius_m", _VEHICLE.wheel_radius_m, "rolling radius R, m (slip ratio and b(v); the "
+     "one vehicle constant the DAFC relies on exactly)",
      (0.05, 2.0)),
     ("brake_gain_nm_per_bar", _VEHICLE.brake_gain_nm_per_bar, "brake gain K_b, N*m per bar "
-     "(b(v) = R*K_b/(I*v))", (0.1, 1000.0)),
+     "(b(v) = R*K_b/(I*v)): the PID's constant, the DAFC's starting point", (0.1, 1000.0)),
     ("wheel_inertia_kg_m2", _VEHICLE.wheel_inertia_kg_m2, "wheel moment of inertia I, kg*m^2 "
-     "(b(v)); the pinned 12.891 is about ten times a real wheel", (0.01, 100.0)),
+     "(b(v)): the PID's constant, the DAFC's starting point; the pinned 12.891 is about ten "
+     "times a real wheel", (0.01, 100.0)),
+    ("wheel_inertia_min_kg_m2", _BOUNDS.wheel_inertia_min_kg_m2, "DAFC: lower bound of the "
+     "wheel inertia it identifies (as R*K_b/I; wheel_inertia_kg_m2 is its starting point), "
+     "kg*m^2", (1e-3, 1000.0)),
+    ("wheel_inertia_max_kg_m2", _BOUNDS.wheel_inertia_max_kg_m2, "DAFC: upper bound of the "
+     "wheel inertia, kg*m^2", (1e-3, 1000.0)),
+    ("brake_gain_min_nm_per_bar", _BOUNDS.brake_gain_min_nm_per_bar, "DAFC: lower bound of "
+     "the brake gain it identifies (brake_gain_nm_per_bar is its starting point), N*m/bar",
+     (1e-3, 1e4)),
+    ("brake_gain_max_nm_per_bar", _BOUNDS.brake_gain_max_nm_per_bar, "DAFC: upper bound of "
+     "the brake gain, N*m/bar", (1e-3, 1e4)),
+    ("brake_lag_max_s", _BOUNDS.brake_lag_max_s, "DAFC: largest first-order brake lag it "
+     "identifies (and assumes in its safe fallback schedule), s", (0.0, 0.2)),
+    ("brake_delay_max_s", _BOUNDS.brake_delay_max_s, "DAFC: largest brake transport delay it "
+     "identifies (and assumes in its safe fallback schedule), s", (0.0, 0.05)),
     ("pressure_rate_max_bar_s", _LIMITS.pressure_rate_max_bar_s, "actuator limit U_max: the "
      "command is clipped to +-U_max, bar/s", (1.0, 1e5)),
     ("pressure_max_bar", _LIMITS.pressure_max_bar, "actuator limit P_max: at this measured "
@@ -138,7 +156,8 @@ TUNABLE_PARAMETERS = frozenset(
     + [row[0] for row in PARAMETERS if row[0].startswith(("dafc.", "pid."))])
 
 # Counters whose growth during a diagnostics window makes the status WARN.
-_WARN_COUNTERS = ("reference_fallback", "late_references", "invalid_references",
+_WARN_COUNTERS = ("identification_fallbacks", "reference_fallback", "late_references",
+                  "invalid_references",
                   "duplicate_wheel_states", "duplicate_slip_references", "stamp_resets",
                   "speed_none", "speed_estimate_missing", "late_speed_estimates",
                   "duplicate_speed_estimates", "invalid_slip_scales",

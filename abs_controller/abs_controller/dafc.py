@@ -45,6 +45,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import expm
 
+from abs_controller.identification import (IdentificationSettings, SCHEDULE_SAFE,
+                                           SCHEDULE_STARTING_POINT, Schedule, VehicleBounds,
+                                           VehicleIdentifier)
 from abs_controller.slip_control import ActuatorLimits, VehicleConstants, limit_pressure_rate
 
 
@@ -187,34 +190,82 @@ def project_onto_ball(theta: np.ndarray, theta_rate: np.ndarray, bound: float) -
     return theta_rate - radial / norm_sq * theta
 
 
+#: Onset: full pressure rate until the slip reaches this fraction of lambda_d (DESIGN §9: a
+#: law that starts tracking earlier stops 1-2 % longer).
+ONSET_SLIP_FRACTION = 0.6
+#: The lag is inverted towards a first-order response of T_des = this * (delay + T_s) (DESIGN
+#: §9's prototype used 1.5; on its grid's light wheels with 20 ms + 5 ms, 0.8 keeps the slip
+#: within 0.004 RMS where 1.5 left 0.03).
+LAG_TARGET_PER_DELAY = 0.8
+#: The inversion never multiplies the difference wanted - applied by more than this.
+MAX_LAG_INVERSION_GAIN = 10.0
+#: Bandwidth rule: omega_n = min(nominal, this / (tau_eff + delay + 1.5*T_s)), rad (DESIGN §9's
+#: prototype: 0.5; with the tighter lag inversion 0.4 keeps the light wheel on ice at low speed
+#: out of a limit cycle).
+BANDWIDTH_PER_DEAD_TIME = 0.4
+#: Release: full pressure decrease while the slip predicted one dead time ahead is more than
+#: this above lambda_d (a mu drop: the brake's lag and delay leave no time for the linear law).
+RELEASE_SLIP_MARGIN = 0.2
+
+
 class DafcSlipLaw:
-    """The DAFC as a :class:`~abs_controller.slip_control.SlipLaw`.
+    """The self-tuning DAFC as a :class:`~abs_controller.slip_control.SlipLaw`.
+
+    Below the report's structure (error observer, fuzzy consequents, supervisory term,
+    projection) sits an identified inversion of the plant (abs_controller.identification): the
+    slip acceleration a the DAFC asks for becomes the command
+
+        u_w = (v/g_hat) * (a + p_hat * integral(a dt))      (1/b_hat and the pole compensator
+                                                              (s + p_hat)/s)
+        u   = u_a_hat + (tau_hat/T_des) * (u_w - u_a_hat)   (the lag inverted, trusted model)
+
+    so that the DAFC sees the double integrator its observer assumes, with the bandwidth
+    omega_n = min(omega_n0, 0.5/(tau_eff + delay + 1.5*T_s)) scheduling K_c, K_o and the linear
+    part of the consequents (theta_c = K_c(omega_n)^T c_i + learned offsets).  From brake onset
+    the pressure rises at the full rate until lambda >= 0.6*lambda_d.
 
     Args:
-        vehicle: R, K_b, I of the vehicle (set b(v)).
+        vehicle: R (used exactly) and the starting point K_b, I.
         limits: actuator limits.
-        gains: DAFC gains.
+        gains: DAFC gains (at the nominal bandwidth omega_n0 = sqrt(k2)).
+        bounds: bounds on I, K_b and the brake (identification.VehicleBounds).
+        identification: identification constants.
     """
 
     def __init__(self, vehicle: VehicleConstants | None = None,
-                 limits: ActuatorLimits | None = None, gains: DafcGains | None = None):
-        self.vehicle = vehicle or VehicleConstants()
+                 limits: ActuatorLimits | None = None, gains: DafcGains | None = None,
+                 bounds: VehicleBounds | None = None,
+                 identification: IdentificationSettings | None = None):
+        self.vehicle = v = vehicle or VehicleConstants()
         self.limits = limits or ActuatorLimits()
+        self.bounds = bounds or VehicleBounds()
+        self.identifier = VehicleIdentifier(v.wheel_radius_m, v.wheel_inertia_kg_m2,
+                                            v.brake_gain_nm_per_bar, self.bounds,
+                                            self.limits.pressure_max_bar, identification)
+        self._scale = 1.0
         self._configure(gains or DafcGains())
         self.reset()
 
     def _configure(self, gains: DafcGains) -> None:
-        """Everything derived from the gains: the rule base, the observer, the bound M."""
+        """Everything derived from the gains and the bandwidth scale: the rule base, the
+        observer, the bound M.
+        """
         self.gains = g = gains
         self.basis = FuzzyBasis(g.slip_error_centres, g.slip_rate_error_centres,
                                 g.membership_width_ratio)
-        self.feedback_gain = np.array([g.slip_error_gain_per_s2, g.slip_rate_error_gain_per_s])
-        self.observer_gain = np.array([g.observer_gain_1_per_s, g.observer_gain_2_per_s2])
+        r = self._scale
+        self.feedback_gain = np.array([g.slip_error_gain_per_s2 * r * r,
+                                       g.slip_rate_error_gain_per_s * r])
+        self.observer_gain = np.array([g.observer_gain_1_per_s * r,
+                                       g.observer_gain_2_per_s2 * r * r])
         #: Consequents at the start: the linear law K_c^T e at each rule centre, 1/s^2.
         self.initial_consequents = self.basis.rule_centres() @ self.feedback_gain
-        #: M, the bound of ||theta_c||, 1/s^2.
+        #: M, the bound of ||theta_c||, 1/s^2: the ratio times the linear law's norm at the
+        #: nominal bandwidth (the schedule only lowers the bandwidth, so the bound always holds
+        #: the linear law of the moment).
+        nominal = np.array([g.slip_error_gain_per_s2, g.slip_rate_error_gain_per_s])
         self.adaptation_bound = g.adaptation_bound_ratio * float(
-            np.linalg.norm(self.initial_consequents))
+            np.linalg.norm(self.basis.rule_centres() @ nominal))
         a_matrix = np.array([[0.0, 1.0], [0.0, 0.0]])
         b_vector = np.array([0.0, 1.0])
         c_vector = np.array([1.0, 0.0])
@@ -223,6 +274,19 @@ class DafcSlipLaw:
                                  - np.outer(self.observer_gain, c_vector))
         self._observer_inputs = np.column_stack((self.observer_gain, b_vector))
         self._discretised: dict[float, tuple[np.ndarray, np.ndarray]] = {}
+
+    def _rescale(self, scale: float) -> None:
+        """A new bandwidth: the linear part of the consequents moves with K_c, the learned
+        offsets stay (scaled into the new bound if they leave it).
+        """
+        offsets = self.consequents - self.initial_consequents
+        self._scale = scale
+        self._configure(self.gains)
+        consequents = self.initial_consequents + offsets
+        norm = _norm(consequents)
+        if norm > self.adaptation_bound:
+            consequents *= self.adaptation_bound / norm
+        self.consequents = consequents
 
     def retune(self, gains: DafcGains) -> None:
         """New gains while braking (``ros2 param set``).  The error estimate carries over.  The
@@ -251,6 +315,14 @@ class DafcSlipLaw:
 
     # --- state ---------------------------------------------------------------------------------
     def reset(self) -> None:
+        self.identifier.reset()
+        #: samples commanded on the safe fallback schedule since the reset.
+        self.fallback_samples = 0
+        #: the sample period T_s of the bandwidth rule, s (inf before the first step).
+        self.period_s = math.inf
+        if self._scale != 1.0:
+            self._scale = 1.0
+            self._configure(self.gains)
         self.consequents = self.initial_consequents.copy()
         self.restart()
 
@@ -264,6 +336,13 @@ class DafcSlipLaw:
         self._last_phi: np.ndarray | None = None
         self._adapt = False
         self._saturated = False
+        #: integral of p_hat*a of the pole compensator, 1/s^2.
+        self.pole_integral_per_s2 = 0.0
+        self._pole_rate = 0.0
+        self._last_command = 0.0
+        #: the onset phase (full rate until lambda >= 0.6*lambda_d) is still on.
+        self.onset = True
+        self.identifier.restart()
 
     @property
     def saturated(self) -> bool:
@@ -273,13 +352,81 @@ class DafcSlipLaw:
     def adaptation_norm(self) -> float:
         return _norm(self.consequents)
 
+    def identification_values(self) -> dict[str, float | bool | str]:
+        """What was identified, for /diagnostics (units in the names)."""
+        ident = self.identifier
+        schedule = ident.last_schedule
+        lag, delay = ident.brake.lag_and_delay() if ident.brake.best is not None else (0.0, 0.0)
+        return {
+            "identified_gain_constant_m_per_bar_s2": ident.gain_constant,
+            "schedule_gain_constant_m_per_bar_s2": (schedule.gain_constant if schedule
+                                                    else ident.gain_constant),
+            "identified_pole_per_s": schedule.pole_per_s if schedule else 0.0,
+            "identified_brake_lag_s": lag,
+            "identified_brake_delay_s": delay,
+            "identification_trusted": bool(ident.gain_trusted and not ident.failed),
+            "brake_model_trusted": bool(ident.brake_trusted),
+            "identification_failed": bool(ident.failed),
+            "control_schedule": schedule.source if schedule else SCHEDULE_STARTING_POINT,
+            "bandwidth_rad_s": self._scale * math.sqrt(self.gains.slip_error_gain_per_s2),
+            "identification_fallbacks": self.fallback_samples,
+        }
+
     # --- one sample ----------------------------------------------------------------------------
+    def _bandwidth_scale(self, schedule: Schedule, dt_s: float) -> float:
+        """omega_n/omega_n0 of the schedule (DESIGN §9's rule).  The sample period T_s is the
+        shortest step seen since the reset (a gap or one long step is not a slower loop).
+        """
+        if dt_s <= 0.0:
+            return self._scale
+        self.period_s = min(self.period_s, dt_s)
+        period = self.period_s
+        lag = (LAG_TARGET_PER_DELAY * (schedule.delay_s + period)) if schedule.invert_lag \
+            else schedule.lag_s
+        nominal = math.sqrt(self.gains.slip_error_gain_per_s2)
+        omega_n = min(nominal, BANDWIDTH_PER_DEAD_TIME / (lag + schedule.delay_s + 1.5 * period))
+        # In steps of 1 %: each new scale costs a matrix exponential (the observer's).
+        return round(100.0 * omega_n / nominal) / 100.0
+
     def update(self, slip_error: float, vehicle_speed_m_s: float, dt_s: float,
-               brake_pressure_bar: float) -> float:
-        """Pressure-rate command (bar/s) for e1 = slip_error at speed v after dt_s (s)."""
+               brake_pressure_bar: float, slip_ratio: float = math.nan) -> float:
+        """Pressure-rate command (bar/s) for e1 = slip_error at speed v after dt_s (s); the
+        measured slip ratio and pressure feed the identification (NaN: not measured).
+        """
+        ident = self.identifier
+        ident.observe(slip_ratio, vehicle_speed_m_s, brake_pressure_bar, self._last_command,
+                      dt_s)
+        schedule = ident.schedule(slip_ratio, vehicle_speed_m_s)
+        self.fallback_samples += int(schedule.source == SCHEDULE_SAFE)
+        scale = self._bandwidth_scale(schedule, dt_s)
+        if scale != self._scale:
+            self._rescale(scale)
+        # The slip one dead time ahead (what the brake still has in its lag and delay keeps
+        # moving it): judged at the onset and for the release.
+        predicted_slip = slip_ratio + ident.slip_rate_per_s() * (schedule.lag_s
+                                                                 + schedule.delay_s)
+        if self.onset:
+            predicted = slip_ratio + max(ident.slip_rate_per_s(), 0.0) * (schedule.lag_s
+                                                                          + schedule.delay_s)
+            if math.isfinite(slip_ratio) \
+                    and predicted < ONSET_SLIP_FRACTION * (slip_error + slip_ratio):
+                command, effective = limit_pressure_rate(self.limits.pressure_rate_max_bar_s,
+                                                         self.limits, brake_pressure_bar)
+                self._saturated = effective != command
+                self._last_command = command
+                return command
+            self.onset = False
+            # The onset's slope is a chord from zero slip, far steeper than the tyre's slope at
+            # lambda_d: the pole is learned from the tracking data only.
+            ident.slope.reset()
+            if math.isfinite(slip_ratio):
+                # Tracking starts from the slip rate the onset left (e_dot = -lambda_dot).
+                self.error_estimate = np.array([slip_error, -ident.slip_rate_per_s()])
+                dt_s = 0.0
         if self.error_estimate is None or dt_s <= 0.0:
-            # First sample: the observer starts at the measured error with no rate.
-            self.error_estimate = np.array([slip_error, 0.0])
+            if self.error_estimate is None:
+                # First sample: the observer starts at the measured error with no rate.
+                self.error_estimate = np.array([slip_error, 0.0])
         else:
             self._advance(dt_s)
         e_hat = self.error_estimate
@@ -289,22 +436,41 @@ class DafcSlipLaw:
         fuzzy = float(self.consequents.dot(phi))
         supervisory = g.supervisory_gain_per_s2 * min(max(self.observer_error / g.boundary_layer,
                                                           -1.0), 1.0)
-        per_slip_acceleration = self.vehicle.pressure_rate_per_slip_acceleration(vehicle_speed_m_s)
-        wanted = (fuzzy + supervisory) * per_slip_acceleration
+        slip_acceleration = fuzzy + supervisory
+        per_slip_acceleration = vehicle_speed_m_s / schedule.gain_constant
+        wanted = (slip_acceleration + self.pole_integral_per_s2) * per_slip_acceleration
+        applied = ident.applied_rate() if schedule.invert_lag else None
+        if applied is not None and dt_s > 0.0:
+            lag_gain = min(schedule.lag_s / (LAG_TARGET_PER_DELAY * (schedule.delay_s + dt_s)),
+                           MAX_LAG_INVERSION_GAIN)
+            wanted = applied + lag_gain * (wanted - applied)
+        else:
+            lag_gain = 1.0
+        if math.isfinite(slip_ratio) and predicted_slip - (slip_error + slip_ratio) \
+                > RELEASE_SLIP_MARGIN:
+            wanted_law, wanted = wanted, -self.limits.pressure_rate_max_bar_s
+        else:
+            wanted_law = wanted
         command, effective = limit_pressure_rate(wanted, self.limits, brake_pressure_bar)
-        self._saturated = effective != wanted
-        # Held over the next interval: the observer input and the adaptation step.
+        self._saturated = effective != wanted_law
+        # Held over the next interval: the observer input, the compensator and the adaptation.
         self._last_error = slip_error
-        self._last_correction = (wanted - effective) / per_slip_acceleration
+        self._last_correction = (wanted_law - effective) / (per_slip_acceleration * lag_gain)
         self._last_phi = phi
         self._adapt = not self._saturated
+        # The compensator's zero is kept at or below the loop's bandwidth: above it, an
+        # overestimated pole (the tyre's slope seen through its transient) only adds gain.
+        pole = min(schedule.pole_per_s, self._scale * math.sqrt(g.slip_error_gain_per_s2))
+        self._pole_rate = 0.0 if self._saturated else pole * slip_acceleration
+        self._last_command = command
         return command
 
     def _advance(self, dt_s: float) -> None:
-        """Propagate the observer and the adaptation from the previous sample over dt_s."""
+        """Propagate the observer, the compensator and the adaptation over dt_s."""
         transition, input_matrix = self._discretisation(dt_s)
         inputs = np.array([self._last_error, self._last_correction])
         g = self.gains
+        self.pole_integral_per_s2 += dt_s * self._pole_rate
         if self._adapt and g.adaptation_rate_per_s3 > 0.0:
             innovation = min(max(self.observer_error, -g.boundary_layer), g.boundary_layer)
             rate = g.adaptation_rate_per_s3 * innovation * self._last_phi

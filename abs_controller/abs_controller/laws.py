@@ -8,6 +8,7 @@ from typing import Callable
 from abs_controller.baselines import BangBangSlipLaw, PidGains, PidSlipLaw, checked_hysteresis
 from abs_controller.command_stage import BrakeCommandStage, PairingSettings
 from abs_controller.dafc import DafcGains, DafcSlipLaw
+from abs_controller.identification import VehicleBounds
 from abs_controller.slip_control import (ActuatorLimits, GuardSettings, SlipController, SlipLaw,
                                          VehicleConstants)
 
@@ -16,12 +17,13 @@ CONTROLLER_TYPES = ("dafc", "bang_bang", "pid")
 
 
 def make_slip_law(controller_type: str, vehicle: VehicleConstants, limits: ActuatorLimits,
-                  gains) -> SlipLaw:
+                  gains, bounds: VehicleBounds | None = None) -> SlipLaw:
     """The law named ``controller_type`` (one of CONTROLLER_TYPES) with its ``gains``
-    (:func:`law_gains`); ValueError for another name.
+    (:func:`law_gains`); ValueError for another name.  The self-tuning DAFC takes ``vehicle``
+    as its starting point within ``bounds``; the PID uses ``vehicle`` as told (frozen).
     """
     if controller_type == "dafc":
-        return DafcSlipLaw(vehicle=vehicle, limits=limits, gains=gains)
+        return DafcSlipLaw(vehicle=vehicle, limits=limits, gains=gains, bounds=bounds)
     if controller_type == "bang_bang":
         return BangBangSlipLaw(limits=limits, hysteresis_slip=gains)
     if controller_type == "pid":
@@ -58,8 +60,11 @@ def build_command_stage(values: dict) -> BrakeCommandStage:
     vehicle = VehicleConstants(values["wheel_radius_m"], values["brake_gain_nm_per_bar"],
                                values["wheel_inertia_kg_m2"])
     limits = ActuatorLimits(values["pressure_rate_max_bar_s"], values["pressure_max_bar"])
+    bounds = VehicleBounds(values["wheel_inertia_min_kg_m2"], values["wheel_inertia_max_kg_m2"],
+                           values["brake_gain_min_nm_per_bar"], values["brake_gain_max_nm_per_bar"],
+                           values["brake_lag_max_s"], values["brake_delay_max_s"])
     law = make_slip_law(values["controller_type"], vehicle, limits,
-                        law_gains(values["controller_type"], values))
+                        law_gains(values["controller_type"], values), bounds)
     guard = GuardSettings(values["fallback_slip_ratio"], values["min_control_speed_m_s"],
                           values["max_step_s"], values["max_vehicle_speed_m_s"])
     speed_estimate_expected = values["expected_speed_estimate_publishers"] > 0

@@ -123,8 +123,11 @@ class SlipLaw(Protocol):
     limits: ActuatorLimits
 
     def update(self, slip_error: float, vehicle_speed_m_s: float, dt_s: float,
-               brake_pressure_bar: float) -> float:
-        """Pressure-rate command (bar/s, within the limits) for the error e = lambda_d - lambda."""
+               brake_pressure_bar: float, slip_ratio: float = math.nan) -> float:
+        """Pressure-rate command (bar/s, within the limits) for the error e = lambda_d - lambda;
+        ``slip_ratio`` is the measured lambda itself (a self-tuning law identifies the vehicle
+        from it, the speed and the pressure; NaN: not given).
+        """
 
     def reset(self) -> None:
         """Back to the state after construction (adaptation included)."""
@@ -317,7 +320,7 @@ class SlipController:
             self._resume = False
             dt_s = 0.0
         command = self.law.update(reference - slip_ratio, vehicle_speed_m_s, dt_s,
-                                  brake_pressure_bar)
+                                  brake_pressure_bar, slip_ratio)
         return self._finish(command, STATUS_OK, saturated=self.law.saturated)
 
     def _below_control_speed(self, command: float, status: str) -> float:

@@ -17,6 +17,12 @@ controller:
     wheel_radius_m: 0.25
     brake_gain_nm_per_bar: 25.0
     wheel_inertia_kg_m2: 12.891
+    wheel_inertia_min_kg_m2: 0.3     # DAFC: bounds of what it identifies (R*K_b/I); wheel_inertia_kg_m2 and brake_gain_nm_per_bar are its starting point
+    wheel_inertia_max_kg_m2: 50.0
+    brake_gain_min_nm_per_bar: 5.0
+    brake_gain_max_nm_per_bar: 80.0
+    brake_lag_max_s: 0.04            # DAFC: largest brake lag / delay it identifies (and assumes in its safe fallback schedule)
+    brake_delay_max_s: 0.008
     pressure_rate_max_bar_s: 2000.0
     pressure_max_bar: 200.0
     diagnostics_period_s: 0.1

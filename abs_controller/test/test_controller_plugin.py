@@ -64,6 +64,10 @@ class OtherCar:
     substep_s: float = 5e-5
     #: tau of a leaking brake line, dP/dt = u - P/tau (s); inf: no leak.
     brake_leak_time_constant_s: float = math.inf
+    #: hydraulics: the rate command reaches the caliper this much later (s, a whole number of
+    #: sub-steps) and through a first-order lag of this time constant (s); 0: none.
+    brake_delay_s: float = 0.0
+    brake_lag_s: float = 0.0
 
 
 def brake_other_car(controller: SlipController, tyre, car: OtherCar, period_ns: int,
@@ -76,6 +80,10 @@ def brake_other_car(controller: SlipController, tyre, car: OtherCar, period_ns: 
     h = period_ns * 1e-9 / substeps
     rows = []
     stamp_ns, previous_ns = start_ns, None
+    # The rate commands on their way to the caliper, one per sub-step, and the applied rate.
+    in_flight = [0.0] * round(car.brake_delay_s / car.substep_s)
+    applied = 0.0
+    lag_decay = math.exp(-h / car.brake_lag_s) if car.brake_lag_s > 0.0 else 0.0
     while speed > car.stop_speed_m_s and len(rows) < 20 * 10**9 // period_ns:
         slip = slip_ratio(speed, omega, car.wheel_radius_m)
         dt_s = 0.0 if previous_ns is None else (stamp_ns - previous_ns) * 1e-9
@@ -89,8 +97,11 @@ def brake_other_car(controller: SlipController, tyre, car: OtherCar, period_ns: 
             speed = max(speed - force / car.mass_kg * h, 0.0)
             omega = max(omega + (car.wheel_radius_m * force - car.brake_gain_nm_per_bar
                                  * pressure) / car.wheel_inertia_kg_m2 * h, 0.0)
+            in_flight.append(rate)
+            delayed = in_flight.pop(0)
+            applied = delayed + (applied - delayed) * lag_decay
             leak = pressure / car.brake_leak_time_constant_s
-            pressure = min(max(pressure + (rate - leak) * h, 0.0), car.pressure_max_bar)
+            pressure = min(max(pressure + (applied - leak) * h, 0.0), car.pressure_max_bar)
         previous_ns, stamp_ns = stamp_ns, stamp_ns + period_ns
     return np.array(rows)
 
@@ -156,6 +167,50 @@ def test_adaptation_learns_an_unmodelled_load():
     assert adapted <= 0.02
 
 
+LAGGED_CAR = OtherCar(brake_lag_s=0.010, brake_delay_s=0.002)
+
+
+def law_told_only_the_radius(car: OtherCar) -> DafcSlipLaw:
+    """The self-tuning DAFC told the other car's R and nothing else (I, K_b, limits, bounds:
+    the package defaults -- the pinned vehicle's 12.891 kg*m^2 and 25 N*m/bar as the start).
+    """
+    return DafcSlipLaw(vehicle=VehicleConstants(wheel_radius_m=car.wheel_radius_m))
+
+
+def tracking_rms_after(rows, start_s: float) -> float:
+    tracked = (rows[:, 0] >= start_s) & (rows[:, 1] > 3.0)
+    assert np.count_nonzero(tracked) > 200
+    return math.sqrt(float(np.mean((rows[tracked, 2] - SLIP_REFERENCE) ** 2)))
+
+
+@pytest.fixture(scope="module")
+def radius_only_runs():
+    runs = {}
+    for tyre_name, period_ns in CASES:
+        law = law_told_only_the_radius(LAGGED_CAR)
+        runs[tyre_name, period_ns] = (brake_other_car(SlipController(law), TYRES[tyre_name],
+                                                      LAGGED_CAR, period_ns), law)
+    return runs
+
+
+@pytest.mark.parametrize("tyre_name, period_ns", CASES)
+def test_told_only_the_radius_tracks_a_lagged_brake(radius_only_runs, tyre_name, period_ns):
+    """Issue 17: told only R, with a 10 ms lag and a 2 ms delay in the other car's brake, the
+    self-tuning DAFC tracks lambda_d: RMS <= 0.01 after 0.3 s, no lock above 3 m/s, and it
+    identified the input gain R*K_b/I (3.875 m/(bar*s^2), eight times the starting point's).
+    """
+    rows, law = radius_only_runs[tyre_name, period_ns]
+    assert rows[-1, 1] <= LAGGED_CAR.stop_speed_m_s + 0.5
+    assert tracking_rms_after(rows, 0.3) <= 0.01
+    assert rows[rows[:, 1] > 3.0, 2].max() < 0.99
+    identified = law.identification_values()
+    assert identified["identification_trusted"]
+    true_gain = (LAGGED_CAR.wheel_radius_m * LAGGED_CAR.brake_gain_nm_per_bar
+                 / LAGGED_CAR.wheel_inertia_kg_m2)
+    assert identified["identified_gain_constant_m_per_bar_s2"] == pytest.approx(true_gain,
+                                                                                rel=0.02)
+
+
 def main() -> None:
     """Print the measured numbers (the tests assert them):
     ``python abs_controller/test/test_controller_plugin.py`` after ``. scripts/env.sh``.
@@ -173,6 +228,12 @@ def main() -> None:
         rows = brake_other_car(SlipController(law_for(leaking, **gains)),
                                TYRES["burckhardt_dry_asphalt"], leaking, 5_000_000)
         print(f"leaking brake tau 0.5 s, {label:18s}: RMS {tracking_rms(rows):.4f}")
+    for tyre_name, period_ns in CASES:
+        law = law_told_only_the_radius(LAGGED_CAR)
+        rows = brake_other_car(SlipController(law), TYRES[tyre_name], LAGGED_CAR, period_ns)
+        print(f"told only R, 10 ms + 2 ms brake: {tyre_name:24s} {period_ns / 1e6:3.0f} ms  RMS "
+              f"(after 0.3 s) {tracking_rms_after(rows, 0.3):.4f}  max slip (v > 3) "
+              f"{rows[rows[:, 1] > 3.0, 2].max():.3f}  {law.identification_values()}")
 
 
 if __name__ == "__main__":
