@@ -15,10 +15,11 @@
 #   FASTRTPS_DEFAULT_PROFILES_FILE $ABS_REPO/scripts/fastdds_profiles.xml: reliable writers
 #                                  send heartbeats every 20 ms (why: in the file)
 #   NUMBA_CACHE_DIR                $ABS_REPO/.cache/numba/<digest> (git-ignored): the compiled
-#                                  sub-step loops of abs_plant and abs_estimator.  The digest is
-#                                  of those packages' sources: numba checks only the file of the
-#                                  function it loads, so an edit of abs_plant/tire.py would leave
-#                                  the observer's loop, which inlines its kernels, stale.
+#                                  sub-step loops of abs_plant and abs_estimator, the slip law's
+#                                  kernels of abs_controller.  The digest is of those packages'
+#                                  sources: numba checks only the file of the function it loads,
+#                                  so an edit of abs_plant/tire.py would leave the observer's
+#                                  loop, which inlines its kernels, stale.
 # Returns 1 with a message when the venv or the overlay is missing (run scripts/setup.sh).
 
 _abs_env() {
@@ -78,7 +79,7 @@ _abs_env() {
   mkdir -p "$ROS_LOG_DIR"
   local compiled_sources
   compiled_sources="$(cat "$repo"/abs_plant/abs_plant/*.py "$repo"/abs_estimator/abs_estimator/*.py \
-    | sha256sum)" || rc=1
+    "$repo"/abs_controller/abs_controller/*.py | sha256sum)" || rc=1
   export NUMBA_CACHE_DIR="$repo/.cache/numba/${compiled_sources:0:16}"
 
   [[ $had_pipefail == 1 ]] && set -o pipefail

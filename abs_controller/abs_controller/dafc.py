@@ -43,6 +43,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from scipy.linalg import expm
 
 from abs_controller.identification import (IdentificationSettings, SCHEDULE_SAFE,
@@ -109,6 +110,13 @@ class DafcGains:
                 raise ValueError(f"{name} needs >= 2 finite, strictly increasing centres")
 
 
+#: The per-sample kernels of the law (memberships, basis, adaptation step) are compiled: numba,
+#: on first call, cached on disk (NUMBA_CACHE_DIR, set by scripts/env.sh).  On arrays of 9 and
+#: 81 elements numpy's per-call overhead, not the arithmetic, was what the law cost.
+compiled = njit(cache=True)
+
+
+@compiled
 def gaussian_memberships(value: float, centres: np.ndarray, widths: np.ndarray) -> np.ndarray:
     """Membership grades exp(-((value - c)/w)^2 / 2) of one input, shape (len(centres),).
 
@@ -116,13 +124,26 @@ def gaussian_memberships(value: float, centres: np.ndarray, widths: np.ndarray) 
     stays at its edge value however large the error (and never underflows to 0/0).
     """
     clipped = min(max(value, centres[0]), centres[-1])
-    # exp(-0.5*((clipped - centres)/widths)**2), in place on the one temporary (a call per
-    # sample per input: numpy's per-call overhead, not the arithmetic, is what costs here).
-    grades = clipped - centres
-    grades /= widths
-    np.square(grades, out=grades)
-    grades *= -0.5
-    return np.exp(grades, out=grades)
+    grades = np.empty(centres.size)
+    for i in range(centres.size):
+        z = (clipped - centres[i]) / widths[i]
+        grades[i] = math.exp(-0.5 * (z * z))
+    return grades
+
+
+@compiled
+def normalised_basis(slip_error: float, slip_rate_error: float, slip_error_centres,
+                     slip_error_widths, slip_rate_error_centres, slip_rate_error_widths):
+    """phi = mu(e_hat1) nu(e_hat2)^T / (sum mu * sum nu), flattened row-major (see FuzzyBasis)."""
+    mu = gaussian_memberships(slip_error, slip_error_centres, slip_error_widths)
+    nu = gaussian_memberships(slip_rate_error, slip_rate_error_centres, slip_rate_error_widths)
+    mu /= mu.sum()
+    nu /= nu.sum()
+    phi = np.empty(mu.size * nu.size)
+    for i in range(mu.size):
+        for j in range(nu.size):
+            phi[i * nu.size + j] = mu[i] * nu[j]
+    return phi
 
 
 def membership_widths(centres: np.ndarray, width_ratio: float) -> np.ndarray:
@@ -159,14 +180,9 @@ class FuzzyBasis:
 
     def __call__(self, error_estimate: np.ndarray) -> np.ndarray:
         """phi(e_hat), shape (rule_count,), non-negative and summing to 1."""
-        mu = gaussian_memberships(float(error_estimate[0]), self.slip_error_centres,
-                                  self._slip_error_widths)
-        nu = gaussian_memberships(float(error_estimate[1]), self.slip_rate_error_centres,
-                                  self._slip_rate_error_widths)
-        # np.add.reduce is what ndarray.sum runs, without its Python-level wrapper.
-        mu /= np.add.reduce(mu)
-        nu /= np.add.reduce(nu)
-        return (mu[:, None] * nu).ravel()   # np.outer(mu, nu).ravel(), without its checks
+        return normalised_basis(float(error_estimate[0]), float(error_estimate[1]),
+                                self.slip_error_centres, self._slip_error_widths,
+                                self.slip_rate_error_centres, self._slip_rate_error_widths)
 
 
 def _norm(vector: np.ndarray) -> float:
@@ -174,6 +190,7 @@ def _norm(vector: np.ndarray) -> float:
     return math.sqrt(vector.dot(vector))
 
 
+@compiled
 def project_onto_ball(theta: np.ndarray, theta_rate: np.ndarray, bound: float) -> np.ndarray:
     """Projection of eq. (23) with the corrected condition (docs/design.md §5).
 
@@ -181,13 +198,33 @@ def project_onto_ball(theta: np.ndarray, theta_rate: np.ndarray, bound: float) -
     theta . theta_rate <= 0 (the rate does not grow the norm); otherwise the radial component,
     (theta . theta_rate)/||theta||^2 * theta, is removed.
     """
-    norm_sq = float(theta.dot(theta))
+    norm_sq = 0.0
+    for value in theta:
+        norm_sq += value * value
     if norm_sq < bound * bound:
         return theta_rate
-    radial = float(theta.dot(theta_rate))
+    radial = 0.0
+    for i in range(theta.size):
+        radial += theta[i] * theta_rate[i]
     if radial <= 0.0:
         return theta_rate
     return theta_rate - radial / norm_sq * theta
+
+
+@compiled
+def adaptation_step(consequents: np.ndarray, phi: np.ndarray, rate_per_phi: float,
+                    dt_s: float, bound: float) -> None:
+    """theta_c += dt * Proj(rate_per_phi * phi), then back on the ball ||theta_c|| <= bound
+    (the exact discrete projection), in place.  rate_per_phi = kappa * bounded innovation, 1/s^3.
+    """
+    rate = project_onto_ball(consequents, rate_per_phi * phi, bound)
+    norm_sq = 0.0
+    for i in range(consequents.size):
+        consequents[i] += dt_s * rate[i]
+        norm_sq += consequents[i] * consequents[i]
+    norm = math.sqrt(norm_sq)
+    if norm > bound:
+        consequents *= bound / norm
 
 
 #: Onset: full pressure rate until the slip reaches this fraction of lambda_d (DESIGN §9: a
@@ -473,12 +510,8 @@ class DafcSlipLaw:
         self.pole_integral_per_s2 += dt_s * self._pole_rate
         if self._adapt and g.adaptation_rate_per_s3 > 0.0:
             innovation = min(max(self.observer_error, -g.boundary_layer), g.boundary_layer)
-            rate = g.adaptation_rate_per_s3 * innovation * self._last_phi
-            rate = project_onto_ball(self.consequents, rate, self.adaptation_bound)
-            self.consequents = self.consequents + dt_s * rate
-            norm = _norm(self.consequents)
-            if norm > self.adaptation_bound:
-                self.consequents *= self.adaptation_bound / norm
+            adaptation_step(self.consequents, self._last_phi,
+                            g.adaptation_rate_per_s3 * innovation, dt_s, self.adaptation_bound)
         # ndarray.dot: the same BLAS product as @ on these small arrays, at half the call cost.
         self.error_estimate = transition.dot(self.error_estimate) + input_matrix.dot(inputs)
 

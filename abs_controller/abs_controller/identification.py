@@ -28,11 +28,14 @@ Units: rad/s, m/s, bar, bar/s, s.  No ROS import.
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections import deque
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 
 #: How the schedule was chosen (Schedule.source).
 SCHEDULE_IDENTIFIED = "identified"
@@ -126,43 +129,58 @@ class WheelBalanceFit:
     a1 = R*m/I (1/m), a2 = K_b/I (1/(bar*s^2)); the gain constant is R*a2.  No forgetting: the
     vehicle does not change within a stop, and without forgetting nothing drifts when the data
     stop informing.  A weak prior at the starting point (``prior_a``) makes the estimate defined
-    from the first sample; its weight is that of a few ms of onset data.
+    from the first sample; its weight is that of a few ms of onset data.  The normal equations
+    are 2 x 2: they are kept as plain floats and solved in closed form (a law update asks for the
+    coefficients several times; numpy's per-call cost on a 2 x 2 system was most of the loop's).
     """
 
-    def __init__(self, prior_a: np.ndarray, prior_weight: np.ndarray):
-        self._prior_info = np.diag(prior_weight)
-        self._prior_vector = self._prior_info @ prior_a
+    def __init__(self, prior_a: tuple[float, float], prior_weight: tuple[float, float]):
+        self._prior_info = (float(prior_weight[0]), float(prior_weight[1]))
+        self._prior_vector = (self._prior_info[0] * prior_a[0],
+                              self._prior_info[1] * prior_a[1])
         self.reset()
 
     def reset(self) -> None:
-        self.information = self._prior_info.copy()
-        self.vector = self._prior_vector.copy()
+        #: the normal equations: information [[i11, i12], [i12, i22]], vector [v1, v2].
+        self._i11, self._i22 = self._prior_info
+        self._i12 = 0.0
+        self._v1, self._v2 = self._prior_vector
+        self._solve()
         self.residual_energy = 0.0
         self.samples = 0
         self.frozen_samples = 0
 
-    @property
-    def coefficients(self) -> np.ndarray:
-        return np.linalg.solve(self.information, self.vector)
+    def _solve(self) -> None:
+        determinant = self._i11 * self._i22 - self._i12 * self._i12
+        self._determinant = determinant
+        self.coefficients = ((self._i22 * self._v1 - self._i12 * self._v2) / determinant,
+                             (self._i11 * self._v2 - self._i12 * self._v1) / determinant)
 
-    def add(self, regressor: np.ndarray, target: float) -> None:
+    def add(self, speed_change_m_s: float, pressure_integral_bar_s: float,
+            target_rad_s: float) -> None:
         """One window: regressor [delta_v m/s, integral(P dt) bar*s], target -delta_omega rad/s."""
-        prediction = float(regressor @ self.coefficients)
-        self.residual_energy += (target - prediction) ** 2
-        self.information += np.outer(regressor, regressor)
-        self.vector += regressor * target
+        a1, a2 = self.coefficients
+        prediction = speed_change_m_s * a1 + pressure_integral_bar_s * a2
+        self.residual_energy += (target_rad_s - prediction) ** 2
+        self._i11 += speed_change_m_s * speed_change_m_s
+        self._i12 += speed_change_m_s * pressure_integral_bar_s
+        self._i22 += pressure_integral_bar_s * pressure_integral_bar_s
+        self._v1 += speed_change_m_s * target_rad_s
+        self._v2 += pressure_integral_bar_s * target_rad_s
         self.samples += 1
+        self._solve()
 
     def relative_std_of_a2(self) -> float:
-        """Standard error of a2 over |a2| from the residuals (inf before two samples)."""
+        """Standard error of a2 over |a2| from the residuals (inf before three samples)."""
         if self.samples < 3:
             return math.inf
         a2 = self.coefficients[1]
         # The balance is exact only to the integration error of the samples: a floor of
         # (2 mrad/s)^2 keeps nearly collinear early windows from looking certain.
         variance = max(self.residual_energy / (self.samples - 2), RESIDUAL_FLOOR_RAD_S ** 2)
-        covariance = np.linalg.inv(self.information) * variance
-        return math.sqrt(max(covariance[1, 1], 0.0)) / max(abs(a2), 1e-300)
+        # [1, 1] of the inverse information, times the residual variance.
+        covariance_22 = self._i11 / self._determinant * variance
+        return math.sqrt(max(covariance_22, 0.0)) / max(abs(a2), 1e-300)
 
 
 class TyreSlopeFit:
@@ -178,18 +196,54 @@ class TyreSlopeFit:
         self.reset()
 
     def reset(self) -> None:
-        self._moments = np.zeros(5)   # sum w, sum w*x, sum w*x^2, sum w*y, sum w*x*y
+        # sum w, sum w*x, sum w*x^2, sum w*y, sum w*x*y (x = lambda, y = v_dot)
+        self._moments = (0.0, 0.0, 0.0, 0.0, 0.0)
         self.slope_m_s2: float | None = None
 
     def add(self, slip: float, deceleration_m_s2: float, forget: float, excited: bool) -> None:
-        self._moments *= forget
-        if not excited:
-            return
-        self._moments += (1.0, slip, slip * slip, deceleration_m_s2, slip * deceleration_m_s2)
-        w, sx, sxx, sy, sxy = self._moments
-        spread = w * sxx - sx * sx
-        if spread >= (self.min_spread * w) ** 2:
-            self.slope_m_s2 = (w * sxy - sx * sy) / spread
+        w, sx, sxx, sy, sxy = (moment * forget for moment in self._moments)
+        if excited:
+            w, sx, sxx, sy, sxy = (w + 1.0, sx + slip, sxx + slip * slip,
+                                   sy + deceleration_m_s2, sxy + slip * deceleration_m_s2)
+            spread = w * sxx - sx * sx
+            if spread >= (self.min_spread * w) ** 2:
+                self.slope_m_s2 = (w * sxy - sx * sy) / spread
+        self._moments = (w, sx, sxx, sy, sxy)
+
+
+@njit(cache=True)
+def _advance_candidates(pressure_bar, applied_rate_bar_s, score, history, whole, fraction,
+                        decay, lag_gain, measured_pressure_bar, command_bar_s, dt_s,
+                        pressure_max_bar, anchor_s):
+    """One sample of every candidate actuator of :class:`BrakeModelFit`, in place (compiled:
+    a loop over a few hundred candidates, where numpy's per-call cost made the fit the
+    slowest part of the controller).
+
+    ``history`` holds the commands, newest first; ``command_bar_s`` enters it.  Returns
+    (|median predicted - median previous| pressure bar, index of the least score (the first
+    one), least score, largest score).
+    """
+    for i in range(history.size - 1, 0, -1):
+        history[i] = history[i - 1]
+    history[0] = command_bar_s
+    predicted = np.empty(pressure_bar.size)
+    for k in range(pressure_bar.size):
+        delayed = ((1.0 - fraction[k]) * history[whole[k]]
+                   + fraction[k] * history[whole[k] + 1])
+        value = (pressure_bar[k] + delayed * dt_s
+                 + (applied_rate_bar_s[k] - delayed) * lag_gain[k])
+        predicted[k] = min(max(value, 0.0), pressure_max_bar)
+        applied_rate_bar_s[k] = delayed + (applied_rate_bar_s[k] - delayed) * decay[k]
+    excitation = abs(np.median(predicted) - np.median(pressure_bar))
+    best, least, largest = 0, math.inf, -math.inf
+    for k in range(pressure_bar.size):
+        error = measured_pressure_bar - predicted[k]
+        score[k] += error * error
+        pressure_bar[k] = predicted[k] + (dt_s / anchor_s) * error
+        if score[k] < least:
+            best, least = k, score[k]
+        largest = max(largest, score[k])
+    return excitation, best, least, largest
 
 
 class BrakeModelFit:
@@ -199,11 +253,15 @@ class BrakeModelFit:
     fractional delay mixes two held commands), through tau*u_a_dot = u_d - u_a, integrated
     exactly over the period into P (clipped to [0, P_max]), and pulled towards the measured P
     with the time constant ``anchor_s``.  The score of each is the energy of its prediction
-    error (measurement at t_k against the candidate propagated from t_{k-1}).
+    error (measurement at t_k against the candidate propagated from t_{k-1}).  Candidates are
+    ordered lag-major: index = lag index * number of delays + delay index.
     """
 
     LAGS_S = np.array([0.0, 1, 2, 3, 4, 5, 6, 7, 8, 10, 12, 14, 16, 18, 20, 23, 26, 30, 35,
                        40]) * 1e-3
+    #: At most this many delay candidates beyond 0, in half samples (8 ms at 1 ms; a shorter
+    #: period covers a shorter delay range, and a degenerate one cannot size the grid).
+    DELAY_STEPS_MAX = 16
 
     def __init__(self, lag_max_s: float, delay_max_s: float, pressure_max_bar: float,
                  anchor_s: float):
@@ -215,19 +273,19 @@ class BrakeModelFit:
         self.reset()
 
     def _build(self, period_s: float) -> None:
-        half_samples = int(math.floor(2.0 * self.delay_max_s / period_s + 1e-9))
-        delays = np.arange(half_samples + 1) * 0.5   # samples
-        lag, delay = np.meshgrid(self.lags_s, delays, indexing="ij")
+        half_samples = min(int(math.floor(min(2.0 * self.delay_max_s / period_s, 1e9) + 1e-9)),
+                           self.DELAY_STEPS_MAX)
+        self._delays_samples = np.arange(half_samples + 1) * 0.5
+        lag, delay = np.meshgrid(self.lags_s, self._delays_samples, indexing="ij")
         self.lag_s, self.delay_samples = lag.ravel(), delay.ravel()
-        self._whole = np.floor(self.delay_samples).astype(int)
+        self._whole = np.floor(self.delay_samples).astype(np.int64)
         self._fraction = self.delay_samples - self._whole
         with np.errstate(divide="ignore"):
             self._decay = np.where(self.lag_s > 0.0, np.exp(-period_s / np.maximum(
                 self.lag_s, 1e-300)), 0.0)
         self._lag_gain = self.lag_s * (1.0 - self._decay)
         self._period_s = period_s
-        self._history = deque([0.0] * (int(self._whole.max()) + 2),
-                              maxlen=int(self._whole.max()) + 2)
+        self._history = np.zeros(int(self._whole.max()) + 2)
 
     def reset(self) -> None:
         self._period_s = None
@@ -237,6 +295,9 @@ class BrakeModelFit:
         self.excitation_bar = 0.0
         self.samples = 0
         self._synced = False
+        #: index of the least score, and the least and the largest score.
+        self.best: int | None = None
+        self._least_score = self._largest_score = 0.0
 
     def resync(self) -> None:
         """The commands stopped reaching the brake through this law (a pause, a gap): the
@@ -251,64 +312,51 @@ class BrakeModelFit:
                 self.reset()   # another period: the grid in samples no longer holds
             self._build(dt_s)
             self.score = np.zeros(self.lag_s.shape)
+            self.best = 0
         if not self._synced:
             # The brake's state is not known here: at rest, the measured pressure.
             self.pressure_bar = np.full(self.lag_s.shape, measured_pressure_bar)
             self.applied_rate_bar_s = np.zeros(self.lag_s.shape)
-            self._history.extend([0.0] * self._history.maxlen)
+            self._history[:] = 0.0
             self._synced = True
             return
-        self._history.append(last_command_bar_s)
-        history = np.asarray(self._history)[::-1]   # newest first
-        delayed = ((1.0 - self._fraction) * history[self._whole]
-                   + self._fraction * history[self._whole + 1])
-        predicted = (self.pressure_bar + delayed * dt_s
-                     + (self.applied_rate_bar_s - delayed) * self._lag_gain)
-        np.clip(predicted, 0.0, self.pressure_max_bar, out=predicted)
-        self.applied_rate_bar_s = delayed + (self.applied_rate_bar_s - delayed) * self._decay
-        error = measured_pressure_bar - predicted
-        self.score += error * error
-        self.excitation_bar += abs(float(np.median(predicted)) - float(np.median(
-            self.pressure_bar)))
-        self.pressure_bar = predicted + (dt_s / self.anchor_s) * error
+        excitation, self.best, self._least_score, self._largest_score = _advance_candidates(
+            self.pressure_bar, self.applied_rate_bar_s, self.score, self._history, self._whole,
+            self._fraction, self._decay, self._lag_gain, measured_pressure_bar,
+            last_command_bar_s, dt_s, self.pressure_max_bar, self.anchor_s)
+        self.excitation_bar += excitation
         self.samples += 1
-
-    @property
-    def best(self) -> int | None:
-        return None if self.score is None else int(np.argmin(self.score))
 
     def discriminates(self, ratio: float) -> bool:
         if self.score is None or self.samples < 5:
             return False
-        worst = float(self.score.max())
-        return worst > 0.0 and float(self.score.min()) <= ratio * worst
+        return self._largest_score > 0.0 and self._least_score <= ratio * self._largest_score
 
     def lag_and_delay(self) -> tuple[float, float]:
         """(tau s, delay s) of the best candidate; tau refined by a parabola over the lags at
         the best delay.
         """
-        best = self.best
-        delay_samples = float(self.delay_samples[best])
-        row = self.score[self.delay_samples == delay_samples]
-        lags = self.lag_s[self.delay_samples == delay_samples]
-        i = int(np.argmin(row))
-        lag = float(lags[i])
-        if 0 < i < lags.size - 1:
-            (x0, x1, x2), (y0, y1, y2) = lags[i - 1:i + 2], row[i - 1:i + 2]
+        delays = self._delays_samples.size
+        delay_index = self.best % delays
+        row = self.score[delay_index::delays]   # every lag at the best delay
+        i = self.best // delays
+        lag = float(self.lags_s[i])
+        if 0 < i < row.size - 1:
+            x0, x1, x2 = (float(x) for x in self.lags_s[i - 1:i + 2])
+            y0, y1, y2 = (float(y) for y in row[i - 1:i + 2])
             denominator = (x0 - x1) * (x0 - x2) * (x1 - x2)
             a = (x2 * (y1 - y0) + x1 * (y0 - y2) + x0 * (y2 - y1)) / denominator
             b = (x2 * x2 * (y0 - y1) + x1 * x1 * (y2 - y0) + x0 * x0 * (y1 - y2)) / denominator
             if a > 0.0:
                 lag = float(min(max(-b / (2.0 * a), x0), x2))
-        return lag, delay_samples * self._period_s
+        return lag, float(self._delays_samples[delay_index]) * self._period_s
 
     def applied_rate(self) -> float:
         """The best candidate's applied pressure rate u_a now, bar/s."""
         return float(self.applied_rate_bar_s[self.best])
 
 
-@dataclass(frozen=True)
-class Schedule:
+class Schedule(NamedTuple):
     """What the law uses this sample.
 
     Attributes:
@@ -352,13 +400,15 @@ class VehicleIdentifier:
         # millionth of one onset window (delta_v ~ 0.05 m/s, integral P ~ 0.1 bar*s): it only
         # defines the estimate before data; the onset data are nearly collinear, so a heavier
         # prior on the (unknown) mass term would pull the gain along the weak direction.
-        prior_a = np.array([wheel_radius_m * mass_kg / wheel_inertia_kg_m2,
-                            self.starting_gain / wheel_radius_m])
-        self.balance = WheelBalanceFit(prior_a, np.array([2.5e-9, 1e-8]))
+        prior_a = (wheel_radius_m * mass_kg / wheel_inertia_kg_m2,
+                   self.starting_gain / wheel_radius_m)
+        self.balance = WheelBalanceFit(prior_a, (2.5e-9, 1e-8))
         self.slope = TyreSlopeFit(s.slope_excitation_slip)
         self.brake = BrakeModelFit(bounds.brake_lag_max_s, bounds.brake_delay_max_s,
                                    pressure_max_bar, s.brake_anchor_s)
         self._window: deque = deque()
+        #: (step s, exp(-step/slope_memory_s)): the slope fit's forgetting factor of that step.
+        self._forget = (math.nan, math.nan)
         self.reset()
 
     def reset(self) -> None:
@@ -366,6 +416,7 @@ class VehicleIdentifier:
         self.slope.reset()
         self.brake.reset()
         self._window.clear()
+        self._window_span_s = 0.0
         self.braking_time_s = 0.0
         self.gain_trusted = False
         self.failed = False
@@ -375,12 +426,12 @@ class VehicleIdentifier:
     def restart(self) -> None:
         """A pause or a gap in the samples: the windows start again, what was learned stays."""
         self._window.clear()
+        self._window_span_s = 0.0
         self.brake.resync()
 
     def slip_rate_per_s(self) -> float:
         """d(lambda)/dt over the current window, 1/s (0 before two samples)."""
-        rows = self._window
-        span = sum(row[0] for row in list(rows)[1:])
+        rows, span = self._window, self._window_span_s
         return (rows[-1][4] - rows[0][4]) / span if len(rows) > 1 and span > 0.0 else 0.0
 
     # --- one sample ----------------------------------------------------------------------------
@@ -392,11 +443,13 @@ class VehicleIdentifier:
             # Nothing to identify from (a caller that does not give the slip): the starting
             # point stays, and the deadline does not run.
             self._window.clear()
+            self._window_span_s = 0.0
             return
         if dt_s > 0.0:
             self.braking_time_s += dt_s
         if not math.isfinite(brake_pressure_bar):
             self._window.clear()
+            self._window_span_s = 0.0
             self._check_failure()
             return
         self.pressure_seen = True
@@ -404,13 +457,15 @@ class VehicleIdentifier:
             self.brake.add(brake_pressure_bar, last_command_bar_s, dt_s)
         omega = (1.0 - slip_ratio) * vehicle_speed_m_s / self.radius_m
         window = self._window
+        # The window's span is the sum of the steps of its rows but the first.
+        span = self._window_span_s + dt_s if window else 0.0
         window.append((dt_s, omega, vehicle_speed_m_s, brake_pressure_bar, slip_ratio))
-        span = sum(row[0] for row in list(window)[1:])
         while len(window) > 2 and span - window[1][0] >= s.balance_window_s - 1e-12:
             window.popleft()
             span -= window[0][0]
+        self._window_span_s = span
         if span >= s.balance_window_s - 1e-12:
-            self._add_window(list(window), span)
+            self._add_window(window, span)
         self._update_trust()
 
     def _add_window(self, rows, span_s: float) -> None:
@@ -418,22 +473,26 @@ class VehicleIdentifier:
         first, last = rows[0], rows[-1]
         # The wheel-balance model holds while the wheel turns (a locked wheel is held at 0 by the
         # brake, not by the balance) and while the pressure is inside its limits.
-        if min(row[4] for row in rows) < -0.5 or max(row[4] for row in rows) > 0.95:
+        slips = [row[4] for row in rows]
+        if min(slips) < -0.5 or max(slips) > 0.95:
             return
-        pressure_change = abs(last[3] - first[3])
-        pressure_integral = sum(0.5 * (a[3] + b[3]) * b[0] for a, b in zip(rows, rows[1:]))
         speed_change = last[2] - first[2]
-        if pressure_change >= s.excitation_pressure_bar:
-            self.balance.add(np.array([speed_change, pressure_integral]), first[1] - last[1])
+        if abs(last[3] - first[3]) >= s.excitation_pressure_bar:
+            pressure_integral, previous = 0.0, first   # trapezoidal
+            for row in itertools.islice(rows, 1, None):
+                pressure_integral += 0.5 * (previous[3] + row[3]) * row[0]
+                previous = row
+            self.balance.add(speed_change, pressure_integral, first[1] - last[1])
         else:
             self.balance.frozen_samples += 1
-        self.slope.add(0.5 * (first[4] + last[4]), speed_change / span_s,
-                       math.exp(-last[0] / s.slope_memory_s),
+        if last[0] != self._forget[0]:
+            self._forget = (last[0], math.exp(-last[0] / s.slope_memory_s))
+        self.slope.add(0.5 * (first[4] + last[4]), speed_change / span_s, self._forget[1],
                        abs(last[4] - first[4]) >= s.slope_excitation_slip)
 
     def _update_trust(self) -> None:
         s = self.settings
-        gain = self.radius_m * float(self.balance.coefficients[1])
+        gain = self.radius_m * self.balance.coefficients[1]
         inside = self.gain_range[0] < gain < self.gain_range[1]
         if not self.gain_trusted:
             self.gain_trusted = inside and \
@@ -450,7 +509,7 @@ class VehicleIdentifier:
     # --- what the law uses ---------------------------------------------------------------------
     @property
     def gain_constant(self) -> float:
-        gain = self.radius_m * float(self.balance.coefficients[1])
+        gain = self.radius_m * self.balance.coefficients[1]
         return min(max(gain, self.gain_range[0]), self.gain_range[1])
 
     @property
@@ -463,7 +522,7 @@ class VehicleIdentifier:
         slope = self.slope.slope_m_s2
         if slope is None or not (self.gain_trusted and math.isfinite(slip_ratio)):
             return 0.0
-        inertia_ratio = max(self.radius_m * float(self.balance.coefficients[0]), 0.0)
+        inertia_ratio = max(self.radius_m * self.balance.coefficients[0], 0.0)
         pole = (inertia_ratio + 1.0 - slip_ratio) * max(-slope, 0.0) / vehicle_speed_m_s
         return min(pole, self.settings.pole_max_per_s)
 
