@@ -257,9 +257,12 @@ class DafcSlipLaw:
         u   = u_a_hat + (tau_hat/T_des) * (u_w - u_a_hat)   (the lag inverted, trusted model)
 
     so that the DAFC sees the double integrator its observer assumes, with the bandwidth
-    omega_n = min(omega_n0, 0.5/(tau_eff + delay + 1.5*T_s)) scheduling K_c, K_o and the linear
-    part of the consequents (theta_c = K_c(omega_n)^T c_i + learned offsets).  From brake onset
-    the pressure rises at the full rate until lambda >= 0.6*lambda_d.
+    omega_n = min(omega_n0, BANDWIDTH_PER_DEAD_TIME/(tau_eff + delay + 1.5*T_s)) scheduling K_c,
+    K_o and the linear part of the consequents (theta_c = K_c(omega_n)^T c_i + learned offsets).
+    From brake onset the pressure rises at the full rate until the slip predicted one dead time
+    ahead reaches 0.6*lambda_d.  That override, and the full release at a mu drop, act on the
+    law as a saturation does: the observer runs from the first sample (as the report's DAFC)
+    and is told the difference, the adaptation and the compensator are frozen.
 
     Args:
         vehicle: R (used exactly) and the starting point K_b, I.
@@ -445,21 +448,12 @@ class DafcSlipLaw:
         if self.onset:
             predicted = slip_ratio + max(ident.slip_rate_per_s(), 0.0) * (schedule.lag_s
                                                                           + schedule.delay_s)
-            if math.isfinite(slip_ratio) \
-                    and predicted < ONSET_SLIP_FRACTION * (slip_error + slip_ratio):
-                command, effective = limit_pressure_rate(self.limits.pressure_rate_max_bar_s,
-                                                         self.limits, brake_pressure_bar)
-                self._saturated = effective != command
-                self._last_command = command
-                return command
-            self.onset = False
-            # The onset's slope is a chord from zero slip, far steeper than the tyre's slope at
-            # lambda_d: the pole is learned from the tracking data only.
-            ident.slope.reset()
-            if math.isfinite(slip_ratio):
-                # Tracking starts from the slip rate the onset left (e_dot = -lambda_dot).
-                self.error_estimate = np.array([slip_error, -ident.slip_rate_per_s()])
-                dt_s = 0.0
+            if not (math.isfinite(slip_ratio)
+                    and predicted < ONSET_SLIP_FRACTION * (slip_error + slip_ratio)):
+                self.onset = False
+                # The onset's slope is a chord from zero slip, far steeper than the tyre's
+                # slope at lambda_d: the pole is learned from the tracking data only.
+                ident.slope.reset()
         if self.error_estimate is None or dt_s <= 0.0:
             if self.error_estimate is None:
                 # First sample: the observer starts at the measured error with no rate.
@@ -483,7 +477,12 @@ class DafcSlipLaw:
             wanted = applied + lag_gain * (wanted - applied)
         else:
             lag_gain = 1.0
-        if math.isfinite(slip_ratio) and predicted_slip - (slip_error + slip_ratio) \
+        # The onset's full rate and the release override the law's command; the law's own
+        # command is kept for its observer (as under saturation: w feeds the difference, the
+        # adaptation and the compensator are frozen).
+        if self.onset:
+            wanted_law, wanted = wanted, self.limits.pressure_rate_max_bar_s
+        elif math.isfinite(slip_ratio) and predicted_slip - (slip_error + slip_ratio) \
                 > RELEASE_SLIP_MARGIN:
             wanted_law, wanted = wanted, -self.limits.pressure_rate_max_bar_s
         else:
