@@ -20,8 +20,9 @@ pressure P, its own commands u):
 Every fit has an excitation monitor that freezes it (no pressure change over the window: no
 update, so a long stop at steady pressure cannot move it), bounds, and a trust flag; the
 :class:`VehicleIdentifier` combines them into a :class:`Schedule` and falls back to the safe
-worst-case schedule when identification fails (no trusted gain ``trust_deadline_s`` into the
-braking, a gain stuck at a bound, or no pressure measurement at all).
+schedule when identification fails (no trusted gain ``trust_deadline_s`` into the braking, a
+gain stuck at a bound, or no pressure measurement at all): the largest gain the data allow
+(the upper bound without data) and the worst-case brake.
 
 Units: rad/s, m/s, bar, bar/s, s.  No ROS import.
 """
@@ -103,6 +104,8 @@ class IdentificationSettings:
             this over it, and the slope is re-estimated only while the remembered slips spread
             (standard deviation) by at least this.
         pole_max_per_s: upper bound of the pole estimate, 1/s.
+        safe_gain_sigmas: the safe schedule's gain constant is the estimate plus this many
+            standard errors (at most the upper bound).
         brake_anchor_s: time constant with which every candidate actuator's pressure is pulled
             to the measurement (so a pressure offset or a leak does not accumulate), s.
         brake_trust_ratio: the brake model is trusted once the best candidate's error energy is
@@ -118,6 +121,7 @@ class IdentificationSettings:
     slope_memory_s: float = 0.1
     slope_excitation_slip: float = 0.002
     pole_max_per_s: float = 400.0
+    safe_gain_sigmas: float = 3.0
     brake_anchor_s: float = 0.05
     brake_trust_ratio: float = 0.25
     brake_trust_excitation_bar: float = 20.0
@@ -526,9 +530,21 @@ class VehicleIdentifier:
         pole = (inertia_ratio + 1.0 - slip_ratio) * max(-slope, 0.0) / vehicle_speed_m_s
         return min(pole, self.settings.pole_max_per_s)
 
+    def safe_gain_constant(self) -> float:
+        """The gain of the safe schedule, m/(bar*s^2): the largest the data allow, i.e. the
+        estimate plus ``safe_gain_sigmas`` standard errors, at most the upper bound (a larger
+        gain constant makes the law gentler: never more aggressive than the data support).
+        Without data (no measured pressure, no excitation) it is the upper bound.
+        """
+        relative_std = self.balance.relative_std_of_a2()
+        if not math.isfinite(relative_std):
+            return self.gain_range[1]
+        return min(self.gain_constant * (1.0 + self.settings.safe_gain_sigmas * relative_std),
+                   self.gain_range[1])
+
     def schedule(self, slip_ratio: float, vehicle_speed_m_s: float) -> Schedule:
         if self.failed:
-            schedule = Schedule(self.gain_range[1], 0.0, self.bounds.brake_lag_max_s,
+            schedule = Schedule(self.safe_gain_constant(), 0.0, self.bounds.brake_lag_max_s,
                                 self.bounds.brake_delay_max_s, False, SCHEDULE_SAFE)
         else:
             if self.brake_trusted:

@@ -171,3 +171,22 @@ def test_the_starting_point_is_clamped_into_the_bounds():
     low, _ = law.bounds.gain_constant_range(0.25)
     assert low > 0.25 * 25.0 / 12.891   # the nominal constants are outside the bounds
     assert law.identifier.gain_constant == pytest.approx(low)
+
+
+def test_a_failed_identification_with_data_falls_back_to_the_gain_the_data_allow():
+    """Noisy balance data never reach the trust criterion by the deadline: the safe schedule's
+    gain is the estimate plus three standard errors (gentler than the estimate, never above the
+    upper bound), not the upper bound itself, and it is above the truth.
+    """
+    ident = identifier()
+    slip, speed, pressure = wheel_balance_samples(*onset_signals())
+    rng = np.random.default_rng(3)
+    noisy_slip = slip + 0.02 * rng.standard_normal(slip.size)   # omega noise ~ 2 rad/s
+    feed(ident, noisy_slip, speed, pressure)
+    assert ident.failed and not ident.gain_trusted
+    schedule = ident.schedule(float(slip[-1]), float(speed[-1]))
+    assert schedule.source == SCHEDULE_SAFE
+    relative_std = ident.balance.relative_std_of_a2()
+    assert math.isfinite(relative_std)
+    assert schedule.gain_constant == pytest.approx(ident.gain_constant * (1.0 + 3.0 * relative_std))
+    assert TRUE_GAIN < schedule.gain_constant < VehicleBounds().gain_constant_range(RADIUS_M)[1]
