@@ -262,7 +262,8 @@ class DafcSlipLaw:
     From brake onset the pressure rises at the full rate until the slip predicted one dead time
     ahead reaches 0.6*lambda_d.  That override, and the full release at a mu drop, act on the
     law as a saturation does: the observer runs from the first sample (as the report's DAFC)
-    and is told the difference, the adaptation and the compensator are frozen.
+    and is told the difference, the adaptation and the compensator are frozen.  At the
+    hand-over from the onset the observer restarts from the measured error and slip rate.
 
     Args:
         vehicle: R (used exactly) and the starting point K_b, I.
@@ -445,15 +446,25 @@ class DafcSlipLaw:
         # moving it): judged at the onset and for the release.
         predicted_slip = slip_ratio + ident.slip_rate_per_s() * (schedule.lag_s
                                                                  + schedule.delay_s)
+        handover = False
         if self.onset:
             predicted = slip_ratio + max(ident.slip_rate_per_s(), 0.0) * (schedule.lag_s
                                                                           + schedule.delay_s)
             if not (math.isfinite(slip_ratio)
                     and predicted < ONSET_SLIP_FRACTION * (slip_error + slip_ratio)):
                 self.onset = False
+                handover = math.isfinite(slip_ratio)
                 # The onset's slope is a chord from zero slip, far steeper than the tyre's
                 # slope at lambda_d: the pole is learned from the tracking data only.
                 ident.slope.reset()
+        if handover:
+            # Tracking restarts here (as after a gap: no interval to propagate over) from the
+            # measured error and the slip rate the onset left (e_dot = -lambda_dot): while the
+            # onset's error lay outside the rule grid the fuzzy output was saturated, not the
+            # linear law K_c^T e_hat the observer's model assumes, so its slip-rate estimate
+            # has drifted.
+            self.error_estimate = np.array([slip_error, -ident.slip_rate_per_s()])
+            dt_s = 0.0
         if self.error_estimate is None or dt_s <= 0.0:
             if self.error_estimate is None:
                 # First sample: the observer starts at the measured error with no rate.
