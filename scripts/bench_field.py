@@ -124,7 +124,8 @@ def report(results: dict) -> str:
                 "Roads dry, wet, snow, ice, dry_to_ice, ice_to_dry (the shipped `*_field` "
                 "scenarios' sensors) × true K_b 0.8/1.0/1.2 × mass 0.8/1.0/1.2 (F_z with it) × "
                 "accelerometer bias −0.2/0/+0.2 m/s² × brake lag 0/10/20 ms with delays 0/2/5 ms; "
-                "the belief is Table 1; each against its perfect-knowledge twin.\n\n"
+                "the belief is Table 1; each against its perfect-knowledge twin (ideal sensors, "
+                "so the three bias levels of a vehicle share one, which runs once).\n\n"
                 + sweep_tables(sweep) + "\n")
     return (f"Measured {machine_line(machine)} ({results['shipped_wall_s']:.0f} s).\n\n"
             "# Field conditions: the shipped field scenarios (scripts/bench_field.py)\n\n"

@@ -84,18 +84,30 @@ def field_metrics(run, scenario: Scenario) -> dict:
         "slip_rms_error", "speed_error_max", "speed_error_rms", "theta_error_max")}
 
 
-def field_row(job: tuple[int, Scenario, dict, bool]) -> tuple[int, dict]:
-    """One field scenario (a worker's job): the stack and its twin, and with ``yardsticks`` the
-    oracle on the same plant and the stack without the brake's lag; index and a JSON row.
+def _twin_of(scenario: Scenario) -> Scenario:
+    """The twin of ``scenario`` under a name of its own: grid points that differ only in what
+    the twin replaces by ideal sensors (the accelerometer's bias and noise) share it.
     """
-    index, scenario, user, yardsticks = job
+    twin = perfect_knowledge_twin(scenario)
+    return replace(twin, name="perfect_knowledge_twin")
+
+
+def _field_job(job: tuple) -> tuple[str, object, dict]:
+    """One job of a worker: ``("stack", index, scenario, user, yardsticks)`` -- the stack and,
+    with ``yardsticks``, the oracle on the same plant and the stack without the brake's lag --
+    or ``("twin", twin, scenario, user)`` -- the perfect-knowledge twin of ``scenario``.
+    Returns (kind, index or twin, a JSON row).
+    """
+    kind, key, scenario, user = job[:4]
     started = time.perf_counter()
+    if kind == "twin":
+        row = field_metrics(run_stack_loop(key, twin_parameters(scenario, user)), key)
+        row["wall_s"] = time.perf_counter() - started
+        return kind, key, row
     row = {"name": scenario.name, "vehicle": dict(scenario.vehicle),
            "brake": {"lag_s": scenario.brake.lag_s, "delay_s": scenario.brake.delay_s},
            "stack": field_metrics(run_stack_loop(scenario, user), scenario)}
-    twin = perfect_knowledge_twin(scenario)
-    row["twin"] = field_metrics(run_stack_loop(twin, twin_parameters(scenario, user)), twin)
-    if yardsticks:
+    if job[4]:
         oracle = oracle_run(scenario)
         stop = stop_metrics(oracle.plant_state.time_s, oracle.plant_state.vehicle_speed_m_s,
                             oracle.plant_state.slip_ratio, oracle.plant_state.distance_m)
@@ -104,20 +116,28 @@ def field_row(job: tuple[int, Scenario, dict, bool]) -> tuple[int, dict]:
         no_lag = without_brake_lag(scenario)
         row["stack_no_lag"] = field_metrics(run_stack_loop(no_lag, user), no_lag)
     row["wall_s"] = time.perf_counter() - started
-    return index, row
+    return kind, key, row
 
 
 def run_field(scenarios: list[Scenario], user: dict | None = None, workers: int = 2,
               yardsticks: bool = False, progress: bool = True) -> list[dict]:
-    """Rows of :func:`field_row` for ``scenarios`` (in their order), in ``workers`` processes,
-    the slippery roads first (the longest stops).
+    """One row per scenario (in their order), in ``workers`` processes, the slippery roads
+    first (the longest stops): ``name``, ``vehicle``, ``brake``, ``stack`` and ``twin`` (the
+    metrics of :func:`field_metrics`), with ``yardsticks`` also ``oracle`` and
+    ``stack_no_lag``, and ``wall_s`` (the stack's runs; a twin shared by several scenarios runs
+    once, and its ``wall_s`` is in its own metrics).
     """
-    order = sorted(range(len(scenarios)), key=lambda i: -expected_cost(scenarios[i]))
-    jobs = [(i, scenarios[i], user or {}, yardsticks) for i in order]
+    user = user or {}
+    twins = [_twin_of(scenario) for scenario in scenarios]
+    jobs = [("stack", i, scenario, user, yardsticks) for i, scenario in enumerate(scenarios)]
+    first_with_twin = {twin: i for i, twin in reversed(list(enumerate(twins)))}
+    jobs += [("twin", twin, scenarios[i], user) for twin, i in first_with_twin.items()]
+    jobs.sort(key=lambda job: -expected_cost(job[2]))
     rows: dict[int, dict] = {}
+    twin_rows: dict[Scenario, dict] = {}
     with Pool(workers) as pool:
-        for index, row in tqdm(pool.imap_unordered(field_row, jobs), total=len(jobs),
-                               disable=not progress, desc="field", unit="scenario",
-                               smoothing=0.05):
-            rows[index] = row
-    return [rows[i] for i in range(len(scenarios))]
+        for kind, key, row in tqdm(pool.imap_unordered(_field_job, jobs), total=len(jobs),
+                                   disable=not progress, desc="field", unit="run",
+                                   smoothing=0.05):
+            (twin_rows if kind == "twin" else rows)[key] = row
+    return [{**rows[i], "twin": twin_rows[twins[i]]} for i in range(len(scenarios))]
