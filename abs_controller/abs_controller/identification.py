@@ -419,18 +419,20 @@ class VehicleIdentifier:
         self.balance.reset()
         self.slope.reset()
         self.brake.reset()
-        self._window.clear()
-        self._window_span_s = 0.0
+        self._clear_window()
         self.braking_time_s = 0.0
         self.gain_trusted = False
         self.failed = False
         self.pressure_seen = False
         self.last_schedule: Schedule | None = None
 
-    def restart(self) -> None:
-        """A pause or a gap in the samples: the windows start again, what was learned stays."""
+    def _clear_window(self) -> None:
         self._window.clear()
         self._window_span_s = 0.0
+
+    def restart(self) -> None:
+        """A pause or a gap in the samples: the windows start again, what was learned stays."""
+        self._clear_window()
         self.brake.resync()
 
     def slip_rate_per_s(self) -> float:
@@ -446,14 +448,12 @@ class VehicleIdentifier:
         if not math.isfinite(slip_ratio):
             # Nothing to identify from (a caller that does not give the slip): the starting
             # point stays, and the deadline does not run.
-            self._window.clear()
-            self._window_span_s = 0.0
+            self._clear_window()
             return
         if dt_s > 0.0:
             self.braking_time_s += dt_s
         if not math.isfinite(brake_pressure_bar):
-            self._window.clear()
-            self._window_span_s = 0.0
+            self._clear_window()
             self._check_failure()
             return
         self.pressure_seen = True

@@ -83,6 +83,14 @@ class Sample:
     imu: bytes | None = None
 
 
+def _first_by_stamp(reader: AnyReader, topic: str) -> dict[int, bytes]:
+    """stamp ns -> the first serialised message of ``topic`` with that stamp."""
+    messages: dict[int, bytes] = {}
+    for _, _, data in topic_messages(reader, topic):
+        messages.setdefault(wire.stamp_ns(data), data)
+    return messages
+
+
 def load_feed(reader: AnyReader) -> tuple[list[Sample], int, object | None]:
     """The bag's wheel_state samples in recorded order, each with the /clock and the imu of its
     stamp.
@@ -91,12 +99,8 @@ def load_feed(reader: AnyReader) -> tuple[list[Sample], int, object | None]:
     the nodes drop duplicates, so it would never be answered.  Returns (samples, skipped
     duplicates, the bag's first RunStatus decoded or None).
     """
-    clocks = {}
-    for _, _, data in topic_messages(reader, topology.CLOCK.name):
-        clocks.setdefault(wire.stamp_ns(data), data)
-    imus = {}
-    for _, _, data in topic_messages(reader, "/" + topology.IMU.name):
-        imus.setdefault(wire.stamp_ns(data), data)
+    clocks = _first_by_stamp(reader, topology.CLOCK.name)
+    imus = _first_by_stamp(reader, "/" + topology.IMU.name)
     samples, duplicates = [], 0
     for _, _, data in topic_messages(reader, "/" + topology.WHEEL_STATE.name):
         stamp_ns = wire.stamp_ns(data)
