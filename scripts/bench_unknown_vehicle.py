@@ -145,8 +145,9 @@ def run_case(case) -> dict:
     result = {"road": road, "inertia_factor": inertia_factor, "gain_factor": gain_factor,
               "lag": lag, "sensors": sensors, "law": law,
               "reachable": not (road == "dry" and (inertia_factor, gain_factor) in UNREACHABLE),
-              "stop_distance_m": metrics["stop_distance_m"],
-              "locked_s": metrics["locked_time_s"], "wall_s": time.monotonic() - started,
+              "stop_distance_m": metrics["stop_distance_m"], "stop_time_s": metrics["stop_time_s"],
+              "locked_s": metrics["locked_time_s"], "end_reason": metrics["end_reason"],
+              "wall_s": time.monotonic() - started,
               **tracking(run, road)}
     if recorder.gains:
         true_gain = RADIUS_M * truth["brake_gain_nm_per_bar"] / truth["wheel_inertia_kg_m2"]

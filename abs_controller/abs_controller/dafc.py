@@ -40,6 +40,7 @@ e_tilde1 = e1(t_k) - e_hat1(t_k) compares the new measurement with the observer'
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -230,6 +231,7 @@ def adaptation_step(consequents: np.ndarray, phi: np.ndarray, rate_per_phi: floa
 #: Onset: full pressure rate until the slip reaches this fraction of lambda_d (DESIGN §9: a
 #: law that starts tracking earlier stops 1-2 % longer).
 ONSET_SLIP_FRACTION = 0.6
+
 #: The lag is inverted towards a first-order response of T_des = this * (delay + T_s) (DESIGN
 #: §9's prototype used 1.5; on its grid's light wheels with 20 ms + 5 ms, 0.8 keeps the slip
 #: within 0.004 RMS where 1.5 left 0.03).
@@ -240,8 +242,9 @@ MAX_LAG_INVERSION_GAIN = 10.0
 #: prototype: 0.5; with the tighter lag inversion 0.4 keeps the light wheel on ice at low speed
 #: out of a limit cycle).
 BANDWIDTH_PER_DEAD_TIME = 0.4
-#: Release: full pressure decrease while the slip predicted one dead time ahead is more than
-#: this above lambda_d (a mu drop: the brake's lag and delay leave no time for the linear law).
+#: Release: full pressure decrease while the slip is above lambda_d and the slip predicted one
+#: dead time ahead is more than this above it (a mu drop: the brake's lag and delay leave no
+#: time for the linear law).
 RELEASE_SLIP_MARGIN = 0.2
 
 
@@ -259,11 +262,12 @@ class DafcSlipLaw:
     so that the DAFC sees the double integrator its observer assumes, with the bandwidth
     omega_n = min(omega_n0, BANDWIDTH_PER_DEAD_TIME/(tau_eff + delay + 1.5*T_s)) scheduling K_c,
     K_o and the linear part of the consequents (theta_c = K_c(omega_n)^T c_i + learned offsets).
-    From brake onset the pressure rises at the full rate until the slip predicted one dead time
-    ahead reaches 0.6*lambda_d.  That override, and the full release at a mu drop, act on the
-    law as a saturation does: the observer runs from the first sample (as the report's DAFC)
-    and is told the difference, the adaptation and the compensator are frozen.  At the
-    hand-over from the onset the observer restarts from the measured error and slip rate.
+    From brake onset the pressure rises at the full rate until the slip predicted one transport
+    delay and one sample ahead reaches 0.6*lambda_d.
+    That override, and the full release at a mu drop, act on the law as a saturation does: the
+    observer runs from the first sample (as the report's DAFC) and is told the difference, the
+    adaptation and the compensator are frozen.  At the hand-over from the onset the observer
+    restarts from the measured error and its rate (lambda_d's rise less the slip's).
 
     Args:
         vehicle: R (used exactly) and the starting point K_b, I.
@@ -381,8 +385,11 @@ class DafcSlipLaw:
         self.pole_integral_per_s2 = 0.0
         self._pole_rate = 0.0
         self._last_command = 0.0
-        #: the onset phase (full rate until lambda >= 0.6*lambda_d) is still on.
+        #: the onset phase (full rate until the predicted lambda >= 0.6*lambda_d) is still on.
         self.onset = True
+        #: (s since the restart, lambda_d) of the onset's last samples: lambda_d's own rise.
+        self._onset_references: deque = deque()
+        self._onset_time_s = 0.0
         self.identifier.restart()
 
     @property
@@ -448,8 +455,12 @@ class DafcSlipLaw:
                                                                  + schedule.delay_s)
         handover = False
         if self.onset:
-            predicted = slip_ratio + max(ident.slip_rate_per_s(), 0.0) * (schedule.lag_s
-                                                                          + schedule.delay_s)
+            self._remember_reference(slip_error + slip_ratio, dt_s)
+            # The slip predicted over what the law cannot undo: the transport delay and one
+            # sample.  Not over the lag as well (the law inverts it): with a slow brake that
+            # hands over at a few per cent of slip, and the law, whose bandwidth that brake
+            # sets, then takes long to reach lambda_d.
+            predicted = slip_ratio + max(ident.slip_rate_per_s(), 0.0) * (schedule.delay_s + dt_s)
             if not (math.isfinite(slip_ratio)
                     and predicted < ONSET_SLIP_FRACTION * (slip_error + slip_ratio)):
                 self.onset = False
@@ -462,8 +473,12 @@ class DafcSlipLaw:
             # measured error and the slip rate the onset left (e_dot = -lambda_dot): while the
             # onset's error lay outside the rule grid the fuzzy output was saturated, not the
             # linear law K_c^T e_hat the observer's model assumes, so its slip-rate estimate
-            # has drifted.
-            self.error_estimate = np.array([slip_error, -ident.slip_rate_per_s()])
+            # has drifted.  The error's rate counts lambda_d's own rise (theta_hat is still
+            # converging at the onset, and e_dot = -lambda_dot alone made the law ease off
+            # while lambda_d ran ahead), at most the slip's: a step of lambda_d is no rate.
+            slip_rate = ident.slip_rate_per_s()
+            reference_rate = min(max(self._onset_reference_rate(), 0.0), max(slip_rate, 0.0))
+            self.error_estimate = np.array([slip_error, reference_rate - slip_rate])
             dt_s = 0.0
         if self.error_estimate is None or dt_s <= 0.0:
             if self.error_estimate is None:
@@ -493,8 +508,10 @@ class DafcSlipLaw:
         # adaptation and the compensator are frozen).
         if self.onset:
             wanted_law, wanted = wanted, self.limits.pressure_rate_max_bar_s
-        elif math.isfinite(slip_ratio) and predicted_slip - (slip_error + slip_ratio) \
-                > RELEASE_SLIP_MARGIN:
+        elif math.isfinite(slip_ratio) and slip_error < 0.0 \
+                and predicted_slip - (slip_error + slip_ratio) > RELEASE_SLIP_MARGIN:
+            # (With the slip still below lambda_d a predicted excursion is a jump of the
+            # measured omega -- a toothed wheel's edge, noise -- not a mu drop.)
             wanted_law, wanted = wanted, -self.limits.pressure_rate_max_bar_s
         else:
             wanted_law = wanted
@@ -511,6 +528,23 @@ class DafcSlipLaw:
         self._pole_rate = 0.0 if self._saturated else pole * slip_acceleration
         self._last_command = command
         return command
+
+    def _remember_reference(self, reference: float, dt_s: float) -> None:
+        """Keep lambda_d over the identifier's window (both rates span the same time)."""
+        self._onset_time_s += max(dt_s, 0.0)
+        window = self._onset_references
+        window.append((self._onset_time_s, reference))
+        span_s = self.identifier.settings.balance_window_s
+        while len(window) > 2 and self._onset_time_s - window[1][0] >= span_s - 1e-12:
+            window.popleft()
+
+    def _onset_reference_rate(self) -> float:
+        """d(lambda_d)/dt over the window, 1/s (0 without two finite samples)."""
+        window = self._onset_references
+        if len(window) < 2 or window[-1][0] <= window[0][0] \
+                or not (math.isfinite(window[0][1]) and math.isfinite(window[-1][1])):
+            return 0.0
+        return (window[-1][1] - window[0][1]) / (window[-1][0] - window[0][0])
 
     def _advance(self, dt_s: float) -> None:
         """Propagate the observer, the compensator and the adaptation over dt_s."""

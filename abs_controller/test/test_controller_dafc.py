@@ -266,3 +266,62 @@ def test_retune_to_another_rule_base_restarts_the_consequents_and_keeps_running(
     # The interval under way integrates without the old rules' basis vector.
     commands = [law.update(0.03, 20.0, 0.001, 50.0) for _ in range(5)]
     assert all(math.isfinite(c) for c in commands)
+
+
+def _onset_until_handover(law: DafcSlipLaw, reference_at, slip_rate_per_s: float,
+                          speed_m_s: float = 20.0, step_s: float = 1e-3) -> float:
+    """Feed the onset samples (slip rising at slip_rate_per_s, lambda_d = reference_at(t),
+    pressure rising) until the law hands over; returns the time of the hand-over, s.
+    """
+    for k in range(1000):
+        t = k * step_s
+        slip = slip_rate_per_s * t
+        law.update(reference_at(t) - slip, speed_m_s, 0.0 if k == 0 else step_s, 2.0 * k, slip)
+        if not law.onset:
+            return t
+    raise AssertionError("the onset never handed over")
+
+
+def test_handover_error_rate_counts_the_rise_of_the_reference():
+    """At the hand-over the observer restarts from e and e_dot = d(lambda_d)/dt - d(lambda)/dt:
+    lambda_d rising at 1/s while the slip rises at 2/s is an error closing at 1/s, not 2/s.
+    """
+    law = DafcSlipLaw()
+    t = _onset_until_handover(law, lambda t: 0.1 + 1.0 * t, 2.0)
+    assert 2.0 * t >= 0.6 * 0.1  # handed over at 0.6*lambda_d (predicted slip), not before
+    assert law.error_estimate[0] == pytest.approx(0.1 + t - 2.0 * t)
+    assert law.error_estimate[1] == pytest.approx(1.0 - 2.0, rel=1e-6)
+
+
+def test_the_references_rate_at_the_handover_is_a_rise_at_most_the_slips():
+    """A step of lambda_d down inside the rate window (the road changed, theta_hat jumped) is
+    no rate: e_dot = -d(lambda)/dt.  A reference rising faster than the slip counts at the
+    slip's rate (e_dot = 0): the law is not told to brake harder than the onset did.
+    """
+    law = DafcSlipLaw()
+    t = _onset_until_handover(law, lambda t: 0.3 if t < 0.02 else 0.04, 2.0)
+    assert t == pytest.approx(0.02)
+    assert law.error_estimate[1] == pytest.approx(-2.0, rel=1e-6)
+    law = DafcSlipLaw()
+    _onset_until_handover(law, lambda t: 0.01 + 3.0 * t, 2.0)
+    assert law.error_estimate[1] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_a_predicted_excursion_below_the_reference_is_no_release():
+    """The full release at a mu drop needs the slip above lambda_d: an omega jump (a toothed
+    wheel's edge) that predicts an excursion from a slip below lambda_d leaves the law's own
+    command; the same prediction from a slip above lambda_d releases at -U_max.
+    """
+    from abs_controller.identification import SCHEDULE_IDENTIFIED, Schedule
+
+    commands = {}
+    for label, slip in (("below", 0.05), ("above", 0.12)):
+        law = DafcSlipLaw()
+        law.onset = False
+        law.identifier.schedule = lambda *_: Schedule(law.identifier.starting_gain, 0.0, 0.02,
+                                                      0.005, False, SCHEDULE_IDENTIFIED)
+        law.identifier.slip_rate_per_s = lambda: 20.0  # +0.5 of slip over the 25 ms dead time
+        commands[label] = law.update(0.1 - slip, 20.0, 0.0, 50.0, slip)
+    limit = ActuatorLimits().pressure_rate_max_bar_s
+    assert commands["above"] == -limit
+    assert commands["below"] > 0.0  # the law's own command for a slip below lambda_d
