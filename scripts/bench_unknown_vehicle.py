@@ -178,11 +178,13 @@ def summary_rows(results: list[dict], sensors: str) -> tuple[list[list], dict]:
         mine = [r for r in by_key.values() if r["law"] == law]
         reachable = [r for r in mine if r["reachable"]]
         rms = [r["slip_rms"] for r in reachable if r["slip_rms"] is not None]
-        ratios = []
+        ratios, named = [], []
         for r in mine:
             pid = by_key.get((r["road"], r["inertia_factor"], r["gain_factor"], r["lag"], "pid"))
             if pid and pid["stop_distance_m"]:
                 ratios.append(r["stop_distance_m"] / pid["stop_distance_m"])
+                named.append(f"{r['road']} I×{r['inertia_factor']} K_b×{r['gain_factor']} "
+                             f"{r['lag']}")
         gain_times = [r.get("gain_within_10pct_s") for r in mine if "gain_final_ratio" in r]
         facts[law] = {
             "cases": len(mine), "reachable": len(reachable),
@@ -194,6 +196,9 @@ def summary_rows(results: list[dict], sensors: str) -> tuple[list[list], dict]:
             "locked_s_total": sum(r["locked_s"] or 0.0 for r in mine),
             "stop_vs_pid_mean": float(np.mean(ratios)) if ratios else None,
             "stop_vs_pid_max": max(ratios) if ratios else None,
+            "stop_vs_pid_worst_case": named[int(np.argmax(ratios))] if ratios else None,
+            "stop_vs_pid_above_1.003": sum(x > 1.003 for x in ratios),
+            "stops_completed": sum(r.get("end_reason") == "stopped" for r in mine),
             "gain_within_10pct_by_50ms": (sum(g is not None and g <= 0.05 for g in gain_times)
                                           if gain_times else None),
             "gain_within_10pct_worst_s": (max((g for g in gain_times if g is not None),
@@ -205,7 +210,11 @@ def summary_rows(results: list[dict], sensors: str) -> tuple[list[list], dict]:
                      f"{f['rms_le_0.015']} / {f['reachable']}",
                      _fmt(f["rms_median"], ".4f"), _fmt(f["rms_max"], ".4f"),
                      f"{f['locked_cases']} ({f['locked_s_total']:.2f} s)",
-                     _fmt(f["stop_vs_pid_mean"], ".4f"), _fmt(f["stop_vs_pid_max"], ".4f"),
+                     f"{f['stops_completed']} / {f['cases']}",
+                     _fmt(f["stop_vs_pid_mean"], ".4f"),
+                     _fmt(f["stop_vs_pid_max"], ".4f") + ("" if f["stop_vs_pid_worst_case"] is None
+                                                          else f" ({f['stop_vs_pid_worst_case']})"),
+                     f"{f['stop_vs_pid_above_1.003']}",
                      "–" if f["gain_within_10pct_by_50ms"] is None else
                      f"{f['gain_within_10pct_by_50ms']} / {len(gain_times)} (worst "
                      f"{_fmt(f['gain_within_10pct_worst_s'], '.3f')} s, never "
@@ -290,7 +299,8 @@ def main(argv=None) -> int:
              "above 3 m/s on 144; stop ≤ 1.003 × PID each, ≤ 1.0 mean; gain within 10 % within "
              "50 ms of onset. Noisy: no lock, stop ≤ 1.01 × PID each.", ""]
     header = ["law", "RMS ≤ 0.01", "RMS ≤ 0.015", "RMS median", "RMS max", "locked cases",
-              "stop ÷ PID mean", "stop ÷ PID max", "gain ±10 % by 50 ms after onset"]
+              "stops completed", "stop ÷ PID mean", "stop ÷ PID max", "stop ÷ PID > 1.003",
+              "gain ±10 % by 50 ms after onset"]
     for sensors in sensor_sets:
         rows, facts[sensors] = summary_rows(results, sensors)
         covered = [road for road in ROADS if any(r["road"] == road and r["sensors"] == sensors
