@@ -231,7 +231,6 @@ def adaptation_step(consequents: np.ndarray, phi: np.ndarray, rate_per_phi: floa
 #: Onset: full pressure rate until the slip reaches this fraction of lambda_d (DESIGN §9: a
 #: law that starts tracking earlier stops 1-2 % longer).
 ONSET_SLIP_FRACTION = 0.6
-
 #: The lag is inverted towards a first-order response of T_des = this * (delay + T_s) (DESIGN
 #: §9's prototype used 1.5; on its grid's light wheels with 20 ms + 5 ms, 0.8 keeps the slip
 #: within 0.004 RMS where 1.5 left 0.03).
@@ -263,11 +262,11 @@ class DafcSlipLaw:
     omega_n = min(omega_n0, BANDWIDTH_PER_DEAD_TIME/(tau_eff + delay + 1.5*T_s)) scheduling K_c,
     K_o and the linear part of the consequents (theta_c = K_c(omega_n)^T c_i + learned offsets).
     From brake onset the pressure rises at the full rate until the slip predicted one transport
-    delay and one sample ahead reaches 0.6*lambda_d.
-    That override, and the full release at a mu drop, act on the law as a saturation does: the
-    observer runs from the first sample (as the report's DAFC) and is told the difference, the
-    adaptation and the compensator are frozen.  At the hand-over from the onset the observer
-    restarts from the measured error and its rate (lambda_d's rise less the slip's).
+    delay and one sample ahead reaches 0.6*lambda_d.  That override, and the full release at a
+    mu drop, act on the law as a saturation does: the observer runs from the first sample (as
+    the report's DAFC) and is told the difference, the adaptation and the compensator are
+    frozen.  At the hand-over from the onset the observer restarts from the measured error and
+    its rate (lambda_d's rise less the slip's).
 
     Args:
         vehicle: R (used exactly) and the starting point K_b, I.
@@ -470,12 +469,12 @@ class DafcSlipLaw:
                 ident.slope.reset()
         if handover:
             # Tracking restarts here (as after a gap: no interval to propagate over) from the
-            # measured error and the slip rate the onset left (e_dot = -lambda_dot): while the
-            # onset's error lay outside the rule grid the fuzzy output was saturated, not the
-            # linear law K_c^T e_hat the observer's model assumes, so its slip-rate estimate
-            # has drifted.  The error's rate counts lambda_d's own rise (theta_hat is still
-            # converging at the onset, and e_dot = -lambda_dot alone made the law ease off
-            # while lambda_d ran ahead), at most the slip's: a step of lambda_d is no rate.
+            # measured error and its rate: while the onset's error lay outside the rule grid
+            # the fuzzy output was saturated, not the linear law K_c^T e_hat the observer's
+            # model assumes, so its error-rate estimate has drifted.  The rate is lambda_d's
+            # own rise less the slip's (theta_hat is still converging at the onset, and
+            # e_dot = -lambda_dot alone made the law ease off while lambda_d ran ahead);
+            # the rise counts at most at the slip's rate: a step of lambda_d is no rate.
             slip_rate = ident.slip_rate_per_s()
             reference_rate = min(max(self._onset_reference_rate(), 0.0), max(slip_rate, 0.0))
             self.error_estimate = np.array([slip_error, reference_rate - slip_rate])
