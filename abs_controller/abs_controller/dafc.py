@@ -448,20 +448,20 @@ class DafcSlipLaw:
         scale = self._bandwidth_scale(schedule, dt_s)
         if scale != self._scale:
             self._rescale(scale)
+        slip_rate = ident.slip_rate_per_s()
+        reference = slip_error + slip_ratio
         # The slip one dead time ahead (what the brake still has in its lag and delay keeps
-        # moving it): judged at the onset and for the release.
-        predicted_slip = slip_ratio + ident.slip_rate_per_s() * (schedule.lag_s
-                                                                 + schedule.delay_s)
+        # moving it): judged for the release.
+        predicted_slip = slip_ratio + slip_rate * (schedule.lag_s + schedule.delay_s)
         handover = False
         if self.onset:
-            self._remember_reference(slip_error + slip_ratio, dt_s)
+            self._remember_reference(reference, dt_s)
             # The slip predicted over what the law cannot undo: the transport delay and one
             # sample.  Not over the lag as well (the law inverts it): with a slow brake that
             # hands over at a few per cent of slip, and the law, whose bandwidth that brake
             # sets, then takes long to reach lambda_d.
-            predicted = slip_ratio + max(ident.slip_rate_per_s(), 0.0) * (schedule.delay_s + dt_s)
-            if not (math.isfinite(slip_ratio)
-                    and predicted < ONSET_SLIP_FRACTION * (slip_error + slip_ratio)):
+            predicted = slip_ratio + max(slip_rate, 0.0) * (schedule.delay_s + dt_s)
+            if not (math.isfinite(slip_ratio) and predicted < ONSET_SLIP_FRACTION * reference):
                 self.onset = False
                 handover = math.isfinite(slip_ratio)
                 # The onset's slope is a chord from zero slip, far steeper than the tyre's
@@ -475,7 +475,6 @@ class DafcSlipLaw:
             # own rise less the slip's (theta_hat is still converging at the onset, and
             # e_dot = -lambda_dot alone made the law ease off while lambda_d ran ahead);
             # the rise counts at most at the slip's rate: a step of lambda_d is no rate.
-            slip_rate = ident.slip_rate_per_s()
             reference_rate = min(max(self._onset_reference_rate(), 0.0), max(slip_rate, 0.0))
             self.error_estimate = np.array([slip_error, reference_rate - slip_rate])
             dt_s = 0.0
@@ -508,7 +507,7 @@ class DafcSlipLaw:
         if self.onset:
             wanted_law, wanted = wanted, self.limits.pressure_rate_max_bar_s
         elif math.isfinite(slip_ratio) and slip_error < 0.0 \
-                and predicted_slip - (slip_error + slip_ratio) > RELEASE_SLIP_MARGIN:
+                and predicted_slip - reference > RELEASE_SLIP_MARGIN:
             # (With the slip still below lambda_d a predicted excursion is a jump of the
             # measured omega -- a toothed wheel's edge, noise -- not a mu drop.)
             wanted_law, wanted = wanted, -self.limits.pressure_rate_max_bar_s
