@@ -245,6 +245,9 @@ BANDWIDTH_PER_DEAD_TIME = 0.4
 #: dead time ahead is more than this above it (a mu drop: the brake's lag and delay leave no
 #: time for the linear law).
 RELEASE_SLIP_MARGIN = 0.2
+#: After a release the wheel spins up with the caliper at or below this measured pressure, bar
+#: (a 0.5 bar noise of the pressure sensor reads an empty caliper above 0 half the time).
+EMPTY_CALIPER_BAR = 1.0
 
 
 class DafcSlipLaw:
@@ -265,8 +268,8 @@ class DafcSlipLaw:
     delay and one sample ahead reaches 0.6*lambda_d.  That override, and the full release at a
     mu drop, act on the law as a saturation does: the observer runs from the first sample (as
     the report's DAFC) and is told the difference, the adaptation and the compensator are
-    frozen.  At the hand-over from the onset the observer restarts from the measured error and
-    its rate (lambda_d's rise less the slip's).
+    frozen.  When either override ends the observer restarts from the measured error and its
+    rate (lambda_d's rise less the slip's).
 
     Args:
         vehicle: R (used exactly) and the starting point K_b, I.
@@ -386,9 +389,11 @@ class DafcSlipLaw:
         self._last_command = 0.0
         #: the onset phase (full rate until the predicted lambda >= 0.6*lambda_d) is still on.
         self.onset = True
-        #: (s since the restart, lambda_d) of the onset's last samples: lambda_d's own rise.
-        self._onset_references: deque = deque()
-        self._onset_time_s = 0.0
+        #: the full release of a mu drop was on at the last sample.
+        self._releasing = False
+        #: (s since the restart, lambda_d) of the last samples: lambda_d's own rise.
+        self._references: deque = deque()
+        self._reference_clock_s = 0.0
         self.identifier.restart()
 
     @property
@@ -453,9 +458,9 @@ class DafcSlipLaw:
         # The slip one dead time ahead (what the brake still has in its lag and delay keeps
         # moving it): judged for the release.
         predicted_slip = slip_ratio + slip_rate * (schedule.lag_s + schedule.delay_s)
+        self._remember_reference(reference, dt_s)
         handover = False
         if self.onset:
-            self._remember_reference(reference, dt_s)
             # The slip predicted over what the law cannot undo: the transport delay and one
             # sample.  Not over the lag as well (the law inverts it): with a slow brake that
             # hands over at a few per cent of slip, and the law, whose bandwidth that brake
@@ -467,15 +472,31 @@ class DafcSlipLaw:
                 # The onset's slope is a chord from zero slip, far steeper than the tyre's
                 # slope at lambda_d: the pole is learned from the tracking data only.
                 ident.slope.reset()
+        # The release of a mu drop (DESIGN §9's guard) lasts while the slip predicted one dead
+        # time ahead is far above lambda_d, and after it while the wheel spins up with the
+        # caliper empty: the brake cannot act on the error then, so the observer follows the
+        # measured error and its rate until the law asks for pressure again.  (The slip must
+        # be above lambda_d itself: from below, a predicted excursion is a jump of the measured
+        # omega -- a toothed wheel's edge, noise -- not a mu drop.)
+        above = math.isfinite(slip_ratio) and slip_error < 0.0
+        excursion = above and predicted_slip - reference > RELEASE_SLIP_MARGIN
+        emptied = math.isfinite(brake_pressure_bar) and brake_pressure_bar <= EMPTY_CALIPER_BAR
+        spin_up = self._releasing and above and emptied and not excursion
+        releasing = not self.onset and (excursion or spin_up)
+        handover = handover or (self._releasing and not releasing) or (releasing and emptied)
+        self._releasing = releasing
         if handover:
             # Tracking restarts here (as after a gap: no interval to propagate over) from the
-            # measured error and its rate: while the onset's error lay outside the rule grid
-            # the fuzzy output was saturated, not the linear law K_c^T e_hat the observer's
-            # model assumes, so its error-rate estimate has drifted.  The rate is lambda_d's
-            # own rise less the slip's (theta_hat is still converging at the onset, and
+            # measured error and its rate, at the end of the onset and of a release: while the
+            # override's error lay outside the rule grid the fuzzy output was saturated, not
+            # the linear law K_c^T e_hat the observer's model assumes, and the brake's lag
+            # kept the pressure from following the command, so the error-rate estimate has
+            # drifted (after a mu drop it overstated the spin-up several times over, and the
+            # law applied pressure at a slip far above lambda_d).  The rate is lambda_d's own
+            # rise less the slip's (theta_hat is still converging at the onset, and
             # e_dot = -lambda_dot alone made the law ease off while lambda_d ran ahead);
             # the rise counts at most at the slip's rate: a step of lambda_d is no rate.
-            reference_rate = min(max(self._onset_reference_rate(), 0.0), max(slip_rate, 0.0))
+            reference_rate = min(max(self._reference_rate(), 0.0), max(slip_rate, 0.0))
             self.error_estimate = np.array([slip_error, reference_rate - slip_rate])
             dt_s = 0.0
         if self.error_estimate is None or dt_s <= 0.0:
@@ -504,13 +525,15 @@ class DafcSlipLaw:
         # The onset's full rate and the release override the law's command; the law's own
         # command is kept for its observer (as under saturation: w feeds the difference, the
         # adaptation and the compensator are frozen).
+        if spin_up and wanted > 0.0:
+            self._releasing = releasing = False   # the law asks for pressure: the release ends
         if self.onset:
             wanted_law, wanted = wanted, self.limits.pressure_rate_max_bar_s
-        elif math.isfinite(slip_ratio) and slip_error < 0.0 \
-                and predicted_slip - reference > RELEASE_SLIP_MARGIN:
-            # (With the slip still below lambda_d a predicted excursion is a jump of the
-            # measured omega -- a toothed wheel's edge, noise -- not a mu drop.)
-            wanted_law, wanted = wanted, -self.limits.pressure_rate_max_bar_s
+        elif releasing:
+            # Nothing left to release once the caliper reads empty: 0 then, not -U_max, which
+            # would only wind the hydraulics' lag down and delay the next rise of pressure.
+            empty = math.isfinite(brake_pressure_bar) and brake_pressure_bar <= 0.0
+            wanted_law, wanted = wanted, 0.0 if empty else -self.limits.pressure_rate_max_bar_s
         else:
             wanted_law = wanted
         command, effective = limit_pressure_rate(wanted, self.limits, brake_pressure_bar)
@@ -529,16 +552,16 @@ class DafcSlipLaw:
 
     def _remember_reference(self, reference: float, dt_s: float) -> None:
         """Keep lambda_d over the identifier's window (both rates span the same time)."""
-        self._onset_time_s += max(dt_s, 0.0)
-        window = self._onset_references
-        window.append((self._onset_time_s, reference))
+        self._reference_clock_s += max(dt_s, 0.0)
+        window = self._references
+        window.append((self._reference_clock_s, reference))
         span_s = self.identifier.settings.balance_window_s
-        while len(window) > 2 and self._onset_time_s - window[1][0] >= span_s - 1e-12:
+        while len(window) > 2 and self._reference_clock_s - window[1][0] >= span_s - 1e-12:
             window.popleft()
 
-    def _onset_reference_rate(self) -> float:
+    def _reference_rate(self) -> float:
         """d(lambda_d)/dt over the window, 1/s (0 without two finite samples)."""
-        window = self._onset_references
+        window = self._references
         if len(window) < 2 or window[-1][0] <= window[0][0] \
                 or not (math.isfinite(window[0][1]) and math.isfinite(window[-1][1])):
             return 0.0

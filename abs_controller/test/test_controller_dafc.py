@@ -325,3 +325,36 @@ def test_a_predicted_excursion_below_the_reference_is_no_release():
     limit = ActuatorLimits().pressure_rate_max_bar_s
     assert commands["above"] == -limit
     assert commands["below"] > 0.0  # the law's own command for a slip below lambda_d
+
+
+def test_after_a_release_the_wheel_spins_up_with_the_caliper_empty_until_the_law_asks():
+    """A mu drop's release runs at -U_max while the caliper holds pressure and sends 0 once it
+    reads empty (-U_max would only wind the brake's lag down).  While the wheel then spins back
+    with the slip still above lambda_d, the release holds and the observer follows the measured
+    error and its rate (carried over, its rate estimate had the law brake again at a slip far
+    above lambda_d); it ends at the first sample the law asks for pressure.
+    """
+    from abs_controller.identification import SCHEDULE_IDENTIFIED, Schedule
+
+    law = DafcSlipLaw()
+    law.onset = False
+    law.identifier.schedule = lambda *_: Schedule(law.identifier.starting_gain, 0.0, 0.02,
+                                                  0.005, False, SCHEDULE_IDENTIFIED)
+    limit = ActuatorLimits().pressure_rate_max_bar_s
+    reference = 0.1
+    slip_rate = {"value": 20.0}
+    law.identifier.slip_rate_per_s = lambda: slip_rate["value"]
+    assert law.update(reference - 0.5, 20.0, 0.0, 50.0, 0.5) == -limit     # the mu drop
+    slip_rate["value"] = -0.3                                                  # spinning back
+    assert law.update(reference - 0.45, 20.0, 0.001, 0.0, 0.45) == 0.0      # caliper empty
+    slip = 0.3   # predicted excursion 0.3 - 0.0075 - 0.1 < RELEASE_SLIP_MARGIN: the law's turn
+    commands = []
+    while slip > reference:
+        commands.append(law.update(reference - slip, 20.0, 0.001, 0.0, slip))
+        if law._releasing:
+            np.testing.assert_allclose(law.error_estimate, [reference - slip, 0.3])
+        else:
+            break
+        slip -= 0.001
+    assert commands[:-1] and all(command == 0.0 for command in commands[:-1])
+    assert commands[-1] > 0.0 and reference < slip < reference + 0.05
