@@ -525,8 +525,11 @@ class DafcSlipLaw:
         # The onset's full rate and the release override the law's command; the law's own
         # command is kept for its observer (as under saturation: w feeds the difference, the
         # adaptation and the compensator are frozen).
-        if spin_up and wanted > 0.0:
-            self._releasing = releasing = False   # the law asks for pressure: the release ends
+        if spin_up and wanted > 0.0 and slip_error >= self.basis.slip_error_centres[0]:
+            # The law asks for pressure from inside its rule grid: the release ends.  (Beyond
+            # the grid's edge the fuzzy output holds its edge value whatever the error, and a
+            # spin-up's rate alone would make it ask at a slip far above lambda_d.)
+            self._releasing = releasing = False
         if self.onset:
             wanted_law, wanted = wanted, self.limits.pressure_rate_max_bar_s
         elif releasing:

@@ -358,3 +358,28 @@ def test_after_a_release_the_wheel_spins_up_with_the_caliper_empty_until_the_law
         slip -= 0.001
     assert commands[:-1] and all(command == 0.0 for command in commands[:-1])
     assert commands[-1] > 0.0 and reference < slip < reference + 0.05
+
+
+def test_the_spin_up_release_ends_only_inside_the_rule_grid():
+    """Beyond the grid's edge (e < -0.1) the fuzzy output holds its edge value, so at a low
+    bandwidth a fast spin-up alone makes it ask for pressure at a slip far above lambda_d:
+    the release holds until the error is inside the grid.
+    """
+    from abs_controller.identification import SCHEDULE_IDENTIFIED, Schedule
+
+    law = DafcSlipLaw()
+    law.onset = False
+    law.identifier.schedule = lambda *_: Schedule(law.identifier.starting_gain, 0.0, 0.02,
+                                                  0.005, False, SCHEDULE_IDENTIFIED)
+    reference, edge = 0.1, law.basis.slip_error_centres[0]
+    slip_rate = {"value": 20.0}
+    law.identifier.slip_rate_per_s = lambda: slip_rate["value"]
+    law.update(reference - 0.5, 20.0, 0.0, 50.0, 0.5)      # the mu drop: -U_max
+    slip_rate["value"] = -1.0
+    slip, commands = 0.45, []
+    while law._releasing or not commands:
+        commands.append(law.update(reference - slip, 20.0, 0.001, 0.0, slip))
+        slip -= 0.002
+    slip += 0.002    # the slip of the sample that ended the release
+    assert all(command == 0.0 for command in commands[:-1]) and commands[-1] > 0.0
+    assert reference - slip >= edge > reference - (slip + 0.002)
