@@ -14,8 +14,8 @@ import yaml
 
 from abs_stack.runs.stops import ideal_stop
 from abs_plant.road import RoadSegment, Scenario, load_scenario
-from abs_stack.runs.one_process import (compare_runs, flatten_parameters, graph_parameters,
-                                        oracle_run, run_stack_loop)
+from abs_stack.parameter_file import flatten_parameters
+from abs_stack.runs.one_process import compare_runs, graph_parameters, oracle_run, run_stack_loop
 from abs_stack.bag_reader import read_run
 from abs_stack.runs.metrics import summarize
 from abs_stack.bench.sweep import run_sweep, sweep_scenarios

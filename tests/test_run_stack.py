@@ -414,12 +414,18 @@ def test_busy_cpus_do_not_make_the_recorder_lose_messages(tmp_path):
 
 
 @pytest.mark.graph
-def test_malformed_parameter_file_exits_2_naming_it(tmp_path):
+@pytest.mark.parametrize("text, message", [
+    ("controller: {ros__parameters: [1, 2\n", "malformed YAML"),
+    ("controller:\n  ros__parameters:\n    controler_type: pid\n",
+     "unknown parameter 'controler_type' for node 'controller' (did you mean controller_type"),
+])
+def test_a_bad_parameter_file_exits_2_naming_it_before_anything_runs(tmp_path, text, message):
     bad = tmp_path / "params.yaml"
-    bad.write_text("controller: {ros__parameters: [1, 2\n")
+    bad.write_text(text)
     result = run_stack(tmp_path / "run", "dry", "--ros-args-file", str(bad))
     assert result.returncode == 2
-    assert str(bad) in result.stderr and "malformed YAML" in result.stderr
+    assert f"--ros-args-file {bad}: " in result.stderr and message in result.stderr
+    assert not (tmp_path / "run").exists()
 
 
 @pytest.mark.graph

@@ -8,6 +8,7 @@ why a run there reproduces a graph run.  No rclpy.
 
 from __future__ import annotations
 
+import difflib
 from pathlib import Path
 
 import yaml
@@ -26,6 +27,52 @@ def _merge(base: dict, extra: dict) -> dict:
         merged[key] = _merge(merged[key], value) if isinstance(value, dict) and \
             isinstance(merged.get(key), dict) else value
     return merged
+
+
+def flatten_parameters(section: dict, prefix: str = "") -> dict:
+    """ROS parameter names of a nested ``ros__parameters`` mapping: {"tire": {"kappa_per_m": 1}}
+    -> {"tire.kappa_per_m": 1} (how rclpy names nested YAML keys).
+    """
+    flat = {}
+    for key, value in section.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, dict):
+            flat.update(flatten_parameters(value, name + "."))
+        else:
+            flat[name] = value
+    return flat
+
+
+#: Parameters rclpy declares on every node itself (not in a shipped file); qos_overrides.* are
+#: read by publishers and subscriptions that allow them.
+RCLPY_PARAMETERS = ("use_sim_time", "start_type_description_service")
+RCLPY_PARAMETER_PREFIXES = ("qos_overrides.",)
+
+
+def check_user_parameters(user: dict, shipped: dict | None = None) -> None:
+    """Refuse a parameter no node of the graph has (a typo would otherwise run the defaults
+    without a word: a node ignores parameters it did not declare).
+
+    Args:
+        user: {node name or "/**": {parameter: value}}, nested or dotted names.
+        shipped: {node name: ros__parameters} to check against; the shipped files by default.
+
+    Raises:
+        UsageError: naming the node, the parameter and the closest known names.
+    """
+    if shipped is None:
+        shipped = {node.name: shipped_parameters(node) for node in topology.NODES}
+    known = {node: set(flatten_parameters(values)) for node, values in shipped.items()}
+    for node, values in user.items():
+        names = set().union(*known.values()) if node == "/**" else known.get(node, set())
+        for name in flatten_parameters(values):
+            if name in names or name in RCLPY_PARAMETERS \
+                    or name.startswith(RCLPY_PARAMETER_PREFIXES):
+                continue
+            close = difflib.get_close_matches(name, sorted(names), n=3)
+            hint = f" (did you mean {', '.join(close)}?)" if close else ""
+            where = "any node" if node == "/**" else f"node '{node}'"
+            raise UsageError(f"unknown parameter '{name}' for {where}{hint}")
 
 
 def load_user_parameters(path: Path) -> dict:
@@ -48,6 +95,10 @@ def load_user_parameters(path: Path) -> dict:
         if not isinstance(section, dict) or not isinstance(section.get("ros__parameters"), dict):
             raise UsageError(f"--ros-args-file {path}: '{node}' needs a ros__parameters mapping")
         parameters[name] = section["ros__parameters"]
+    try:
+        check_user_parameters(parameters)
+    except UsageError as error:
+        raise UsageError(f"--ros-args-file {path}: {error}") from error
     return parameters
 
 
@@ -70,11 +121,15 @@ def run_parameters(scenario_file: Path, user: dict, run_folder: Path | None = No
     given the run folder, the :data:`RUN_FILES` in it, then the user's file.  Every node of the
     graph is in it, also when run_stack starts only some (``--only``): the others run elsewhere
     and the match counts include them.
+
+    Raises:
+        UsageError: ``user`` names a parameter no node has (:func:`check_user_parameters`).
     """
     wiring = topology.start_up_wiring()
     sections = {}
     for node in topology.NODES:
         sections[node.name] = _merge(shipped_parameters(node), wiring[node.name])
+    check_user_parameters(user, sections)
     sections["plant"]["scenario"] = str(scenario_file)
     for values in sections.values():
         if "input_timeout_s" in values:

@@ -25,6 +25,7 @@ import yaml
 from abs_plant.quarter_car import VehicleParameters
 from abs_plant.road import Scenario, load_scenario
 from abs_stack.bag_reader import BagError, read_run
+from abs_stack.parameter_file import flatten_parameters
 from abs_stack.runs.metrics import summarize
 
 
@@ -61,7 +62,6 @@ def node_parameters(params_file: str | Path) -> dict[str, dict]:
     """{node name: {flat parameter name: value}} of a run folder's params.yaml (nested YAML
     keys joined with dots, as rclpy names them).
     """
-    from abs_stack.runs.one_process import flatten_parameters
     sections = yaml.safe_load(Path(params_file).read_text()) or {}
     return {node: flatten_parameters((section or {}).get("ros__parameters", {}))
             for node, section in sections.items() if isinstance(section, dict)}

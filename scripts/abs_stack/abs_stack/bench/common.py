@@ -18,6 +18,7 @@ import yaml
 
 from abs_plant.road import report_scenario_names
 from abs_stack.domains import DomainLease
+from abs_stack.parameter_file import UsageError, check_user_parameters
 
 #: The shipped scenarios in the order of the design's road table (docs/design.md §2).
 SCENARIO_ORDER = ("dry", "wet", "snow", "ice", "dry_to_ice", "ice_to_dry")
@@ -76,7 +77,8 @@ def number(value, spec: str) -> str:
 
 def parse_overrides(items: list[str]) -> dict:
     """["estimator.valid_excited_time_s=0.05"] -> {"estimator": {"valid_excited_time_s": 0.05}}
-    (values parsed as YAML; NODE is plant, estimator, mapping, controller or /**).
+    (values parsed as YAML; NODE is plant, estimator, mapping, controller or /**).  A malformed
+    item or a parameter no node has ends the benchmark with a one-line message.
     """
     user: dict = {}
     for item in items:
@@ -85,6 +87,10 @@ def parse_overrides(items: list[str]) -> dict:
         if not sep or not dot or not parameter:
             raise SystemExit(f"--set {item!r}: expected NODE.PARAMETER=VALUE")
         user.setdefault(node, {})[parameter] = yaml.safe_load(text)
+    try:
+        check_user_parameters(user)
+    except UsageError as error:
+        raise SystemExit(f"--set: {error}") from error
     return user
 
 

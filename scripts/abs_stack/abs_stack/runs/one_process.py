@@ -56,27 +56,13 @@ from abs_plant.quarter_car import VehicleParameters
 from abs_plant.road import Scenario
 from abs_plant.sensors import linear_acceleration_covariance
 from abs_plant.simulation import Trajectory, build_plant_run, simulate
-from abs_stack.parameter_file import run_parameters
+from abs_stack.parameter_file import flatten_parameters, run_parameters
 from abs_stack.runs.data import (BrakeCommandSeries, ImuSeries, PlantStateSeries,
                                  RoadEstimateSeries, RunData, RunEnd, Series, SlipReferenceSeries,
                                  SpeedEstimateSeries, WheelStateSeries, paired_indices)
 
 
 # --- parameters ---------------------------------------------------------------------------------
-def flatten_parameters(section: dict, prefix: str = "") -> dict:
-    """ROS parameter names of a nested ``ros__parameters`` mapping: {"tire": {"kappa_per_m": 1}}
-    -> {"tire.kappa_per_m": 1} (how rclpy names nested YAML keys).
-    """
-    flat = {}
-    for key, value in section.items():
-        name = f"{prefix}{key}"
-        if isinstance(value, dict):
-            flat.update(flatten_parameters(value, name + "."))
-        else:
-            flat[name] = value
-    return flat
-
-
 def graph_parameters(user: dict | None = None) -> dict[str, dict]:
     """Flat parameter values of each node of a run_stack.sh run.
 
