@@ -273,6 +273,7 @@ def test_bad_options_exit_2_naming_the_option(tmp_path, options, message):
     ("out_not_empty", "exists and is not an empty folder"),
     ("missing_ros_args_file", "--ros-args-file"),
     ("ros_args_file_for_an_unknown_node", "unknown node 'gravel'"),
+    ("ros_args_file_with_an_unknown_parameter", "unknown parameter 'adaptation_gian'"),
 ])
 def test_bad_resim_input_exits_2_before_any_node_starts(tmp_path, case, message):
     bag = wheel_state_bag(tmp_path / "bag", braking_rows(0.05))
@@ -280,6 +281,7 @@ def test_bad_resim_input_exits_2_before_any_node_starts(tmp_path, case, message)
     (tmp_path / "full").mkdir()
     (tmp_path / "full" / "old_report.json").write_text("{}")
     (tmp_path / "gravel.yaml").write_text("gravel:\n  ros__parameters:\n    x: 1\n")
+    (tmp_path / "typo.yaml").write_text("estimator:\n  ros__parameters:\n    adaptation_gian: 1\n")
     options = {
         "out_below_a_file": ["--out", tmp_path / "file" / "resim"],
         "out_not_empty": ["--out", tmp_path / "full"],
@@ -287,6 +289,8 @@ def test_bad_resim_input_exits_2_before_any_node_starts(tmp_path, case, message)
                                   tmp_path / "none.yaml"],
         "ros_args_file_for_an_unknown_node": ["--out", tmp_path / "resim", "--ros-args-file",
                                               tmp_path / "gravel.yaml"],
+        "ros_args_file_with_an_unknown_parameter": ["--out", tmp_path / "resim",
+                                                    "--ros-args-file", tmp_path / "typo.yaml"],
     }[case]
     result = run_replay_cli(bag, "--resim", *options)
     assert result.returncode == 2
