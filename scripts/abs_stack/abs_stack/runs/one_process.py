@@ -74,6 +74,9 @@ def graph_parameters(user: dict | None = None) -> dict[str, dict]:
         {"plant" | "estimator" | "mapping" | "controller": {parameter name: value}}: the
         shipped defaults, run_stack's wiring, then ``user``, exactly as run_stack.sh writes
         DIR/params.yaml (the plant's ``scenario`` is not used here: the scenario is passed in).
+
+    Raises:
+        abs_stack.parameter_file.UsageError: ``user`` names a parameter no node has.
     """
     # A copy of the cached values: callers own what they get.
     return copy.deepcopy(_graph_parameters(json.dumps(user or {}, sort_keys=True)))
