@@ -480,10 +480,11 @@ class DafcSlipLaw:
         # omega -- a toothed wheel's edge, noise -- not a mu drop.)
         above = math.isfinite(slip_ratio) and slip_error < 0.0
         excursion = above and predicted_slip - reference > RELEASE_SLIP_MARGIN
-        emptied = math.isfinite(brake_pressure_bar) and brake_pressure_bar <= EMPTY_CALIPER_BAR
-        spin_up = self._releasing and above and emptied and not excursion
+        caliper_empty = (math.isfinite(brake_pressure_bar)
+                         and brake_pressure_bar <= EMPTY_CALIPER_BAR)
+        spin_up = self._releasing and above and caliper_empty and not excursion
         releasing = not self.onset and (excursion or spin_up)
-        handover = handover or (self._releasing and not releasing) or (releasing and emptied)
+        handover = handover or (self._releasing and not releasing) or (releasing and caliper_empty)
         self._releasing = releasing
         if handover:
             # Tracking restarts here (as after a gap: no interval to propagate over) from the
@@ -535,8 +536,9 @@ class DafcSlipLaw:
         elif releasing:
             # Nothing left to release once the caliper reads empty: 0 then, not -U_max, which
             # would only wind the hydraulics' lag down and delay the next rise of pressure.
-            empty = math.isfinite(brake_pressure_bar) and brake_pressure_bar <= 0.0
-            wanted_law, wanted = wanted, 0.0 if empty else -self.limits.pressure_rate_max_bar_s
+            nothing_left = math.isfinite(brake_pressure_bar) and brake_pressure_bar <= 0.0
+            wanted_law, wanted = wanted, \
+                0.0 if nothing_left else -self.limits.pressure_rate_max_bar_s
         else:
             wanted_law = wanted
         command, effective = limit_pressure_rate(wanted, self.limits, brake_pressure_bar)

@@ -307,20 +307,29 @@ def test_the_references_rate_at_the_handover_is_a_rise_at_most_the_slips():
     assert law.error_estimate[1] == pytest.approx(0.0, abs=1e-9)
 
 
+def _law_behind_a_slow_brake(slip_rate_per_s: float) -> tuple[DafcSlipLaw, dict]:
+    """A tracking law (onset over) on an identified schedule with a 20 ms + 5 ms brake, its
+    slip rate scripted: set ``rate["value"]`` (1/s) between updates.
+    """
+    from abs_controller.identification import SCHEDULE_IDENTIFIED, Schedule
+
+    law = DafcSlipLaw()
+    law.onset = False
+    law.identifier.schedule = lambda *_: Schedule(law.identifier.starting_gain, 0.0, 0.02,
+                                                  0.005, False, SCHEDULE_IDENTIFIED)
+    rate = {"value": slip_rate_per_s}
+    law.identifier.slip_rate_per_s = lambda: rate["value"]
+    return law, rate
+
+
 def test_a_predicted_excursion_below_the_reference_is_no_release():
     """The full release at a mu drop needs the slip above lambda_d: an omega jump (a toothed
     wheel's edge) that predicts an excursion from a slip below lambda_d leaves the law's own
     command; the same prediction from a slip above lambda_d releases at -U_max.
     """
-    from abs_controller.identification import SCHEDULE_IDENTIFIED, Schedule
-
     commands = {}
     for label, slip in (("below", 0.05), ("above", 0.12)):
-        law = DafcSlipLaw()
-        law.onset = False
-        law.identifier.schedule = lambda *_: Schedule(law.identifier.starting_gain, 0.0, 0.02,
-                                                      0.005, False, SCHEDULE_IDENTIFIED)
-        law.identifier.slip_rate_per_s = lambda: 20.0  # +0.5 of slip over the 25 ms dead time
+        law, _ = _law_behind_a_slow_brake(20.0)  # +0.5 of slip over the 25 ms dead time
         commands[label] = law.update(0.1 - slip, 20.0, 0.0, 50.0, slip)
     limit = ActuatorLimits().pressure_rate_max_bar_s
     assert commands["above"] == -limit
@@ -334,16 +343,9 @@ def test_after_a_release_the_wheel_spins_up_with_the_caliper_empty_until_the_law
     error and its rate (carried over, its rate estimate had the law brake again at a slip far
     above lambda_d); it ends at the first sample the law asks for pressure.
     """
-    from abs_controller.identification import SCHEDULE_IDENTIFIED, Schedule
-
-    law = DafcSlipLaw()
-    law.onset = False
-    law.identifier.schedule = lambda *_: Schedule(law.identifier.starting_gain, 0.0, 0.02,
-                                                  0.005, False, SCHEDULE_IDENTIFIED)
+    law, slip_rate = _law_behind_a_slow_brake(20.0)
     limit = ActuatorLimits().pressure_rate_max_bar_s
     reference = 0.1
-    slip_rate = {"value": 20.0}
-    law.identifier.slip_rate_per_s = lambda: slip_rate["value"]
     assert law.update(reference - 0.5, 20.0, 0.0, 50.0, 0.5) == -limit     # the mu drop
     slip_rate["value"] = -0.3                                                  # spinning back
     assert law.update(reference - 0.45, 20.0, 0.001, 0.0, 0.45) == 0.0      # caliper empty
@@ -365,15 +367,8 @@ def test_the_spin_up_release_ends_only_inside_the_rule_grid():
     bandwidth a fast spin-up alone makes it ask for pressure at a slip far above lambda_d:
     the release holds until the error is inside the grid.
     """
-    from abs_controller.identification import SCHEDULE_IDENTIFIED, Schedule
-
-    law = DafcSlipLaw()
-    law.onset = False
-    law.identifier.schedule = lambda *_: Schedule(law.identifier.starting_gain, 0.0, 0.02,
-                                                  0.005, False, SCHEDULE_IDENTIFIED)
+    law, slip_rate = _law_behind_a_slow_brake(20.0)
     reference, edge = 0.1, law.basis.slip_error_centres[0]
-    slip_rate = {"value": 20.0}
-    law.identifier.slip_rate_per_s = lambda: slip_rate["value"]
     law.update(reference - 0.5, 20.0, 0.0, 50.0, 0.5)      # the mu drop: -U_max
     slip_rate["value"] = -1.0
     slip, commands = 0.45, []
