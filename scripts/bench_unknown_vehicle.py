@@ -137,7 +137,9 @@ def run_case(case) -> dict:
     one_process.build_command_stage = recorder
     started = time.monotonic()
     try:
-        run = one_process.run_stack_loop(scenario, {"estimator": truth,
+        # The estimator's truth includes its wheel sensor (an ideal one has no teeth).
+        estimator_truth = {**truth, "fusion": {"encoder_teeth": scenario.sensors.encoder_teeth}}
+        run = one_process.run_stack_loop(scenario, {"estimator": estimator_truth,
                                                     "controller": {"controller_type": law}})
     finally:
         one_process.build_command_stage = recorder._build

@@ -22,7 +22,7 @@ def test_the_bias_levels_share_a_twin_equal_to_each_ones_own():
     shared = [{k: v for k, v in row["twin"].items() if k != "wall_s"} for row in rows]
     assert shared[0] == shared[1] == shared[2]
     own_twin = perfect_knowledge_twin(grid[2])
-    own = field_metrics(run_stack_loop(own_twin, twin_parameters(grid[2])), own_twin)
+    own = field_metrics(run_stack_loop(own_twin, twin_parameters(own_twin)), own_twin)
     assert shared[2] == own
     # The stacks see the bias: their speed estimates differ.
     assert len({row["stack"]["speed_error_max"] for row in rows}) == 3

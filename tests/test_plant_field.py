@@ -239,12 +239,16 @@ def test_the_perfect_knowledge_twin_keeps_the_plant_and_idealises_the_sensors():
     assert twin.sensors == SensorModel(accelerometer=AccelerometerModel(0.0, 0.0))
     assert twin.sensors.ideal and twin.sensors.vehicle_speed
     assert perfect_knowledge_twin(load_scenario("dry")).sensors == SensorModel()
-    declared = {"estimator": ["mass_kg", "brake_gain_nm_per_bar", "normal_force_n", "theta_min"],
+    declared = {"estimator": ["mass_kg", "brake_gain_nm_per_bar", "normal_force_n", "theta_min",
+                              "fusion.encoder_teeth", "fusion.encoder_slope_window_s"],
                 "mapping": ["fallback_slip_ratio"],
                 "controller": ["brake_gain_nm_per_bar", "wheel_radius_m"]}
     assert belief_of_truth(field, declared) == {
-        "estimator": {"mass_kg": 330.0, "brake_gain_nm_per_bar": 21.25, "normal_force_n": 3234.0},
+        "estimator": {"mass_kg": 330.0, "brake_gain_nm_per_bar": 21.25, "normal_force_n": 3234.0,
+                      "fusion.encoder_teeth": 48},
         "mapping": {}, "controller": {"brake_gain_nm_per_bar": 21.25}}
+    # The twin's wheel sensor is ideal, and the twin's ABS is told so.
+    assert belief_of_truth(twin, declared)["estimator"]["fusion.encoder_teeth"] == 0
 
 
 def test_the_oracle_inverts_the_brake_lag_and_still_tracks_the_optimal_slip_on_dry():

@@ -18,6 +18,8 @@ pytestmark = pytest.mark.unit
 BELIEF = VehicleParameters()
 PERIOD_S = 1e-3
 NOISE_STD_M_S2 = 0.05
+#: These tests feed the fusion the plant's true omega: an ideal wheel sensor, no teeth.
+IDEAL_WHEEL = FusionSettings(encoder_teeth=0)
 
 
 def tracked_run(scenario_name: str, slip_ratio: float, plant: VehicleParameters,
@@ -30,7 +32,7 @@ def tracked_run(scenario_name: str, slip_ratio: float, plant: VehicleParameters,
     """
     scenario = load_scenario(scenario_name)
     tracker = FullStateSlipTracker(scenario, plant, slip_reference=slip_ratio)
-    fusion = fusion or SpeedFusion(BELIEF, FusionSettings())
+    fusion = fusion or SpeedFusion(BELIEF, IDEAL_WHEEL)
     rng = np.random.default_rng(3)
     estimates = []
     previous = []
@@ -96,8 +98,25 @@ def test_a_road_change_fires_the_gate_and_theta_follows():
     assert theta_error <= 0.10
 
 
+@pytest.mark.parametrize("road, slip_ratio", [("dry", 0.15), ("wet", 0.1)])
+def test_the_bias_is_learnt_after_theta_not_during_its_acquisition(road, slip_ratio):
+    # The onset starts from theta_initial = 12 against the road's 0.425 or 1.0: corrected while
+    # theta is being learnt, the bias keeps a share of theta's innovation (measured on dry:
+    # 0.174 m/s^2 for the true 0.1, and 0.104 with the acquisition excluded).
+    learnt = []
+    for acquisition_std in (FusionSettings().speed_bias_learning_log_theta_std, 10.0):
+        settings = dataclasses.replace(IDEAL_WHEEL,
+                                       speed_bias_learning_log_theta_std=acquisition_std)
+        _, estimates, _ = tracked_run(road, slip_ratio, BELIEF, time_limit_s=0.3,
+                                      fusion=SpeedFusion(BELIEF, settings))
+        learnt.append(estimates[200].accelerometer_bias_m_s2)
+    assert learnt[0] == pytest.approx(0.1, abs=0.02)
+    if road == "dry":
+        assert abs(learnt[1] - 0.1) > 0.05
+
+
 def test_first_sample_initialises_from_free_rolling():
-    fusion = SpeedFusion(BELIEF, FusionSettings())
+    fusion = SpeedFusion(BELIEF, IDEAL_WHEEL)
     first = fusion.step(100.0, 0.3, 0.0025, 123.0)   # dt of the first sample is ignored
     assert first.accepted and not first.valid
     assert first.vehicle_speed_hat_m_s == BELIEF.wheel_radius_m * 100.0
@@ -112,7 +131,7 @@ def test_first_sample_initialises_from_free_rolling():
     (100.0, 0.0, math.nan, 1e-3), (100.0, 0.0, -1.0, 1e-3), (100.0, 0.0, math.inf, 1e-3),
     (100.0, 0.0, 0.0025, math.nan), (100.0, 0.0, 0.0025, 0.0), (100.0, 0.0, 0.0025, -1e-3)])
 def test_bad_input_is_rejected_and_the_estimate_held(omega, accel, variance, dt):
-    fusion = SpeedFusion(BELIEF, FusionSettings())
+    fusion = SpeedFusion(BELIEF, IDEAL_WHEEL)
     fusion.step(100.0, 0.0, 0.0025, 0.0)
     held = fusion.step(99.9, -0.2, 0.0025, 1e-3)
     rejected = fusion.step(omega, accel, variance, dt)
@@ -124,7 +143,7 @@ def test_bad_input_is_rejected_and_the_estimate_held(omega, accel, variance, dt)
 
 
 def test_a_rejected_first_sample_has_no_estimate_yet():
-    fusion = SpeedFusion(BELIEF, FusionSettings())
+    fusion = SpeedFusion(BELIEF, IDEAL_WHEEL)
     out = fusion.step(math.nan, 0.0, 0.0025, 0.0)
     assert not out.accepted and not out.valid
     assert out.vehicle_speed_std_m_s == math.inf
@@ -132,7 +151,7 @@ def test_a_rejected_first_sample_has_no_estimate_yet():
 
 
 def test_time_of_rejected_samples_is_bridged_and_long_gaps_restart():
-    fusion = SpeedFusion(BELIEF, FusionSettings())
+    fusion = SpeedFusion(BELIEF, IDEAL_WHEEL)
     fusion.step(100.0, 0.0, 0.0025, 0.0)
     fusion.step(math.nan, 0.0, 0.0025, 1e-3)
     fusion.step(100.0, 0.0, 0.0025, 1e-3)        # 2 ms: bridged, not learnt from
@@ -143,7 +162,7 @@ def test_time_of_rejected_samples_is_bridged_and_long_gaps_restart():
 
 
 def test_reset_forgets_and_the_next_sample_initialises():
-    fusion = SpeedFusion(BELIEF, FusionSettings())
+    fusion = SpeedFusion(BELIEF, IDEAL_WHEEL)
     fusion.step(100.0, 0.0, 0.0025, 0.0)
     for _ in range(50):
         fusion.step(99.0, -3.0, 0.0025, 1e-3)
@@ -173,7 +192,7 @@ def probe_run(settings: FusionSettings, start_speed_m_s: float = 20.0,
 
 
 def test_probes_last_their_duration_keep_their_spacing_and_stop_below_the_speed_floor():
-    settings = FusionSettings()
+    settings = IDEAL_WHEEL
     speeds, scales, fusion = probe_run(settings)
     on = scales < 1.0
     assert set(np.unique(scales)) == {1.0, settings.probe_slip_scale}
@@ -226,7 +245,7 @@ def test_a_locked_wheel_or_a_slow_car_only_integrates_the_accelerometer(
         omega_rad_s, start_omega_rad_s):
     # A locked wheel (omega 0 at 10 m/s), or 1.5 m/s (below vehicle_speed_min_m_s): v_hat
     # follows a_x - b_a, the bias and theta stay where they were.
-    fusion = SpeedFusion(BELIEF, FusionSettings())
+    fusion = SpeedFusion(BELIEF, IDEAL_WHEEL)
     start = fusion.step(start_omega_rad_s, 0.0, 0.0025, 0.0)
     out = start
     for _ in range(200):

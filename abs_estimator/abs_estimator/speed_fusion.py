@@ -9,7 +9,8 @@ an extended Kalman filter on
     b_a, ln(theta): random walks           accelerometer bias and road parameter
     z_dot     = v_r - theta*sigma0*|v_r|/g(v_r)*z - kappa*R*|omega|*z,  v_r = R*omega - v
 
-with the measured omega.  Measurement: the accelerometer's reading over the period,
+with the measured omega (a toothed wheel's reading brought to the sample time first,
+:mod:`abs_estimator.toothed_wheel`).  Measurement: the accelerometer's reading over the period,
 
     a_x = (F_z/m)*(mean over the period of sigma0*z + sigma1*z_dot + sigma2*v_r) + b_a,
 
@@ -23,6 +24,12 @@ friction peak dmu/dlambda ~ 0 and neither is observable.  The filter therefore a
 ``slip_scale * lambda_d``) whenever the speed's standard deviation grows past a fraction of v,
 not more often than a minimum spacing, only above a speed floor and not in the last part of a
 stop (a probe costs braking: on dry, where the whole stop takes ~1.4 s, 2 % of the distance).
+
+Acquisition.  While std(ln theta) is above ``speed_bias_learning_log_theta_std`` (at the onset,
+which starts from an uninformative theta, and after a road change) v and the bias are not
+corrected: the filter, linearised at a theta far from the truth, would give them a share of the
+innovation that is theta's, and a bias learnt wrong at the onset integrates into v_hat for the
+rest of the stop.  They learn from the low slip that follows, once theta is known.
 
 Road changes.  A normalised innovation above a gate reopens ln(theta)'s covariance (the road
 changed: the old theta is no information) and freezes the v and bias corrections for a while
@@ -58,6 +65,7 @@ from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
+from abs_estimator.toothed_wheel import ToothedWheelSpeed
 from abs_plant.quarter_car import VehicleParameters
 from abs_plant.tire import bristle_decay_rate, bristle_step, compiled, stribeck_level
 
@@ -96,6 +104,9 @@ class FusionSettings:
         inconsistent_log_theta_random_walk_sqrt_s: random-walk density of ln(theta) while
             inconsistent, 1/sqrt(s).
         gate_freeze_s: v and bias corrections frozen for this long after a road change, s.
+        speed_bias_learning_log_theta_std: v and the bias are corrected only while std(ln theta)
+            is below this: above it theta is being learnt (onset, road change), the innovation
+            is mostly theta's, and v and the bias would keep their share of it as an error.
         gate_speed_min_m_s: no road-change gate while v_hat is below this (the wheel sensor's
             resolution makes large innovations there), m/s.
         probe_slip_scale: slip_scale during a speed probe (dimensionless, in (0, 1]).
@@ -123,6 +134,12 @@ class FusionSettings:
             gaps restart the filter from free rolling, s.
         omega_limit_rad_s: samples with |omega| above this are rejected, rad/s.
         acceleration_limit_m_s2: samples with |a_x| above this are rejected, m/s^2.
+        encoder_teeth: teeth of the wheel-speed sensor's toothed wheel; its held reading is
+            brought to the sample time (:mod:`abs_estimator.toothed_wheel`).  0: omega is
+            measured at the sample (an ideal sensor) and taken as it is.
+        encoder_slope_window_s: least time between the two readings whose slope brings a
+            reading to the sample time, s.
+        encoder_extrapolation_max_s: longest extrapolation of a reading, s.
     """
 
     period_s: float = 1e-3
@@ -145,6 +162,7 @@ class FusionSettings:
     consistency_max: float = 9.0
     inconsistent_log_theta_random_walk_sqrt_s: float = 5.0
     gate_freeze_s: float = 0.1
+    speed_bias_learning_log_theta_std: float = 0.5
     gate_speed_min_m_s: float = 3.0
     probe_slip_scale: float = 0.3
     probe_duration_s: float = 0.08
@@ -160,6 +178,9 @@ class FusionSettings:
     max_bridge_s: float = 0.5
     omega_limit_rad_s: float = 1000.0
     acceleration_limit_m_s2: float = 100.0
+    encoder_teeth: int = 48
+    encoder_slope_window_s: float = 0.005
+    encoder_extrapolation_max_s: float = 0.05
 
     def __post_init__(self):
         checks = {
@@ -177,6 +198,7 @@ class FusionSettings:
             "model_error_std_m_s2": self.model_error_std_m_s2 > 0.0,
             "gate_sigma": self.gate_sigma > 0.0,
             "gate_freeze_s": self.gate_freeze_s >= 0.0,
+            "speed_bias_learning_log_theta_std": self.speed_bias_learning_log_theta_std > 0.0,
             "gate_speed_min_m_s": self.gate_speed_min_m_s >= 0.0,
             "acquisition_log_theta_std": self.acquisition_log_theta_std > 0.0,
             "speed_bias_innovation_max": self.speed_bias_innovation_max > 0.0,
@@ -198,6 +220,10 @@ class FusionSettings:
             "max_bridge_s": self.max_bridge_s >= self.period_s,
             "omega_limit_rad_s": self.omega_limit_rad_s > 0.0,
             "acceleration_limit_m_s2": self.acceleration_limit_m_s2 > 0.0,
+            "encoder_teeth": (int(self.encoder_teeth) == self.encoder_teeth
+                              and self.encoder_teeth >= 0),
+            "encoder_slope_window_s": self.encoder_slope_window_s > 0.0,
+            "encoder_extrapolation_max_s": self.encoder_extrapolation_max_s >= 0.0,
         }
         for name, ok in checks.items():
             if not ok:
@@ -270,6 +296,10 @@ class SpeedFusion:
         self.settings = settings or FusionSettings()
         self._constants = self._kernel_constants()
         self.counters = FusionCounters()
+        s = self.settings
+        self._wheel_speed = (ToothedWheelSpeed(s.encoder_teeth, s.encoder_slope_window_s,
+                                               s.encoder_extrapolation_max_s)
+                             if s.encoder_teeth else None)
         # Load the compiled step now (the first load in a process starts LLVM): in the first
         # sample it would stall the lockstep.
         _fuse_interval(np.zeros(4), np.eye(4), 0.0, 0.0, 0.0, 0.0, 1e-3, 1, True, False, False,
@@ -318,6 +348,9 @@ class SpeedFusion:
     def _initialise(self, omega_rad_s: float) -> None:
         """Free rolling at brake onset: v = R*omega, b_a = 0, z = 0, theta uninformative."""
         s = self.settings
+        if self._wheel_speed is not None:
+            self._wheel_speed.reset()
+            omega_rad_s = self._wheel_speed.update(0.0, omega_rad_s)
         omega = max(omega_rad_s, 0.0)
         self._state = np.array([self.vehicle.wheel_radius_m * omega, 0.0,
                                 math.log(s.theta_initial), 0.0])
@@ -331,7 +364,8 @@ class SpeedFusion:
         """Take the sample (omega, a_x) measured dt_s after the previous one.
 
         Args:
-            omega_rad_s: measured wheel speed, rad/s.
+            omega_rad_s: measured wheel speed, rad/s (a toothed wheel's held reading with
+                ``encoder_teeth`` > 0).
             acceleration_m_s2: longitudinal acceleration a_x over the period ending at this
                 sample, m/s^2 (negative while braking; bias included).
             acceleration_variance_m2_s4: variance of a_x's noise per sample, m^2/s^4 (>= 0;
@@ -365,6 +399,8 @@ class SpeedFusion:
             self.counters.gap_resets += 1
             self._initialise(omega)
             return self._output()
+        if self._wheel_speed is not None:
+            omega = self._wheel_speed.update(dt, omega)
         bridged = dt > 1.5 * s.period_s
         if bridged:
             # One reading for a long interval: propagate, do not learn from it.
@@ -375,7 +411,10 @@ class SpeedFusion:
         learn = (not bridged and omega >= s.wheel_speed_min_rad_s
                  and self._state[_SPEED] >= s.vehicle_speed_min_m_s)
         substeps = max(s.substeps, int(math.ceil(dt / s.period_s * s.substeps - 1e-9)))
-        freeze = self._freeze_left_s > 0.0
+        # While theta is being learnt (onset, a road change) the innovation is mostly theta's:
+        # v and the bias taking their share of it would keep an error from the acquisition.
+        freeze = (self._freeze_left_s > 0.0 or math.sqrt(self._covariance[_LOG_THETA, _LOG_THETA])
+                  > s.speed_bias_learning_log_theta_std)
         self._freeze_left_s = max(self._freeze_left_s - dt, 0.0)
         inconsistent = self._mean_square_innovation > s.consistency_max
         tripped, self._innovation = _fuse_interval(
@@ -618,6 +657,9 @@ _FIELD_TEXT = {
     "gate_freeze_s": ("fusion: v and bias corrections frozen this long after a road change, s",
                       (0.0, 10.0)),
     "gate_speed_min_m_s": ("fusion: no road-change gate below this v_hat, m/s", (0.0, 100.0)),
+    "speed_bias_learning_log_theta_std": ("fusion: v and the bias are corrected only while "
+                                          "std(ln theta) is below this (above: theta is being "
+                                          "learnt)", (1e-4, 10.0)),
     "probe_slip_scale": ("fusion: slip_scale during a speed probe", (1e-3, 1.0)),
     "probe_duration_s": ("fusion: length of a speed probe, s", (0.0, 10.0)),
     "probe_spacing_s": ("fusion: least time between the starts of two speed probes, s",
@@ -640,6 +682,13 @@ _FIELD_TEXT = {
                      (1e-5, 100.0)),
     "omega_limit_rad_s": ("fusion: |omega| above this is rejected, rad/s", (1.0, 1e5)),
     "acceleration_limit_m_s2": ("fusion: |a_x| above this is rejected, m/s^2", (1.0, 1e4)),
+    "encoder_teeth": ("fusion: teeth of the wheel-speed sensor's toothed wheel, whose held "
+                      "reading is brought to the sample time (0: omega is measured at the "
+                      "sample)", (0, 10000)),
+    "encoder_slope_window_s": ("fusion: least time between the two wheel-speed readings whose "
+                               "slope brings a reading to the sample time, s", (1e-5, 1.0)),
+    "encoder_extrapolation_max_s": ("fusion: longest extrapolation of a wheel-speed reading, s",
+                                    (0.0, 1.0)),
 }
 
 #: The fusion's rows of the estimator node's parameter table, (name, default, description,

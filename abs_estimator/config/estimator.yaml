@@ -45,6 +45,7 @@ estimator:
       consistency_max: 9.0
       inconsistent_log_theta_random_walk_sqrt_s: 5.0
       gate_freeze_s: 0.1
+      speed_bias_learning_log_theta_std: 0.5
       gate_speed_min_m_s: 3.0
       probe_slip_scale: 0.3
       probe_duration_s: 0.08
@@ -60,6 +61,10 @@ estimator:
       max_bridge_s: 0.5
       omega_limit_rad_s: 1000.0
       acceleration_limit_m_s2: 100.0
+      # the wheel-speed sensor: teeth of its toothed wheel (0: omega measured at the sample)
+      encoder_teeth: 48
+      encoder_slope_window_s: 0.005
+      encoder_extrapolation_max_s: 0.05
     # observer
     period_s: 0.001
     substeps: 10

@@ -378,13 +378,21 @@ def belief_of_truth(scenario: Scenario,
     """Parameter overrides that tell the ABS the plant's truth (the perfect-knowledge run).
 
     Args:
-        scenario: the field scenario; its ``vehicle`` block is the truth.
+        scenario: the scenario to run; its ``vehicle`` block and its wheel sensor's
+            ``encoder_teeth`` are the truth.
         declared: {node name: the parameter names it declares} of the ABS nodes (e.g.
             :func:`abs_stack.runs.one_process.graph_parameters` without the plant).
 
     Returns:
-        {node name: {parameter name: true value}} for every vehicle value a node declares (the
-        ``user`` shape of graph_parameters; a node that declares none gets an empty dict).
+        {node name: {parameter name: true value}} for every vehicle value a node declares
+        under its own name, and for every parameter whose last dotted part is
+        ``encoder_teeth`` (the estimator's ``fusion.encoder_teeth``); the ``user`` shape of
+        graph_parameters, a node that declares none gets an empty dict.
     """
-    return {node: {name: value for name, value in scenario.vehicle.items() if name in names}
-            for node, names in declared.items()}
+    truth = {}
+    for node, names in declared.items():
+        values = {name: value for name, value in scenario.vehicle.items() if name in names}
+        values.update({name: scenario.sensors.encoder_teeth for name in names
+                       if name.rsplit(".", 1)[-1] == "encoder_teeth"})
+        truth[node] = values
+    return truth

@@ -38,12 +38,13 @@ BRAKES = ((0.0, 0.0), (0.010, 0.002), (0.020, 0.005))
 BELIEF_BRAKE_GAIN_NM_PER_BAR, BELIEF_MASS_KG, BELIEF_NORMAL_FORCE_N = 25.0, 275.0, 2695.0
 
 
-def twin_parameters(scenario: Scenario, user: dict | None = None) -> dict:
-    """``user`` overrides for the twin: ``user``, then every true constant the ABS nodes
-    declare.
+def twin_parameters(twin: Scenario, user: dict | None = None) -> dict:
+    """``user`` overrides for the perfect-knowledge twin ``twin``: ``user``, then every true
+    constant the ABS nodes declare (:func:`abs_plant.road.belief_of_truth`: the vehicle, and
+    the twin's ideal wheel sensor).
     """
     values = graph_parameters(user)
-    truth = belief_of_truth(scenario, {node: values[node] for node in ABS_NODES})
+    truth = belief_of_truth(twin, {node: values[node] for node in ABS_NODES})
     merged = {node: dict((user or {}).get(node, {})) for node in ABS_NODES}
     for node, constants in truth.items():
         merged[node].update(constants)
@@ -101,7 +102,7 @@ def _field_job(job: tuple) -> tuple[str, object, dict]:
     kind, key, scenario, user = job[:4]
     started = time.perf_counter()
     if kind == "twin":
-        row = field_metrics(run_stack_loop(key, twin_parameters(scenario, user)), key)
+        row = field_metrics(run_stack_loop(key, twin_parameters(key, user)), key)
         row["wall_s"] = time.perf_counter() - started
         return kind, key, row
     row = {"name": scenario.name, "vehicle": dict(scenario.vehicle),
