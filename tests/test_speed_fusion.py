@@ -98,23 +98,6 @@ def test_a_road_change_fires_the_gate_and_theta_follows():
     assert theta_error <= 0.10
 
 
-@pytest.mark.parametrize("road, slip_ratio", [("dry", 0.15), ("wet", 0.1)])
-def test_the_bias_is_learnt_after_theta_not_during_its_acquisition(road, slip_ratio):
-    # The onset starts from theta_initial = 12 against the road's 0.425 or 1.0: corrected while
-    # theta is being learnt, the bias keeps a share of theta's innovation (measured on dry:
-    # 0.174 m/s^2 for the true 0.1, and 0.104 with the acquisition excluded).
-    learnt = []
-    for acquisition_std in (FusionSettings().speed_bias_learning_log_theta_std, 10.0):
-        settings = dataclasses.replace(IDEAL_WHEEL,
-                                       speed_bias_learning_log_theta_std=acquisition_std)
-        _, estimates, _ = tracked_run(road, slip_ratio, BELIEF, time_limit_s=0.3,
-                                      fusion=SpeedFusion(BELIEF, settings))
-        learnt.append(estimates[200].accelerometer_bias_m_s2)
-    assert learnt[0] == pytest.approx(0.1, abs=0.02)
-    if road == "dry":
-        assert abs(learnt[1] - 0.1) > 0.05
-
-
 def test_first_sample_initialises_from_free_rolling():
     fusion = SpeedFusion(BELIEF, IDEAL_WHEEL)
     first = fusion.step(100.0, 0.3, 0.0025, 123.0)   # dt of the first sample is ignored

@@ -25,12 +25,6 @@ friction peak dmu/dlambda ~ 0 and neither is observable.  The filter therefore a
 not more often than a minimum spacing, only above a speed floor and not in the last part of a
 stop (a probe costs braking: on dry, where the whole stop takes ~1.4 s, 2 % of the distance).
 
-Acquisition.  While std(ln theta) is above ``speed_bias_learning_log_theta_std`` (at the onset,
-which starts from an uninformative theta, and after a road change) v and the bias are not
-corrected: the filter, linearised at a theta far from the truth, would give them a share of the
-innovation that is theta's, and a bias learnt wrong at the onset integrates into v_hat for the
-rest of the stop.  They learn from the low slip that follows, once theta is known.
-
 Road changes.  A normalised innovation above a gate reopens ln(theta)'s covariance (the road
 changed: the old theta is no information) and freezes the v and bias corrections for a while
 (the innovation is the road's, not the speed's).  The gate is off while theta is still being
@@ -104,9 +98,6 @@ class FusionSettings:
         inconsistent_log_theta_random_walk_sqrt_s: random-walk density of ln(theta) while
             inconsistent, 1/sqrt(s).
         gate_freeze_s: v and bias corrections frozen for this long after a road change, s.
-        speed_bias_learning_log_theta_std: v and the bias are corrected only while std(ln theta)
-            is below this: above it theta is being learnt (onset, road change), the innovation
-            is mostly theta's, and v and the bias would keep their share of it as an error.
         gate_speed_min_m_s: no road-change gate while v_hat is below this (the wheel sensor's
             resolution makes large innovations there), m/s.
         probe_slip_scale: slip_scale during a speed probe (dimensionless, in (0, 1]).
@@ -162,7 +153,6 @@ class FusionSettings:
     consistency_max: float = 9.0
     inconsistent_log_theta_random_walk_sqrt_s: float = 5.0
     gate_freeze_s: float = 0.1
-    speed_bias_learning_log_theta_std: float = 0.5
     gate_speed_min_m_s: float = 3.0
     probe_slip_scale: float = 0.3
     probe_duration_s: float = 0.08
@@ -180,7 +170,7 @@ class FusionSettings:
     acceleration_limit_m_s2: float = 100.0
     encoder_teeth: int = 48
     encoder_slope_window_s: float = 0.005
-    encoder_extrapolation_max_s: float = 0.05
+    encoder_extrapolation_max_s: float = 0.02
 
     def __post_init__(self):
         checks = {
@@ -198,7 +188,6 @@ class FusionSettings:
             "model_error_std_m_s2": self.model_error_std_m_s2 > 0.0,
             "gate_sigma": self.gate_sigma > 0.0,
             "gate_freeze_s": self.gate_freeze_s >= 0.0,
-            "speed_bias_learning_log_theta_std": self.speed_bias_learning_log_theta_std > 0.0,
             "gate_speed_min_m_s": self.gate_speed_min_m_s >= 0.0,
             "acquisition_log_theta_std": self.acquisition_log_theta_std > 0.0,
             "speed_bias_innovation_max": self.speed_bias_innovation_max > 0.0,
@@ -411,10 +400,7 @@ class SpeedFusion:
         learn = (not bridged and omega >= s.wheel_speed_min_rad_s
                  and self._state[_SPEED] >= s.vehicle_speed_min_m_s)
         substeps = max(s.substeps, int(math.ceil(dt / s.period_s * s.substeps - 1e-9)))
-        # While theta is being learnt (onset, a road change) the innovation is mostly theta's:
-        # v and the bias taking their share of it would keep an error from the acquisition.
-        freeze = (self._freeze_left_s > 0.0 or math.sqrt(self._covariance[_LOG_THETA, _LOG_THETA])
-                  > s.speed_bias_learning_log_theta_std)
+        freeze = self._freeze_left_s > 0.0
         self._freeze_left_s = max(self._freeze_left_s - dt, 0.0)
         inconsistent = self._mean_square_innovation > s.consistency_max
         tripped, self._innovation = _fuse_interval(
@@ -657,9 +643,6 @@ _FIELD_TEXT = {
     "gate_freeze_s": ("fusion: v and bias corrections frozen this long after a road change, s",
                       (0.0, 10.0)),
     "gate_speed_min_m_s": ("fusion: no road-change gate below this v_hat, m/s", (0.0, 100.0)),
-    "speed_bias_learning_log_theta_std": ("fusion: v and the bias are corrected only while "
-                                          "std(ln theta) is below this (above: theta is being "
-                                          "learnt)", (1e-4, 10.0)),
     "probe_slip_scale": ("fusion: slip_scale during a speed probe", (1e-3, 1.0)),
     "probe_duration_s": ("fusion: length of a speed probe, s", (0.0, 10.0)),
     "probe_spacing_s": ("fusion: least time between the starts of two speed probes, s",

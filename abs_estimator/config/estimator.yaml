@@ -45,7 +45,6 @@ estimator:
       consistency_max: 9.0
       inconsistent_log_theta_random_walk_sqrt_s: 5.0
       gate_freeze_s: 0.1
-      speed_bias_learning_log_theta_std: 0.5
       gate_speed_min_m_s: 3.0
       probe_slip_scale: 0.3
       probe_duration_s: 0.08
@@ -64,7 +63,7 @@ estimator:
       # the wheel-speed sensor: teeth of its toothed wheel (0: omega measured at the sample)
       encoder_teeth: 48
       encoder_slope_window_s: 0.005
-      encoder_extrapolation_max_s: 0.05
+      encoder_extrapolation_max_s: 0.02
     # observer
     period_s: 0.001
     substeps: 10
