@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import argparse
 import datetime
+import importlib
 import json
 import os
 import signal
@@ -287,6 +288,10 @@ def stepping_wall_time(timing_file: Path) -> float | None:
         return None
 
 
+#: What :func:`report` imports (loaded at the start of a run by :func:`main`).
+REPORT_MODULES = ("abs_stack.bag_reader", "abs_stack.runs.metrics", "abs_stack.summary")
+
+
 def report(out: Path, scenario, result: RunResult, plots: bool) -> int:
     """Summary and figures from the bag (whatever it holds, also after a failure)."""
     from abs_stack.bag_reader import read_run
@@ -337,6 +342,12 @@ def main(argv: list[str] | None = None) -> int:
     except UsageError as error:
         print(f"run_stack: {error}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    if "recorder" in args.only:
+        # The report's modules (scipy and numba among them: a second or more) are loaded
+        # before the nodes start, not after they end: a run that fails, e.g. on a lost link,
+        # has its summary written that much sooner.
+        for module in REPORT_MODULES:
+            importlib.import_module(module)
 
     # The first SIGINT/SIGTERM stops the run; a second Ctrl-C cannot cut the clean-up.
     try:
