@@ -21,9 +21,11 @@ extrapolate the noise of one period):
 
     omega_hat(t_k) = max(0, y + s * min(t_k - m, extrapolation_max_s))
 
-with (m, y) the latest reading, also between edges while it is held.  A reading that the sensor
-lowers because no edge came (at most one tooth since the last edge) places its edge at t_k, which
-is what it is: the mean over the time since the last edge.  Unlike the controller's
+with (m, y) the latest reading, also between edges while it is held.  The cap matters at low
+speed: a wheel spinning back up after a near-lock holds one reading for tens of milliseconds, and
+a slope carried that far overshoots.  A reading that the sensor lowers because no edge came (at
+most one tooth since the last edge) places its edge at t_k, which is what it is: the mean over
+the time since the last edge.  Unlike the controller's
 :mod:`abs_controller.held_wheel_speed`, which extrapolates only downwards because reading the wheel
 too fast brakes it into a lock, this estimate goes both ways: the fusion needs the speed itself,
 not a safe side of it.
@@ -72,8 +74,8 @@ class ToothedWheelSpeed:
     def update(self, dt_s: float, reading_rad_s: float) -> float:
         """The wheel speed, rad/s, at the sample ``dt_s`` (s, > 0; ignored for the first
         sample of a history) after the previous one, whose sensor reads ``reading_rad_s``
-        (rad/s).  A reading that is not finite and > 0 (a stopped wheel), or a dt that is not
-        finite and > 0, passes the reading through and restarts the history.
+        (rad/s).  A reading that is not a finite number > 0 (a stopped wheel, a fault), or a
+        dt that is not a finite number > 0, passes the reading through and restarts the history.
         """
         first = self._reading_rad_s is None
         if not (math.isfinite(reading_rad_s) and reading_rad_s > 0.0
