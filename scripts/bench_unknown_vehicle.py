@@ -38,7 +38,8 @@ from pathlib import Path
 import numpy as np
 
 import abs_stack.runs.one_process as one_process
-from abs_plant.road import AccelerometerModel, BrakeModel, SensorModel, load_scenario
+from abs_plant.road import (AccelerometerModel, BrakeModel, SensorModel, belief_of_truth,
+                            load_scenario)
 from abs_stack.bench.common import machine_line, machine_summary, markdown_table, repository
 from abs_stack.runs.metrics import braking_onset_ns, summarize
 
@@ -131,14 +132,14 @@ def tracking(run, road: str) -> dict:
 def run_case(case) -> dict:
     road, inertia_factor, gain_factor, lag, sensors, law = case
     scenario = plant_scenario(road, inertia_factor, gain_factor, lag, sensors)
-    truth = {"wheel_inertia_kg_m2": NOMINAL_INERTIA * inertia_factor,
-             "brake_gain_nm_per_bar": NOMINAL_BRAKE_GAIN * gain_factor}
+    truth = scenario.vehicle
+    # The estimator is told the plant's constants and its wheel sensor (an ideal one: no teeth).
+    estimator_truth = belief_of_truth(
+        scenario, {"estimator": one_process.graph_parameters()["estimator"]})["estimator"]
     recorder = _GainRecorder()
     one_process.build_command_stage = recorder
     started = time.monotonic()
     try:
-        # The estimator's truth includes its wheel sensor (an ideal one has no teeth).
-        estimator_truth = {**truth, "fusion": {"encoder_teeth": scenario.sensors.encoder_teeth}}
         run = one_process.run_stack_loop(scenario, {"estimator": estimator_truth,
                                                     "controller": {"controller_type": law}})
     finally:

@@ -64,10 +64,10 @@ class ToothedWheelSpeed:
     def reset(self) -> None:
         """Forget the readings (the next one starts a new history, taken as fresh)."""
         self._time_s = 0.0
-        self._reading_rad_s: float | None = None
         self._edge_s = 0.0
         # (middle of the tooth interval s, reading rad/s), oldest first; the oldest is the
-        # latest one at least slope_window_s before the newest (or the first of the history).
+        # latest one at least slope_window_s before the newest (or the first of the history);
+        # the newest is the reading held now.
         self._readings: deque[tuple[float, float]] = deque()
         self._slope_rad_s2 = 0.0
 
@@ -77,20 +77,19 @@ class ToothedWheelSpeed:
         (rad/s).  A reading that is not a finite number > 0 (a stopped wheel, a fault), or a
         dt that is not a finite number > 0, passes the reading through and restarts the history.
         """
-        first = self._reading_rad_s is None
+        first = not self._readings
         if not (math.isfinite(reading_rad_s) and reading_rad_s > 0.0
                 and (first or (math.isfinite(dt_s) and dt_s > 0.0))):
             self.reset()
             return reading_rad_s
         if first:
-            self._reading_rad_s = reading_rad_s
             self._edge_s = self._time_s
             self._readings.append((self._time_s, reading_rad_s))
             return reading_rad_s
         period_start_s = self._time_s
         self._time_s += dt_s
         now_s = self._time_s
-        if reading_rad_s != self._reading_rad_s:
+        if reading_rad_s != self._readings[-1][1]:
             self._new_reading(reading_rad_s, period_start_s, now_s)
         middle_s, reading = self._readings[-1]
         age_s = min(now_s - middle_s, self.extrapolation_max_s)
@@ -113,4 +112,3 @@ class ToothedWheelSpeed:
         first_s, first = readings[0]
         self._slope_rad_s2 = (reading_rad_s - first) / (middle_s - first_s)
         self._edge_s = edge_s
-        self._reading_rad_s = reading_rad_s
