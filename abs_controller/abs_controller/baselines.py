@@ -67,7 +67,8 @@ class BangBangSlipLaw:
         return 0.0
 
     def update(self, slip_error: float, vehicle_speed_m_s: float, dt_s: float,
-               brake_pressure_bar: float, slip_ratio: float = math.nan) -> float:
+               brake_pressure_bar: float, slip_ratio: float = math.nan,
+               measured_slip_ratio: float = math.nan) -> float:
         """+-U_max by the sign of e = lambda_d - lambda (bar/s), kept inside the band."""
         if slip_error > self.hysteresis_slip:
             self._direction = 1.0
@@ -151,7 +152,8 @@ class PidSlipLaw:
         return 0.0
 
     def update(self, slip_error: float, vehicle_speed_m_s: float, dt_s: float,
-               brake_pressure_bar: float, slip_ratio: float = math.nan) -> float:
+               brake_pressure_bar: float, slip_ratio: float = math.nan,
+               measured_slip_ratio: float = math.nan) -> float:
         """Pressure-rate command (bar/s) for e = slip_error after dt_s (s)."""
         g = self.gains
         if self._last_error is not None and dt_s > 0.0:

@@ -38,9 +38,13 @@ speed.
 
 Wheel speed: with ``extrapolate_held_wheel_speed`` the slip uses omega from
 :class:`~abs_controller.held_wheel_speed.HeldWheelSpeed`: while the wheel_state's omega repeats
-the previous value (a toothed wheel between its edges) and the wheel was slowing down, omega
-extrapolated along its slope over at least ``held_wheel_speed_slope_window_s``; otherwise omega
-as received.  The number of such samples is ``extrapolated_wheel_speeds`` in the diagnostics.
+the previous value (a toothed wheel between its edges; with a noisy sensor: stays within
+``held_wheel_speed_noise_sigmas`` of its noise) and the wheel was slowing down, omega
+extrapolated along its slope over at least ``held_wheel_speed_slope_window_s``, for at most
+``held_wheel_speed_extrapolation_max_s``; otherwise omega as received.  The number of such
+samples is ``extrapolated_wheel_speeds`` in the diagnostics.  The law's identification is given
+the slip of omega as received (``measured_slip_ratio``): the extrapolation is the control
+side's guess, not data.
 
 Speed probe: when the estimate of the stamp carries a finite ``slip_scale`` in (0, 1], the law
 tracks slip_scale * lambda_d (a reference given and in [0, 1]; the guard's fallback slip is not
@@ -63,7 +67,8 @@ import math
 from collections import OrderedDict
 from dataclasses import dataclass
 
-from abs_controller.held_wheel_speed import HeldWheelSpeed, SLOPE_WINDOW_S
+from abs_controller.held_wheel_speed import (EXTRAPOLATION_MAX_S, HeldWheelSpeed, NOISE_SIGMAS,
+                                             SLOPE_WINDOW_S)
 from abs_controller.slip_control import SlipController
 from abs_graph.kinematics import slip_ratio
 from abs_graph.notices import NoticeCounter
@@ -233,6 +238,9 @@ class BrakeCommandStage:
         extrapolate_held_wheel_speed: extrapolate a held omega (the module docstring).
         held_wheel_speed_slope_window_s: least time between the two updates of omega whose
             slope is extrapolated, s.
+        held_wheel_speed_noise_sigmas: a sample within this many noise standard deviations of
+            the held value is held.
+        held_wheel_speed_extrapolation_max_s: longest extrapolation from an update, s.
 
     ``on_wheel_state``, ``on_slip_reference``, ``on_speed_estimate`` and ``on_wait_timer``
     return the commands now due, oldest first; ``next_deadline_s`` says when ``on_wait_timer``
@@ -243,7 +251,9 @@ class BrakeCommandStage:
     def __init__(self, controller: SlipController, wheel_radius_m: float,
                  settings: PairingSettings | None = None, speed_source: str = SPEED_SOURCES[0],
                  extrapolate_held_wheel_speed: bool = True,
-                 held_wheel_speed_slope_window_s: float = SLOPE_WINDOW_S):
+                 held_wheel_speed_slope_window_s: float = SLOPE_WINDOW_S,
+                 held_wheel_speed_noise_sigmas: float = NOISE_SIGMAS,
+                 held_wheel_speed_extrapolation_max_s: float = EXTRAPOLATION_MAX_S):
         if not (math.isfinite(wheel_radius_m) and wheel_radius_m > 0.0):
             raise ValueError(f"wheel_radius_m must be > 0, got {wheel_radius_m}")
         if speed_source not in SPEED_SOURCES:
@@ -266,7 +276,9 @@ class BrakeCommandStage:
                                         self.settings.buffer_size)
         self._last_wheel_stamp: int | None = None
         self._last_answered_stamp: int | None = None
-        self._held_wheel_speed = (HeldWheelSpeed(held_wheel_speed_slope_window_s)
+        self._held_wheel_speed = (HeldWheelSpeed(held_wheel_speed_slope_window_s,
+                                                 held_wheel_speed_noise_sigmas,
+                                                 held_wheel_speed_extrapolation_max_s)
                                   if extrapolate_held_wheel_speed else None)
 
     # --- notices -------------------------------------------------------------------------------
@@ -424,8 +436,10 @@ class BrakeCommandStage:
         omega_rad_s = sample.omega_rad_s if self._held_wheel_speed is None else \
             self._held_wheel_speed.update(stamp_ns / NS_PER_S, sample.omega_rad_s)
         slip = slip_ratio(vehicle_speed_m_s, omega_rad_s, self.wheel_radius_m)
-        command = self.controller.step(slip, reference, vehicle_speed_m_s, dt_s,
-                                       sample.brake_pressure_bar)
+        command = self.controller.step(
+            slip, reference, vehicle_speed_m_s, dt_s, sample.brake_pressure_bar,
+            measured_slip_ratio=slip_ratio(vehicle_speed_m_s, sample.omega_rad_s,
+                                           self.wheel_radius_m))
         self.commands += 1
         return [BrakeCommandOutput(stamp_ns, command, source,
                                    self.controller.diagnostics.last_status, speed_source)]

@@ -36,7 +36,7 @@ from abs_controller.baselines import DEFAULT_HYSTERESIS_SLIP, PidGains
 from abs_controller.command_stage import (BrakeCommandStage, PairingSettings, SPEED_SOURCES,
                                           SpeedEstimateSample)
 from abs_controller.dafc import DafcGains
-from abs_controller.held_wheel_speed import SLOPE_WINDOW_S
+from abs_controller.held_wheel_speed import EXTRAPOLATION_MAX_S, NOISE_SIGMAS, SLOPE_WINDOW_S
 from abs_controller.identification import VehicleBounds
 from abs_controller.laws import CONTROLLER_TYPES, build_command_stage, retune_command_stage
 from abs_controller.slip_control import ActuatorLimits, GuardSettings, VehicleConstants
@@ -83,6 +83,11 @@ PARAMETERS = [
      "it is", None),
     ("held_wheel_speed_slope_window_s", SLOPE_WINDOW_S, "that slope is taken between two "
      "updates of omega at least this far apart, s", (1e-3, 0.1)),
+    ("held_wheel_speed_noise_sigmas", NOISE_SIGMAS, "a sample within this many standard "
+     "deviations of the signal's noise (estimated from the signal) of the held value is held; "
+     "0: only an exact repeat is", (0.0, 20.0)),
+    ("held_wheel_speed_extrapolation_max_s", EXTRAPOLATION_MAX_S, "longest extrapolation "
+     "from an update of omega, s", (1e-3, 1.0)),
     ("fallback_slip_ratio", _GUARD.fallback_slip_ratio, "slip ratio tracked with no usable "
      "slip_reference (none yet, too old, NaN/inf or outside [0, 1])", (0.0, 1.0)),
     ("min_control_speed_m_s", _GUARD.min_control_speed_m_s, "below this vehicle speed slip is "

@@ -441,13 +441,18 @@ class DafcSlipLaw:
         return round(100.0 * omega_n / nominal) / 100.0
 
     def update(self, slip_error: float, vehicle_speed_m_s: float, dt_s: float,
-               brake_pressure_bar: float, slip_ratio: float = math.nan) -> float:
+               brake_pressure_bar: float, slip_ratio: float = math.nan,
+               measured_slip_ratio: float = math.nan) -> float:
         """Pressure-rate command (bar/s) for e1 = slip_error at speed v after dt_s (s); the
-        measured slip ratio and pressure feed the identification (NaN: not measured).
+        measured slip ratio (``measured_slip_ratio`` where ``slip_ratio`` is of an extrapolated
+        wheel speed) and pressure feed the identification (NaN: not measured).
         """
         ident = self.identifier
-        ident.observe(slip_ratio, vehicle_speed_m_s, brake_pressure_bar, self._last_command,
-                      dt_s)
+        # What was measured: the identification and the mu-drop release go by it, not by the
+        # command stage's extrapolation of a held wheel speed (a guess, which the linear law
+        # may act on but which must not empty the caliper or teach the fit).
+        measured = measured_slip_ratio if math.isfinite(measured_slip_ratio) else slip_ratio
+        ident.observe(measured, vehicle_speed_m_s, brake_pressure_bar, self._last_command, dt_s)
         schedule = ident.schedule(slip_ratio, vehicle_speed_m_s)
         self.fallback_samples += int(schedule.source == SCHEDULE_SAFE)
         scale = self._bandwidth_scale(schedule, dt_s)
@@ -457,7 +462,7 @@ class DafcSlipLaw:
         reference = slip_error + slip_ratio
         # The slip one dead time ahead (what the brake still has in its lag and delay keeps
         # moving it): judged for the release.
-        predicted_slip = slip_ratio + slip_rate * (schedule.lag_s + schedule.delay_s)
+        predicted_slip = measured + slip_rate * (schedule.lag_s + schedule.delay_s)
         self._remember_reference(reference, dt_s)
         handover = False
         if self.onset:

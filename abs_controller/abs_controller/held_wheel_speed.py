@@ -9,41 +9,76 @@ controller computes stays near the reference while the true slip climbs to 1.
 :class:`HeldWheelSpeed` extrapolates the held value along the signal's recent slope, downwards
 only, until the next update:
 
-    omega_hat(t) = max(0, omega_e + min(0, s) * (t - t_e)),   s = (omega_e - omega_q) / (t_e - t_q)
+    omega_hat(t) = max(0, y_e + min(0, s) * min(t - t_e, extrapolation_max_s)),
+    s = (omega_e - y_q) / (t_e - t_q)
 
-with (t_e, omega_e) the latest update (a sample whose value differs from the one before) and
-(t_q, omega_q) the latest earlier update at least ``slope_window_s`` before it (the oldest kept
-if none is): a slope over one sample period between two close updates (two edges in one
+with t_e the time of the latest update, omega_e its value, y_e the mean of the samples held
+since, and (t_q, y_q) the latest earlier hold at least ``slope_window_s`` before it (the oldest
+kept if none is): a slope over one sample period between two close updates (two edges in one
 period, or a sensor that lowers its reading each sample while an edge is overdue) would
 extrapolate the noise of one period.  Only a falling wheel is extrapolated: reading the wheel
 slower than it is makes the slip law release early, the safe side; reading it faster would
-brake into a lock.  A signal that changes every sample (an ideal or noisy sensor) passes
-through unchanged.
+brake into a lock.  The cap bounds what a wrong slope can do: a real hold ends within one tooth
+interval (the sensor lowers its reading once an edge is overdue), a hold seen in a signal that
+barely moves may last as long as the wheel keeps its speed.
+
+A noisy sensor adds noise to the held value, so no two samples are equal.  A sample is then
+taken as held when it lies within ``noise_sigmas`` standard deviations of the hold's mean
+(widened by the mean's own uncertainty, sqrt(1 + 1/n) for n samples held).  The standard
+deviation is estimated from the signal itself, over the last 64 samples (0 before 32): the
+median of the absolute second differences divided by 0.6745*sqrt(6) (white noise of standard
+deviation sigma has second differences of standard deviation sqrt(6)*sigma; the median ignores
+the steps at the edges).  It counts only while that median is at least the median of the
+absolute first differences (about sqrt(3) times it for white noise): a signal whose changes
+from sample to sample are larger than their own changes is smooth, not noisy (an ideal
+sensor's signal, or a noisy one that moves by more than its noise every sample), and its
+estimate is 0.  Without noise only an exact repeat is a hold, so a signal that changes every
+sample passes unchanged.
 """
 
 from __future__ import annotations
 
+import bisect
 import math
 from collections import deque
 
 #: Default slope window, s.
 SLOPE_WINDOW_S = 0.005
+#: Default tolerance of a hold, noise standard deviations.
+NOISE_SIGMAS = 4.0
+#: Default longest extrapolation from an update, s.
+EXTRAPOLATION_MAX_S = 0.02
+#: Samples the noise estimate is the median over (64 ms at 1 kHz).
+NOISE_WINDOW_SAMPLES = 64
+#: Median of |x| over the standard deviation, for Gaussian x.
+_MEDIAN_ABS_PER_STD = 0.6745
 
 
 class HeldWheelSpeed:
     """Extrapolates a sample-and-hold wheel speed downwards between its updates.
 
     Args:
-        slope_window_s: least time between the two updates the slope is taken from, s (> 0).
+        slope_window_s: least time between the two holds the slope is taken from, s (> 0).
+        noise_sigmas: a sample within this many noise standard deviations of the hold's mean
+            is held (>= 0; 0: only an exact repeat is).
+        extrapolation_max_s: longest extrapolation from an update, s (> 0).
 
     Feed every sample in stamp order with :meth:`update`; :meth:`reset` forgets the history
     (a stamp that went back).
     """
 
-    def __init__(self, slope_window_s: float = SLOPE_WINDOW_S):
+    def __init__(self, slope_window_s: float = SLOPE_WINDOW_S,
+                 noise_sigmas: float = NOISE_SIGMAS,
+                 extrapolation_max_s: float = EXTRAPOLATION_MAX_S):
         if not (math.isfinite(slope_window_s) and slope_window_s > 0.0):
             raise ValueError(f"slope_window_s must be > 0, got {slope_window_s}")
+        if not (math.isfinite(noise_sigmas) and noise_sigmas >= 0.0):
+            raise ValueError(f"noise_sigmas must be >= 0, got {noise_sigmas}")
+        if not (math.isfinite(extrapolation_max_s) and extrapolation_max_s > 0.0):
+            raise ValueError(f"extrapolation_max_s must be > 0, got {extrapolation_max_s}")
         self.slope_window_s = slope_window_s
+        self.noise_sigmas = noise_sigmas
+        self.extrapolation_max_s = extrapolation_max_s
         #: Samples whose wheel speed was extrapolated (held for at least one sample while
         #: the wheel was slowing down); cumulative, :meth:`reset` keeps it.
         self.extrapolated_samples = 0
@@ -51,10 +86,25 @@ class HeldWheelSpeed:
 
     def reset(self) -> None:
         """Forget every update (the next sample starts a new history)."""
-        # (time s, omega rad/s) of the updates, oldest first; the oldest is the one at least
-        # slope_window_s before the latest (or the first ever).
-        self._updates: deque[tuple[float, float]] = deque()
+        # (start time s, mean omega rad/s) of the holds before the current one, oldest first;
+        # the oldest is the one at least slope_window_s before the latest update.
+        self._holds: deque[tuple[float, float]] = deque()
+        self._hold_start_s = math.nan
+        self._hold_first = math.nan
+        self._hold_sum = 0.0
+        self._hold_samples = 0
         self._slope_rad_s2 = 0.0
+        self._last_two: deque[float] = deque(maxlen=2)
+        # |first| and |second differences| of the latest samples, in arrival order and sorted.
+        self._differences = (_RunningMedian(), _RunningMedian())
+
+    def noise_std_rad_s(self) -> float:
+        """The signal's noise standard deviation as estimated now, rad/s."""
+        first, second = (d.median() for d in self._differences)
+        if len(self._differences[1]) < NOISE_WINDOW_SAMPLES // 2 or second == 0.0 \
+                or second < first:
+            return 0.0
+        return second / (_MEDIAN_ABS_PER_STD * math.sqrt(6.0))
 
     def update(self, time_s: float, omega_rad_s: float) -> float:
         """The wheel speed, rad/s, for the sample at ``time_s`` (s) whose signal reads
@@ -63,19 +113,66 @@ class HeldWheelSpeed:
         if not math.isfinite(omega_rad_s) or not math.isfinite(time_s):
             self.reset()
             return omega_rad_s
-        updates = self._updates
-        if not updates or omega_rad_s != updates[-1][1]:
-            if updates and time_s <= updates[-1][0]:
-                self.reset()      # time went back: a new history
-            updates.append((time_s, omega_rad_s))
-            while len(updates) > 2 and time_s - updates[1][0] >= self.slope_window_s:
-                updates.popleft()
-            first_s, first = updates[0]
-            self._slope_rad_s2 = ((omega_rad_s - first) / (time_s - first_s)
-                                  if time_s > first_s else 0.0)
-            return omega_rad_s
-        held_s = time_s - updates[-1][0]
-        if self._slope_rad_s2 >= 0.0 or held_s <= 0.0:
-            return omega_rad_s
-        self.extrapolated_samples += 1
-        return max(0.0, omega_rad_s + self._slope_rad_s2 * held_s)
+        if self._hold_samples and time_s <= self._hold_start_s:
+            self.reset()      # time went back: a new history
+        self._track_noise(omega_rad_s)
+        if self._hold_samples and self._is_held(omega_rad_s):
+            self._hold_sum += omega_rad_s
+            self._hold_samples += 1
+            held = self._hold_sum / self._hold_samples
+            if self._slope_rad_s2 >= 0.0:
+                return held
+            self.extrapolated_samples += 1
+            held_s = min(time_s - self._hold_start_s, self.extrapolation_max_s)
+            return max(0.0, held + self._slope_rad_s2 * held_s)
+        self._start_hold(time_s, omega_rad_s)
+        return omega_rad_s
+
+    def _is_held(self, omega_rad_s: float) -> bool:
+        tolerance = self.noise_sigmas * self.noise_std_rad_s()
+        if tolerance == 0.0:
+            return omega_rad_s == self._hold_first
+        mean = self._hold_sum / self._hold_samples
+        return abs(omega_rad_s - mean) <= tolerance * math.sqrt(1.0 + 1.0 / self._hold_samples)
+
+    def _start_hold(self, time_s: float, omega_rad_s: float) -> None:
+        holds = self._holds
+        if self._hold_samples:
+            holds.append((self._hold_start_s, self._hold_sum / self._hold_samples))
+        while len(holds) > 1 and time_s - holds[1][0] >= self.slope_window_s:
+            holds.popleft()
+        if holds:
+            first_s, first = holds[0]
+            self._slope_rad_s2 = (omega_rad_s - first) / (time_s - first_s)
+        else:
+            self._slope_rad_s2 = 0.0
+        self._hold_start_s, self._hold_first = time_s, omega_rad_s
+        self._hold_sum, self._hold_samples = omega_rad_s, 1
+
+    def _track_noise(self, omega_rad_s: float) -> None:
+        last_two = self._last_two
+        if len(last_two) == 2:
+            first, second = self._differences
+            first.add(abs(omega_rad_s - last_two[1]))
+            second.add(abs(omega_rad_s - 2.0 * last_two[1] + last_two[0]))
+        last_two.append(omega_rad_s)
+
+
+class _RunningMedian:
+    """Median of the latest NOISE_WINDOW_SAMPLES values added."""
+
+    def __init__(self):
+        self._arrivals: deque[float] = deque()
+        self._sorted: list[float] = []
+
+    def add(self, value: float) -> None:
+        self._arrivals.append(value)
+        bisect.insort(self._sorted, value)
+        if len(self._arrivals) > NOISE_WINDOW_SAMPLES:
+            del self._sorted[bisect.bisect_left(self._sorted, self._arrivals.popleft())]
+
+    def __len__(self) -> int:
+        return len(self._sorted)
+
+    def median(self) -> float:
+        return self._sorted[len(self._sorted) // 2] if self._sorted else 0.0

@@ -22,7 +22,8 @@ update, so a long stop at steady pressure cannot move it), bounds, and a trust f
 :class:`VehicleIdentifier` combines them into a :class:`Schedule` and falls back to the safe
 schedule when identification fails (no trusted gain ``trust_deadline_s`` into the braking, a
 gain stuck at a bound, or no pressure measurement at all): the largest gain the data allow
-(the upper bound without data) and the worst-case brake.
+(the upper bound without data) and the worst-case brake.  A gain trusted after the deadline
+ends the fallback; one that left its bounds does not.
 
 Units: rad/s, m/s, bar, bar/s, s.  No ROS import.
 """
@@ -423,6 +424,8 @@ class VehicleIdentifier:
         self.braking_time_s = 0.0
         self.gain_trusted = False
         self.failed = False
+        #: A trusted gain left its bounds in this stop (the failure then lasts).
+        self.left_bounds = False
         self.pressure_seen = False
         self.last_schedule: Schedule | None = None
 
@@ -501,9 +504,14 @@ class VehicleIdentifier:
         if not self.gain_trusted:
             self.gain_trusted = inside and \
                 self.balance.relative_std_of_a2() <= s.gain_trust_relative_std
+            # A gain trusted after the deadline ends the fallback (noise can keep the
+            # standard error up for longer than the deadline; the safe schedule is for while
+            # the data do not support a gain, not for the rest of the stop).  A gain that
+            # left its bounds does not: the data contradicted the model.
+            self.failed = self.failed and not (self.gain_trusted and not self.left_bounds)
         elif not inside:
             self.gain_trusted = False
-            self.failed = True
+            self.failed = self.left_bounds = True
         self._check_failure()
 
     def _check_failure(self) -> None:

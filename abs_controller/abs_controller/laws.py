@@ -77,7 +77,9 @@ def build_command_stage(values: dict) -> BrakeCommandStage:
                               speed_estimate_expected=speed_estimate_expected)
     return BrakeCommandStage(SlipController(law, guard), vehicle.wheel_radius_m, pairing,
                              values["speed_source"], values["extrapolate_held_wheel_speed"],
-                             values["held_wheel_speed_slope_window_s"])
+                             values["held_wheel_speed_slope_window_s"],
+                             values["held_wheel_speed_noise_sigmas"],
+                             values["held_wheel_speed_extrapolation_max_s"])
 
 
 def retune_command_stage(stage: BrakeCommandStage, values: dict) -> Callable[[], None]:

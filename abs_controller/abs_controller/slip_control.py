@@ -123,10 +123,13 @@ class SlipLaw(Protocol):
     limits: ActuatorLimits
 
     def update(self, slip_error: float, vehicle_speed_m_s: float, dt_s: float,
-               brake_pressure_bar: float, slip_ratio: float = math.nan) -> float:
+               brake_pressure_bar: float, slip_ratio: float = math.nan,
+               measured_slip_ratio: float = math.nan) -> float:
         """Pressure-rate command (bar/s, within the limits) for the error e = lambda_d - lambda;
-        ``slip_ratio`` is the measured lambda itself (a self-tuning law identifies the vehicle
-        from it, the speed and the pressure; NaN: not given).
+        ``slip_ratio`` is that lambda itself, ``measured_slip_ratio`` the slip of the wheel
+        speed as sensed, before the command stage's held-speed extrapolation (a self-tuning law
+        identifies the vehicle from it, the speed and the pressure: the extrapolation is a
+        guess of the control side, not data; NaN: not given, slip_ratio is the data).
         """
 
     def reset(self) -> None:
@@ -274,15 +277,18 @@ class SlipController:
         self._resume = True
 
     def step(self, slip_ratio: float, slip_reference: float | None, vehicle_speed_m_s: float,
-             dt_s: float, brake_pressure_bar: float = math.nan) -> float:
+             dt_s: float, brake_pressure_bar: float = math.nan,
+             measured_slip_ratio: float = math.nan) -> float:
         """Pressure-rate command for one sample, bar/s (always finite and within the limits).
 
         Args:
-            slip_ratio: measured slip lambda (dimensionless).
+            slip_ratio: measured slip lambda (dimensionless), the one the error is of.
             slip_reference: wanted slip lambda_d, or None when there is none.
             vehicle_speed_m_s: vehicle speed v, m/s.
             dt_s: time since the previous sample, s (any value for the first sample).
             brake_pressure_bar: measured brake pressure, bar, or NaN if not measured.
+            measured_slip_ratio: the slip of the wheel speed as sensed, where slip_ratio is of
+                an extrapolated one (passed to the law's identification; NaN: the same).
         """
         diag = self.diagnostics
         diag.samples += 1
@@ -320,7 +326,7 @@ class SlipController:
             self._resume = False
             dt_s = 0.0
         command = self.law.update(reference - slip_ratio, vehicle_speed_m_s, dt_s,
-                                  brake_pressure_bar, slip_ratio)
+                                  brake_pressure_bar, slip_ratio, measured_slip_ratio)
         return self._finish(command, STATUS_OK, saturated=self.law.saturated)
 
     def _below_control_speed(self, command: float, status: str) -> float:

@@ -11,6 +11,8 @@ controller:
     expected_speed_estimate_publishers: 0   # speed_estimate publishers (run_stack: 1 with an estimator); 0 = speed_estimate not read, nothing waits for it
     extrapolate_held_wheel_speed: true   # omega extrapolated downwards while a held wheel-speed signal (toothed wheel) waits for its next edge
     held_wheel_speed_slope_window_s: 0.005   # its slope: between two omega updates at least this far apart
+    held_wheel_speed_noise_sigmas: 4.0   # a noisy held omega: within this many noise std (estimated from the signal) of the hold
+    held_wheel_speed_extrapolation_max_s: 0.02   # longest extrapolation from an omega update
     fallback_slip_ratio: 0.08
     min_control_speed_m_s: 1.0
     max_step_s: 0.05

@@ -29,10 +29,77 @@ def run(values, start_s=0.0):
     return [predictor.update(start_s + k * PERIOD_S, value) for k, value in enumerate(values)]
 
 
-def test_a_signal_that_changes_every_sample_passes_unchanged():
+def test_a_signal_that_changes_every_sample_by_more_than_its_noise_passes_unchanged():
+    """An ideal sensor (no noise) and a noisy one whose every step is far above its noise."""
+    ideal = list(80.0 - 300.0 * np.arange(300) * PERIOD_S)
+    assert run(ideal) == ideal
     rng = np.random.default_rng(3)
-    noisy = list(80.0 - 3.0 * np.arange(300) * PERIOD_S * 100 + 0.05 * rng.standard_normal(300))
+    noisy = list(80.0 - 300.0 * np.arange(300) * PERIOD_S + 0.01 * rng.standard_normal(300))
     assert run(noisy) == noisy
+
+
+def toothed(true, teeth: int = 48):
+    """A toothed wheel's reading of the wheel speed ``true`` (rad/s, one value per period):
+    one tooth angle over the time between the last two edges, held until the next edge.
+    """
+    tooth = 2.0 * math.pi / teeth
+    angle = np.concatenate(([0.0], np.cumsum(true[1:]) * PERIOD_S))
+    edges = np.floor(angle / tooth)
+    readings, last_edge_s, reading = [], None, true[0]
+    for k in range(len(true)):
+        if k and edges[k] > edges[k - 1]:
+            edge_s = k * PERIOD_S - (angle[k] - edges[k] * tooth) / true[k]
+            if last_edge_s is not None:
+                reading = tooth / (edge_s - last_edge_s)
+            last_edge_s = edge_s
+        readings.append(reading)
+    return np.array(readings)
+
+
+def test_noisy_holds_of_a_falling_toothed_wheel_are_extrapolated():
+    """A 48-tooth wheel slowing from 20 to 4 rad/s (edges 7 to 30 ms apart) read with
+    0.05 rad/s of white noise on the held value: no two samples are equal, so exact repeats
+    find no hold; within the noise the holds are found (the noise estimate is within 30 % of
+    the truth) and extrapolated.  The speed used then lags the wheel by about half of what
+    the raw reading does (what is left is the reading's own age: it is the mean over the last
+    tooth interval), and at worst by less than half.
+    """
+    true = 20.0 - 200.0 * np.arange(80) * PERIOD_S
+    rng = np.random.default_rng(11)
+    reading = toothed(true) + 0.05 * rng.standard_normal(true.size)
+    late = slice(35, 80)   # the noise estimate counts from 32 samples on
+    lag = {}
+    for sigmas in (0.0, 4.0):
+        predictor = HeldWheelSpeed(noise_sigmas=sigmas)
+        estimate = np.array([predictor.update(k * PERIOD_S, value)
+                             for k, value in enumerate(reading)])
+        lag[sigmas] = estimate[late] - true[late]
+        extrapolated = predictor.extrapolated_samples
+    assert predictor.noise_std_rad_s() == pytest.approx(0.05, rel=0.3)
+    assert extrapolated > 40
+    raw_lag = reading[late] - true[late]
+    np.testing.assert_array_equal(lag[0.0], raw_lag)
+    assert np.mean(raw_lag) > 2.0
+    assert 0.0 < np.mean(lag[4.0]) < 0.6 * np.mean(raw_lag)
+    assert np.max(lag[4.0]) < 0.5 * np.max(raw_lag)
+
+
+def test_an_exact_repeat_is_the_only_hold_with_zero_sigmas():
+    values = [30.0, 29.0, 29.0 + 1e-9, 29.0 + 2e-9]
+    predictor = HeldWheelSpeed(noise_sigmas=0.0)
+    estimate = [predictor.update(k * PERIOD_S, v) for k, v in enumerate(values)]
+    assert estimate == values
+
+
+def test_the_extrapolation_is_capped():
+    """A hold that lasts (a wheel that keeps its speed under a noisy signal, or a steep slope)
+    is extrapolated for at most extrapolation_max_s.
+    """
+    values = [30.0] * 10 + [29.0] * 200
+    predictor = HeldWheelSpeed(extrapolation_max_s=0.02)
+    estimate = [predictor.update(k * PERIOD_S, v) for k, v in enumerate(values)]
+    assert min(estimate) == pytest.approx(29.0 - 100.0 * 0.02)
+    assert estimate[-1] == pytest.approx(29.0 - 100.0 * 0.02)
 
 
 def test_a_held_falling_wheel_is_extrapolated_along_its_slope():
@@ -67,6 +134,14 @@ def test_the_slope_is_taken_over_the_window_not_over_one_period():
 def test_a_bad_window_is_refused(window_s):
     with pytest.raises(ValueError, match="slope_window_s"):
         HeldWheelSpeed(window_s)
+
+
+@pytest.mark.parametrize("field, value", [("noise_sigmas", -1.0), ("noise_sigmas", math.nan),
+                                          ("extrapolation_max_s", 0.0),
+                                          ("extrapolation_max_s", math.inf)])
+def test_a_bad_tolerance_or_cap_is_refused(field, value):
+    with pytest.raises(ValueError, match=field):
+        HeldWheelSpeed(**{field: value})
 
 
 def test_a_held_rising_wheel_is_not_extrapolated():

@@ -190,3 +190,44 @@ def test_a_failed_identification_with_data_falls_back_to_the_gain_the_data_allow
     assert math.isfinite(relative_std)
     assert schedule.gain_constant == pytest.approx(ident.gain_constant * (1.0 + 3.0 * relative_std))
     assert TRUE_GAIN < schedule.gain_constant < VehicleBounds().gain_constant_range(RADIUS_M)[1]
+
+
+def test_a_gain_trusted_after_the_deadline_ends_the_fallback():
+    """Noise keeps the standard error above the trust criterion past the deadline (the safe
+    schedule runs); clean windows that follow bring it under, and the identified schedule
+    takes over again.
+    """
+    ident = identifier()
+    pressure, deceleration = onset_signals(1500)
+    slip, speed, pressure = wheel_balance_samples(pressure, deceleration)
+    noisy = slip.copy()
+    noisy[:350] += 0.002 * np.random.default_rng(5).standard_normal(350)   # omega ~0.2 rad/s
+    feed(ident, noisy[:350], speed[:350], pressure[:350])
+    assert ident.failed and not ident.gain_trusted
+    assert ident.schedule(float(slip[349]), float(speed[349])).source == SCHEDULE_SAFE
+    for k in range(350, 1500):   # trusted again after about 0.9 s
+        ident.observe(float(slip[k]), float(speed[k]), float(pressure[k]), 0.0, PERIOD_S)
+        if ident.gain_trusted:
+            break
+    assert ident.gain_trusted and not ident.failed
+    assert ident.gain_constant == pytest.approx(TRUE_GAIN, rel=0.05)
+    assert ident.schedule(float(slip[k]), float(speed[k])).source == "identified"
+
+
+def test_the_law_identifies_from_the_measured_slip_not_the_extrapolated_one():
+    """The guard passes the slip of the wheel speed as sensed (measured_slip_ratio) to the
+    law's identification; the slip the error is of may be an extrapolated one (the command
+    stage's held-speed guess, here 0.03 off) and must not bias the gain.
+    """
+    slip, speed, pressure = wheel_balance_samples(*onset_signals())
+    gains = {}
+    for name, control_slip in (("measured", slip), ("extrapolated", slip + 0.03)):
+        law = DafcSlipLaw(VehicleConstants(wheel_radius_m=RADIUS_M))
+        controller = SlipController(law)
+        for k in range(60):
+            controller.step(float(control_slip[k]), 0.1, float(speed[k]),
+                            0.0 if k == 0 else PERIOD_S, float(pressure[k]),
+                            measured_slip_ratio=float(slip[k]))
+        gains[name] = law.identifier.gain_constant
+    assert gains["measured"] == pytest.approx(TRUE_GAIN, rel=0.01)
+    assert gains["extrapolated"] == gains["measured"]
