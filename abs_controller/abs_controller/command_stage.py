@@ -39,7 +39,8 @@ speed.
 Wheel speed: with ``extrapolate_held_wheel_speed`` the slip uses omega from
 :class:`~abs_controller.held_wheel_speed.HeldWheelSpeed`: while the wheel_state's omega repeats
 the previous value (a toothed wheel between its edges; with a noisy sensor: stays within
-``held_wheel_speed_noise_sigmas`` of its noise) and the wheel was slowing down, omega
+``held_wheel_speed_noise_sigmas`` of its noise, for at most 1.5 intervals of the
+``encoder_teeth``) and the wheel was slowing down, omega
 extrapolated along its slope over at least ``held_wheel_speed_slope_window_s``, for at most
 ``held_wheel_speed_extrapolation_max_s``; otherwise omega as received.  The number of such
 samples is ``extrapolated_wheel_speeds`` in the diagnostics.  The law's identification is given
@@ -67,8 +68,8 @@ import math
 from collections import OrderedDict
 from dataclasses import dataclass
 
-from abs_controller.held_wheel_speed import (EXTRAPOLATION_MAX_S, HeldWheelSpeed, NOISE_SIGMAS,
-                                             SLOPE_WINDOW_S)
+from abs_controller.held_wheel_speed import (ENCODER_TEETH, EXTRAPOLATION_MAX_S, HeldWheelSpeed,
+                                             NOISE_SIGMAS, SLOPE_WINDOW_S)
 from abs_controller.slip_control import SlipController
 from abs_graph.kinematics import slip_ratio
 from abs_graph.notices import NoticeCounter
@@ -241,6 +242,7 @@ class BrakeCommandStage:
         held_wheel_speed_noise_sigmas: a sample within this many noise standard deviations of
             the held value is held.
         held_wheel_speed_extrapolation_max_s: longest extrapolation from an update, s.
+        encoder_teeth: teeth of the wheel-speed sensor's toothed wheel (0: not known).
 
     ``on_wheel_state``, ``on_slip_reference``, ``on_speed_estimate`` and ``on_wait_timer``
     return the commands now due, oldest first; ``next_deadline_s`` says when ``on_wait_timer``
@@ -253,7 +255,8 @@ class BrakeCommandStage:
                  extrapolate_held_wheel_speed: bool = True,
                  held_wheel_speed_slope_window_s: float = SLOPE_WINDOW_S,
                  held_wheel_speed_noise_sigmas: float = NOISE_SIGMAS,
-                 held_wheel_speed_extrapolation_max_s: float = EXTRAPOLATION_MAX_S):
+                 held_wheel_speed_extrapolation_max_s: float = EXTRAPOLATION_MAX_S,
+                 encoder_teeth: int = ENCODER_TEETH):
         if not (math.isfinite(wheel_radius_m) and wheel_radius_m > 0.0):
             raise ValueError(f"wheel_radius_m must be > 0, got {wheel_radius_m}")
         if speed_source not in SPEED_SOURCES:
@@ -278,7 +281,8 @@ class BrakeCommandStage:
         self._last_answered_stamp: int | None = None
         self._held_wheel_speed = (HeldWheelSpeed(held_wheel_speed_slope_window_s,
                                                  held_wheel_speed_noise_sigmas,
-                                                 held_wheel_speed_extrapolation_max_s)
+                                                 held_wheel_speed_extrapolation_max_s,
+                                                 encoder_teeth)
                                   if extrapolate_held_wheel_speed else None)
 
     # --- notices -------------------------------------------------------------------------------

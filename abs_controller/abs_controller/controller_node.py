@@ -36,7 +36,8 @@ from abs_controller.baselines import DEFAULT_HYSTERESIS_SLIP, PidGains
 from abs_controller.command_stage import (BrakeCommandStage, PairingSettings, SPEED_SOURCES,
                                           SpeedEstimateSample)
 from abs_controller.dafc import DafcGains
-from abs_controller.held_wheel_speed import EXTRAPOLATION_MAX_S, NOISE_SIGMAS, SLOPE_WINDOW_S
+from abs_controller.held_wheel_speed import (ENCODER_TEETH, EXTRAPOLATION_MAX_S, NOISE_SIGMAS,
+                                             SLOPE_WINDOW_S)
 from abs_controller.identification import VehicleBounds
 from abs_controller.laws import CONTROLLER_TYPES, build_command_stage, retune_command_stage
 from abs_controller.slip_control import ActuatorLimits, GuardSettings, VehicleConstants
@@ -88,6 +89,9 @@ PARAMETERS = [
      "0: only an exact repeat is", (0.0, 20.0)),
     ("held_wheel_speed_extrapolation_max_s", EXTRAPOLATION_MAX_S, "longest extrapolation "
      "from an update of omega, s", (1e-3, 1.0)),
+    ("encoder_teeth", ENCODER_TEETH, "teeth of the wheel-speed sensor's toothed wheel: a noisy "
+     "held omega lasts at most 1.5 of its tooth intervals; 0: not known, only an exact repeat "
+     "is a hold", (0, 1000)),
     ("fallback_slip_ratio", _GUARD.fallback_slip_ratio, "slip ratio tracked with no usable "
      "slip_reference (none yet, too old, NaN/inf or outside [0, 1])", (0.0, 1.0)),
     ("min_control_speed_m_s", _GUARD.min_control_speed_m_s, "below this vehicle speed slip is "

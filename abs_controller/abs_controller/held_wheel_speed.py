@@ -24,7 +24,13 @@ barely moves may last as long as the wheel keeps its speed.
 
 A noisy sensor adds noise to the held value, so no two samples are equal.  A sample is then
 taken as held when it lies within ``noise_sigmas`` standard deviations of the hold's mean
-(widened by the mean's own uncertainty, sqrt(1 + 1/n) for n samples held).  The standard
+(widened by the mean's own uncertainty, sqrt(1 + 1/n) for n samples held), and the hold is no
+older than 1.5 tooth intervals of its speed, 1.5*(2*pi/N)/omega with N = ``encoder_teeth``: a
+real hold ends within about one interval (the sensor lowers its reading once an edge is
+overdue), while a signal that barely moves, a wheel at high speed with edges every sample,
+would otherwise stay within its noise for tens of milliseconds, and its staircase of means and
+extrapolations upset a light wheel's loop on ice.  Without the teeth (0) only an exact repeat
+is a hold.  The standard
 deviation is estimated from the signal itself, over the last 64 samples (0 before 32): the
 median of the absolute second differences divided by 0.6745*sqrt(6) (white noise of standard
 deviation sigma has second differences of standard deviation sqrt(6)*sigma; the median ignores
@@ -48,6 +54,10 @@ SLOPE_WINDOW_S = 0.005
 NOISE_SIGMAS = 4.0
 #: Default longest extrapolation from an update, s.
 EXTRAPOLATION_MAX_S = 0.02
+#: Default teeth of the toothed wheel (the field car's sensor, as the estimator's default).
+ENCODER_TEETH = 48
+#: A noisy hold lasts at most this many tooth intervals.
+HOLD_INTERVALS_MAX = 1.5
 #: Samples the noise estimate is the median over (64 ms at 1 kHz).
 NOISE_WINDOW_SAMPLES = 64
 #: Median of |x| over the standard deviation, for Gaussian x.
@@ -62,6 +72,8 @@ class HeldWheelSpeed:
         noise_sigmas: a sample within this many noise standard deviations of the hold's mean
             is held (>= 0; 0: only an exact repeat is).
         extrapolation_max_s: longest extrapolation from an update, s (> 0).
+        encoder_teeth: teeth N of the sensor's toothed wheel (>= 0; 0: not known, and only an
+            exact repeat is a hold).
 
     Feed every sample in stamp order with :meth:`update`; :meth:`reset` forgets the history
     (a stamp that went back).
@@ -69,13 +81,17 @@ class HeldWheelSpeed:
 
     def __init__(self, slope_window_s: float = SLOPE_WINDOW_S,
                  noise_sigmas: float = NOISE_SIGMAS,
-                 extrapolation_max_s: float = EXTRAPOLATION_MAX_S):
+                 extrapolation_max_s: float = EXTRAPOLATION_MAX_S,
+                 encoder_teeth: int = ENCODER_TEETH):
         if not (math.isfinite(slope_window_s) and slope_window_s > 0.0):
             raise ValueError(f"slope_window_s must be > 0, got {slope_window_s}")
         if not (math.isfinite(noise_sigmas) and noise_sigmas >= 0.0):
             raise ValueError(f"noise_sigmas must be >= 0, got {noise_sigmas}")
         if not (math.isfinite(extrapolation_max_s) and extrapolation_max_s > 0.0):
             raise ValueError(f"extrapolation_max_s must be > 0, got {extrapolation_max_s}")
+        if int(encoder_teeth) != encoder_teeth or encoder_teeth < 0:
+            raise ValueError(f"encoder_teeth must be a whole number >= 0, got {encoder_teeth}")
+        self.tooth_angle_rad = 2.0 * math.pi / encoder_teeth if encoder_teeth else 0.0
         self.slope_window_s = slope_window_s
         self.noise_sigmas = noise_sigmas
         self.extrapolation_max_s = extrapolation_max_s
@@ -116,7 +132,7 @@ class HeldWheelSpeed:
         if self._hold_samples and time_s <= self._hold_start_s:
             self.reset()      # time went back: a new history
         self._track_noise(omega_rad_s)
-        if self._hold_samples and self._is_held(omega_rad_s):
+        if self._hold_samples and self._is_held(time_s, omega_rad_s):
             self._hold_sum += omega_rad_s
             self._hold_samples += 1
             held = self._hold_sum / self._hold_samples
@@ -128,11 +144,14 @@ class HeldWheelSpeed:
         self._start_hold(time_s, omega_rad_s)
         return omega_rad_s
 
-    def _is_held(self, omega_rad_s: float) -> bool:
+    def _is_held(self, time_s: float, omega_rad_s: float) -> bool:
         tolerance = self.noise_sigmas * self.noise_std_rad_s()
-        if tolerance == 0.0:
+        if tolerance == 0.0 or self.tooth_angle_rad == 0.0:
             return omega_rad_s == self._hold_first
         mean = self._hold_sum / self._hold_samples
+        if mean <= 0.0 or (time_s - self._hold_start_s) * mean \
+                > HOLD_INTERVALS_MAX * self.tooth_angle_rad:
+            return False
         return abs(omega_rad_s - mean) <= tolerance * math.sqrt(1.0 + 1.0 / self._hold_samples)
 
     def _start_hold(self, time_s: float, omega_rad_s: float) -> None:

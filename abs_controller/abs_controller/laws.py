@@ -79,7 +79,8 @@ def build_command_stage(values: dict) -> BrakeCommandStage:
                              values["speed_source"], values["extrapolate_held_wheel_speed"],
                              values["held_wheel_speed_slope_window_s"],
                              values["held_wheel_speed_noise_sigmas"],
-                             values["held_wheel_speed_extrapolation_max_s"])
+                             values["held_wheel_speed_extrapolation_max_s"],
+                             values["encoder_teeth"])
 
 
 def retune_command_stage(stage: BrakeCommandStage, values: dict) -> Callable[[], None]:

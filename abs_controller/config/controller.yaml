@@ -13,6 +13,7 @@ controller:
     held_wheel_speed_slope_window_s: 0.005   # its slope: between two omega updates at least this far apart
     held_wheel_speed_noise_sigmas: 4.0   # a noisy held omega: within this many noise std (estimated from the signal) of the hold
     held_wheel_speed_extrapolation_max_s: 0.02   # longest extrapolation from an omega update
+    encoder_teeth: 48   # teeth of the wheel-speed sensor's toothed wheel (a noisy hold lasts at most 1.5 intervals); 0: not known, exact repeats only
     fallback_slip_ratio: 0.08
     min_control_speed_m_s: 1.0
     max_step_s: 0.05

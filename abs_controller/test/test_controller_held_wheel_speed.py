@@ -84,6 +84,28 @@ def test_noisy_holds_of_a_falling_toothed_wheel_are_extrapolated():
     assert np.max(lag[4.0]) < 0.5 * np.max(raw_lag)
 
 
+def test_a_slowly_moving_noisy_signal_is_not_held_beyond_its_tooth_interval():
+    """A wheel at 95 rad/s slowing at 6 rad/s^2 (ice), 0.05 rad/s of noise on its reading: its
+    changes are far below the noise, so without the teeth a "hold" would last until the drift
+    left the tolerance (tens of ms) and be extrapolated along a noisy slope.  With 48 teeth
+    (an edge every 1.4 ms) no hold outlasts 1.5 intervals: the estimate stays on the reading
+    on average, and with no teeth given only exact repeats are holds.
+    """
+    true = 95.0 - 6.0 * np.arange(400) * PERIOD_S
+    reading = true + 0.05 * np.random.default_rng(4).standard_normal(true.size)
+    late = slice(100, 400)
+    for teeth in (48, 0):
+        predictor = HeldWheelSpeed(encoder_teeth=teeth)
+        estimate = np.array([predictor.update(k * PERIOD_S, value)
+                             for k, value in enumerate(reading)])
+        assert abs(np.mean(estimate[late] - reading[late])) < 0.01
+        if teeth == 0:
+            np.testing.assert_array_equal(estimate, reading)
+    drifting = HeldWheelSpeed(encoder_teeth=1)    # one tooth: holds of up to 100 ms allowed
+    estimate = np.array([drifting.update(k * PERIOD_S, value) for k, value in enumerate(reading)])
+    assert np.mean(estimate[late] - reading[late]) < -0.02   # the staircase the teeth prevent
+
+
 def test_an_exact_repeat_is_the_only_hold_with_zero_sigmas():
     values = [30.0, 29.0, 29.0 + 1e-9, 29.0 + 2e-9]
     predictor = HeldWheelSpeed(noise_sigmas=0.0)
@@ -138,7 +160,8 @@ def test_a_bad_window_is_refused(window_s):
 
 @pytest.mark.parametrize("field, value", [("noise_sigmas", -1.0), ("noise_sigmas", math.nan),
                                           ("extrapolation_max_s", 0.0),
-                                          ("extrapolation_max_s", math.inf)])
+                                          ("extrapolation_max_s", math.inf),
+                                          ("encoder_teeth", -1), ("encoder_teeth", 2.5)])
 def test_a_bad_tolerance_or_cap_is_refused(field, value):
     with pytest.raises(ValueError, match=field):
         HeldWheelSpeed(**{field: value})
