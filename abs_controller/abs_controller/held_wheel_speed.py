@@ -30,16 +30,17 @@ real hold ends within about one interval (the sensor lowers its reading once an 
 overdue), while a signal that barely moves, a wheel at high speed with edges every sample,
 would otherwise stay within its noise for tens of milliseconds, and its staircase of means and
 extrapolations upset a light wheel's loop on ice.  Without the teeth (0) only an exact repeat
-is a hold.  The standard
-deviation is estimated from the signal itself, over the last 64 samples (0 before 32): the
-median of the absolute second differences divided by 0.6745*sqrt(6) (white noise of standard
-deviation sigma has second differences of standard deviation sqrt(6)*sigma; the median ignores
-the steps at the edges).  It counts only while that median is at least the median of the
-absolute first differences (about sqrt(3) times it for white noise): a signal whose changes
+is a hold.
+
+The standard deviation is estimated from the signal itself, over the last 64 samples (0 before
+32): the median of the absolute second differences divided by 0.6745*sqrt(6) (white noise of
+standard deviation sigma has second differences of standard deviation sqrt(6)*sigma; the median
+ignores the steps at the edges).  It counts only while that median is at least the median of
+the absolute first differences (about sqrt(3) times it for white noise): a signal whose changes
 from sample to sample are larger than their own changes is smooth, not noisy (an ideal
 sensor's signal, or a noisy one that moves by more than its noise every sample), and its
 estimate is 0.  Without noise only an exact repeat is a hold, so a signal that changes every
-sample passes unchanged.
+sample passes unchanged, and a repeated value is used as it is.
 """
 
 from __future__ import annotations
@@ -107,7 +108,9 @@ class HeldWheelSpeed:
         self._holds: deque[tuple[float, float]] = deque()
         self._hold_start_s = math.nan
         self._hold_first = math.nan
-        self._hold_sum = 0.0
+        # Sum of the held samples' deviations from the first: the mean of exact repeats is
+        # then the repeated value itself, to the bit.
+        self._hold_deviation_sum = 0.0
         self._hold_samples = 0
         self._slope_rad_s2 = 0.0
         self._last_two: deque[float] = deque(maxlen=2)
@@ -133,9 +136,9 @@ class HeldWheelSpeed:
             self.reset()      # time went back: a new history
         self._track_noise(omega_rad_s)
         if self._hold_samples and self._is_held(time_s, omega_rad_s):
-            self._hold_sum += omega_rad_s
+            self._hold_deviation_sum += omega_rad_s - self._hold_first
             self._hold_samples += 1
-            held = self._hold_sum / self._hold_samples
+            held = self._hold_mean()
             if self._slope_rad_s2 >= 0.0:
                 return held
             self.extrapolated_samples += 1
@@ -148,7 +151,7 @@ class HeldWheelSpeed:
         tolerance = self.noise_sigmas * self.noise_std_rad_s()
         if tolerance == 0.0 or self.tooth_angle_rad == 0.0:
             return omega_rad_s == self._hold_first
-        mean = self._hold_sum / self._hold_samples
+        mean = self._hold_mean()
         if mean <= 0.0 or (time_s - self._hold_start_s) * mean \
                 > HOLD_INTERVALS_MAX * self.tooth_angle_rad:
             return False
@@ -157,7 +160,7 @@ class HeldWheelSpeed:
     def _start_hold(self, time_s: float, omega_rad_s: float) -> None:
         holds = self._holds
         if self._hold_samples:
-            holds.append((self._hold_start_s, self._hold_sum / self._hold_samples))
+            holds.append((self._hold_start_s, self._hold_mean()))
         while len(holds) > 1 and time_s - holds[1][0] >= self.slope_window_s:
             holds.popleft()
         if holds:
@@ -166,7 +169,10 @@ class HeldWheelSpeed:
         else:
             self._slope_rad_s2 = 0.0
         self._hold_start_s, self._hold_first = time_s, omega_rad_s
-        self._hold_sum, self._hold_samples = omega_rad_s, 1
+        self._hold_deviation_sum, self._hold_samples = 0.0, 1
+
+    def _hold_mean(self) -> float:
+        return self._hold_first + self._hold_deviation_sum / self._hold_samples
 
     def _track_noise(self, omega_rad_s: float) -> None:
         last_two = self._last_two
