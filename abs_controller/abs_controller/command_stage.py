@@ -38,14 +38,13 @@ speed.
 
 Wheel speed: with ``extrapolate_held_wheel_speed`` the slip uses omega from
 :class:`~abs_controller.held_wheel_speed.HeldWheelSpeed`: while the wheel_state's omega repeats
-the previous value (a toothed wheel between its edges; with a noisy sensor: stays within
-``held_wheel_speed_noise_sigmas`` of its noise, for at most 1.5 intervals of the
-``encoder_teeth``) and the wheel was slowing down, omega
-extrapolated along its slope over at least ``held_wheel_speed_slope_window_s``, for at most
-``held_wheel_speed_extrapolation_max_s``; otherwise omega as received.  The number of such
-samples is ``extrapolated_wheel_speeds`` in the diagnostics.  The law's identification is given
-the slip of omega as received (``measured_slip_ratio``): the extrapolation is the control
-side's guess, not data.
+the previous value (a toothed wheel between its edges; with a noisy sensor, while it stays
+within ``held_wheel_speed_noise_sigmas`` of its noise, for at most 1.5 tooth intervals of the
+``encoder_teeth``) and the wheel was slowing down, omega extrapolated along its slope over at
+least ``held_wheel_speed_slope_window_s``, for at most ``held_wheel_speed_extrapolation_max_s``;
+otherwise omega as received.  The number of such samples is ``extrapolated_wheel_speeds`` in the
+diagnostics.  The law's identification is given the slip of omega as received
+(``measured_slip_ratio``): the extrapolation is the control side's guess, not data.
 
 Speed probe: when the estimate of the stamp carries a finite ``slip_scale`` in (0, 1], the law
 tracks slip_scale * lambda_d (a reference given and in [0, 1]; the guard's fallback slip is not
