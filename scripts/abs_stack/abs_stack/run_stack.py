@@ -265,8 +265,11 @@ def _exited(process: NodeProcess, code: int, when: str = "") -> str:
 
 
 def stop_all(processes: list[NodeProcess]) -> None:
-    """Stop the nodes (recorder last: it drains and closes the bag on SIGINT)."""
-    for process in sorted(processes, key=lambda p: p.name == "recorder"):
+    """Stop the nodes: the plant first (the source of the samples: stopped late, a plant whose
+    controller died re-sends its last sample after command_timeout_s while the others are still
+    being stopped), the recorder last (it drains and closes the bag on SIGINT).
+    """
+    for process in sorted(processes, key=lambda p: (p.name == "recorder", p.name != "plant")):
         if process.popen is not None:
             process.stop()
 
