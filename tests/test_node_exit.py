@@ -114,6 +114,7 @@ def test_the_wait_for_a_subscriber_that_never_answers_is_bounded(ros_graph):
 
 
 STUCK_TEARDOWN = """
+import ctypes
 import sys
 from rclpy.node import Node
 from rclpy.task import Future
@@ -126,25 +127,31 @@ class StuckNode(Node):
     def __init__(self):
         super().__init__("stuck")
         self.done = Future()
-        self.done.set_result(0)
+        self.done.set_result(int(sys.argv[1]))
 
     def destroy_node(self):
-        while True:  # the hang seen in rclpy's destroy_when_not_in_use: busy, GIL held
-            pass
+        # The hang seen in rclpy's destroy_when_not_in_use: it never returns and holds the GIL
+        # (a PyDLL call keeps it), so no Python code can end the process.
+        ctypes.PyDLL(None).sleep(3600)
 
 
 sys.exit(spin.run_node(StuckNode))
 """
 
 
-def test_a_teardown_that_never_returns_ends_the_process(ros_graph):
-    """destroy_node once spun forever after a finished run; the watchdog ends the process."""
+@pytest.mark.parametrize("run_exit_code", [0, 3])
+def test_a_teardown_that_never_returns_ends_the_process_with_the_runs_exit_code(
+        ros_graph, run_exit_code):
+    """destroy_node once hung after a finished run: the traceback is dumped and the process
+    ends with the code the run had (a good run stays good)."""
     import subprocess
     import sys
+    from abs_graph.spin import DUMP_TO_EXIT_S
     started = time.monotonic()
-    result = subprocess.run([sys.executable, "-c", STUCK_TEARDOWN], env=ros_graph.env(),
-                            capture_output=True, text=True, timeout=60)
+    result = subprocess.run([sys.executable, "-c", STUCK_TEARDOWN, str(run_exit_code)],
+                            env=ros_graph.env(), capture_output=True, text=True, timeout=60)
     elapsed_s = time.monotonic() - started
-    assert result.returncode == 1, result.stderr
+    assert result.returncode == run_exit_code, result.stderr
     assert "Timeout" in result.stderr and "destroy_node" in result.stderr, result.stderr
-    assert elapsed_s < 15.0, elapsed_s  # 1 s of watchdog plus the interpreter's start-up
+    # 1 s of watchdog, the dump-to-exit delay, and the interpreter's start-up
+    assert 1.0 + DUMP_TO_EXIT_S < elapsed_s < 15.0, elapsed_s

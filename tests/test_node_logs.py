@@ -1,4 +1,5 @@
-"""abs_stack.processes.NodeProcess.last_error: what run_stack quotes from a failed node's log."""
+"""abs_stack.processes.NodeProcess: what run_stack quotes from a failed node's log, and whether its
+teardown hung."""
 
 from __future__ import annotations
 
@@ -41,3 +42,17 @@ def test_the_last_thing_a_node_said_as_it_failed(tmp_path, log, said):
 @pytest.mark.unit
 def test_a_node_without_a_log_said_nothing(tmp_path):
     assert NodeProcess("plant", ["plant_node"], tmp_path / "missing.log").last_error() is None
+
+
+@pytest.mark.unit
+@pytest.mark.parametrize("log, hung", [
+    (INFO, False),
+    (f"{INFO}\n{TEARDOWN_DUMP}", True),
+    (f"{INFO}\n{TRACEBACK}", False),
+    ("Fatal Python error: Segmentation fault\n", False),
+])
+def test_a_hung_teardown_is_told_by_its_watchdog_dump(tmp_path, log, hung):
+    node = NodeProcess("estimator", ["estimator_node"], tmp_path / "estimator.log")
+    node.log_path.write_text(log + "\n")
+    assert node.teardown_hung() is hung
+    assert NodeProcess("plant", ["plant_node"], tmp_path / "missing.log").teardown_hung() is False

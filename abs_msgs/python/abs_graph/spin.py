@@ -32,9 +32,12 @@ the two cores for as long as the kernel's real-time throttling allows (a ``destr
 did not return for 10 s, seen once in CI).
 
 Tearing down is bounded too: rclpy's ``destroy_node`` can fail to return (inside
-``destroy_when_not_in_use``, holding the GIL), so a C-level watchdog (``faulthandler``) ends the
-process with exit code 1 and a traceback if the teardown takes longer than
-``TEARDOWN_TIMEOUT_S``.
+``destroy_when_not_in_use``, holding the GIL).  Two watchdogs that need no GIL then act:
+``faulthandler`` writes the traceback of the stuck teardown to stderr after
+``TEARDOWN_TIMEOUT_S``, and :class:`abs_graph.exit_timer.ExitTimer` ends the process
+``DUMP_TO_EXIT_S`` later with the exit code the run had before its teardown.  By then the run is
+over and its messages acknowledged, so a hung teardown does not turn a good run into a failed
+one; the dump in the node's log says that it happened.
 """
 
 from __future__ import annotations
@@ -51,6 +54,7 @@ from rclpy.experimental import EventsExecutor
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
+from abs_graph.exit_timer import ExitTimer
 from abs_graph.signal_stop import SignalStop, StopFlag
 
 #: Longest a signal waits to be noticed, s.
@@ -64,10 +68,13 @@ ACK_TIMEOUT_S = 2.0
 LOST_PEER_ACK_TIMEOUT_S = 0.5
 #: A signal's drain (``signal_drain_s``) ends after a slice this long without a new message, s.
 DRAIN_QUIET_S = 0.05
-#: Longest destroy_node + rclpy shutdown may take before the process is ended (exit code 1), s.
+#: Longest destroy_node + rclpy shutdown may take before its traceback is dumped, s.
 TEARDOWN_TIMEOUT_S = 10.0
+#: From that dump to the end of the process, s.
+DUMP_TO_EXIT_S = 0.5
 
-EXIT_OK, EXIT_BAD_INPUT = 0, 2
+#: Exit codes: a good run (or a stop by signal), an uncaught exception, bad parameters or files.
+EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 
 
 def spin_until_done(node, done: Future, stop: StopFlag | None = None) -> None:
@@ -147,6 +154,7 @@ def run_node(create_node: Callable[[], object], args=None, name: str = "node",
     with SignalStop() as stop:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
         node = None
+        exit_code = EXIT_FAILED  # what an exception that escapes below leaves
         try:
             node = create_node()
             spin_until_done(node, node.done, stop.event)
@@ -155,20 +163,34 @@ def run_node(create_node: Callable[[], object], args=None, name: str = "node",
                 # readers already hold is taken (a node that asks for it).
                 if getattr(node, "signal_drain_s", 0.0) > 0.0:
                     drain_after_signal(node, node.signal_drain_s)
-                return EXIT_OK
-            # An orderly end: a reader that lags may still lack the last messages.
-            wait_for_acknowledgements(node, getattr(node, "exit_ack_timeout_s", ACK_TIMEOUT_S))
-            return int(node.done.result())
+                exit_code = EXIT_OK
+            else:
+                # An orderly end: a reader that lags may still lack the last messages.
+                wait_for_acknowledgements(node,
+                                          getattr(node, "exit_ack_timeout_s", ACK_TIMEOUT_S))
+                exit_code = int(node.done.result())
         except bad_input as error:
             print(f"{name}: {error}", file=sys.stderr)
-            return EXIT_BAD_INPUT
+            exit_code = EXIT_BAD_INPUT
         finally:
             leave_real_time()
-            # A watchdog thread in C: it needs no GIL, which a hung destroy_node may hold.
-            faulthandler.dump_traceback_later(TEARDOWN_TIMEOUT_S, exit=True)
-            try:
-                if node is not None:
-                    node.destroy_node()
-                rclpy.try_shutdown()
-            finally:
-                faulthandler.cancel_dump_traceback_later()
+            tear_down(node, exit_code)
+        return exit_code
+
+
+def tear_down(node, exit_code: int) -> None:
+    """Destroy ``node`` (None: none was created) and shut rclpy down, bounded: if that takes
+    longer than ``TEARDOWN_TIMEOUT_S``, its traceback goes to stderr and the process ends
+    ``DUMP_TO_EXIT_S`` later with ``exit_code``.
+    """
+    # _exit flushes nothing: what the node printed must be out before the teardown.
+    sys.stdout.flush()
+    sys.stderr.flush()
+    faulthandler.dump_traceback_later(TEARDOWN_TIMEOUT_S, exit=False)
+    try:
+        with ExitTimer(TEARDOWN_TIMEOUT_S + DUMP_TO_EXIT_S, exit_code):
+            if node is not None:
+                node.destroy_node()
+            rclpy.try_shutdown()
+    finally:
+        faulthandler.cancel_dump_traceback_later()

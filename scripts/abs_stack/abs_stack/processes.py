@@ -121,6 +121,16 @@ class NodeProcess:
                 said = line + (f" in {frames[0]}" if frames else "")
         return said
 
+    def teardown_hung(self) -> bool:
+        """Whether its log has the dump of abs_graph.spin's teardown watchdog: its rclpy teardown
+        hung and the process was ended with the exit code of its run.
+        """
+        try:
+            return any(line.startswith(FAULTHANDLER_HEADERS[0])
+                       for line in self.log_path.read_text(errors="replace").splitlines())
+        except OSError:
+            return False
+
     def stop(self) -> None:
         """SIGINT to the group, then SIGTERM, then SIGKILL; returns when it is gone."""
         for sig, wait_s in STOP_SIGNALS:

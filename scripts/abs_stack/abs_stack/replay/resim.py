@@ -24,7 +24,7 @@ from abs_graph import stamps, topology, wire
 from abs_graph.gating import steady_clock
 from abs_graph.qos import graph_qos
 from abs_graph.signal_stop import SignalStop
-from abs_graph.spin import spin_until_done
+from abs_graph.spin import ACK_TIMEOUT_S, DUMP_TO_EXIT_S, TEARDOWN_TIMEOUT_S, spin_until_done
 from abs_msgs.msg import RunStatus, WheelState
 from abs_stack.parameter_file import UsageError, load_user_parameters
 from abs_stack.processes import NodeNotInstalled, NodeProcess, PDEATHSIG_PREFIX, \
@@ -38,8 +38,9 @@ from abs_stack.run_stack import prepare_out_dir
 EXIT_OK, EXIT_FAILED = 0, 1
 #: Resolution of the lockstep's watchdog (start-up matching, timeouts, dead nodes), wall s.
 WATCHDOG_PERIOD_S = 0.02
-#: Wall time the nodes get to exit after the RunStatus, s.
-NODE_EXIT_TIMEOUT_S = 10.0
+#: Wall time the nodes get to exit after the RunStatus, s: their wait for acknowledgements and a
+#: teardown that hangs until its watchdog ends it (abs_graph.spin), with time to spare.
+NODE_EXIT_TIMEOUT_S = ACK_TIMEOUT_S + TEARDOWN_TIMEOUT_S + DUMP_TO_EXIT_S + 5.0
 
 
 def resim_processes(log_dir: Path, parameter_file: Path | None,
@@ -379,6 +380,10 @@ def nodes_exit_failure(nodes: list[NodeProcess]) -> str | None:
     if still_running:
         return (f"{', '.join(p.name for p in still_running)} did not exit within "
                 f"{NODE_EXIT_TIMEOUT_S:g} s of the RunStatus")
+    for process in nodes:
+        if process.teardown_hung():
+            print(f"resim: warning: {process.name} hung in its rclpy teardown after the RunStatus "
+                  f"and was ended by its watchdog (log: {process.log_path})", file=sys.stderr)
     failed = [p for p in nodes if p.popen.returncode != 0]
     return "; ".join(f"{p.describe()} after the RunStatus; its log ({p.log_path}) ends:\n    "
                      f"{p.log_tail()}" for p in failed) or None
