@@ -46,6 +46,15 @@ otherwise omega as received.  The number of such samples is ``extrapolated_wheel
 diagnostics.  The law's identification is given the slip of omega as received
 (``measured_slip_ratio``): the extrapolation is the control side's guess, not data.
 
+Reference on a noisy toothed wheel: while the held wheel speed sees noise, the law identifies
+the brake (the DAFC; the baselines keep the reference as given) and the pressure is measured,
+lambda_d is lowered where needed to 1 - omega_min*R/v, never below the guard's
+``fallback_slip_ratio``, with omega_min =
+:func:`~abs_controller.held_wheel_speed.resolvable_wheel_speed_rad_s` of the brake's
+deceleration K_b*P/I and ``noisy_wheel_speed_loss_per_tooth_max``: the slowest wheel the sensor
+reads in time to catch a lock (docs/design.md §5).  Such samples are counted as
+``sensor_limited_references``.
+
 Speed probe: when the estimate of the stamp carries a finite ``slip_scale`` in (0, 1], the law
 tracks slip_scale * lambda_d (a reference given and in [0, 1]; the guard's fallback slip is not
 scaled); a scale below 1 counts as a probe sample.  Any other slip_scale is ignored (counted).
@@ -68,7 +77,9 @@ from collections import OrderedDict
 from dataclasses import dataclass
 
 from abs_controller.held_wheel_speed import (ENCODER_TEETH, EXTRAPOLATION_MAX_S, HeldWheelSpeed,
-                                             NOISE_SIGMAS, SLOPE_WINDOW_S)
+                                             NOISE_SIGMAS, SLOPE_WINDOW_S,
+                                             SPEED_LOSS_PER_TOOTH_MAX,
+                                             resolvable_wheel_speed_rad_s)
 from abs_controller.slip_control import SlipController
 from abs_graph.kinematics import slip_ratio
 from abs_graph.notices import NoticeCounter
@@ -89,6 +100,8 @@ SPEED_SOURCES = ("auto", "measured", "estimated")
 
 #: Samples whose reference was scaled by a slip_scale below 1 (key of BrakeCommandStage.counts).
 PROBE_SAMPLES = "probe_samples"
+#: Samples whose reference was lowered for a noisy toothed wheel (key of BrakeCommandStage.counts).
+SENSOR_LIMITED_REFERENCES = "sensor_limited_references"
 
 
 @dataclass(frozen=True)
@@ -242,6 +255,8 @@ class BrakeCommandStage:
             the held value is held.
         held_wheel_speed_extrapolation_max_s: longest extrapolation from an update, s.
         encoder_teeth: teeth of the wheel-speed sensor's toothed wheel (0: not known).
+        noisy_wheel_speed_loss_per_tooth_max: the reference limit on a noisy toothed wheel (the
+            module docstring), in units of the wheel speed (>= 0; 0: off).
 
     ``on_wheel_state``, ``on_slip_reference``, ``on_speed_estimate`` and ``on_wait_timer``
     return the commands now due, oldest first; ``next_deadline_s`` says when ``on_wait_timer``
@@ -255,14 +270,20 @@ class BrakeCommandStage:
                  held_wheel_speed_slope_window_s: float = SLOPE_WINDOW_S,
                  held_wheel_speed_noise_sigmas: float = NOISE_SIGMAS,
                  held_wheel_speed_extrapolation_max_s: float = EXTRAPOLATION_MAX_S,
-                 encoder_teeth: int = ENCODER_TEETH):
+                 encoder_teeth: int = ENCODER_TEETH,
+                 noisy_wheel_speed_loss_per_tooth_max: float = SPEED_LOSS_PER_TOOTH_MAX):
         if not (math.isfinite(wheel_radius_m) and wheel_radius_m > 0.0):
             raise ValueError(f"wheel_radius_m must be > 0, got {wheel_radius_m}")
         if speed_source not in SPEED_SOURCES:
             raise ValueError(f"speed_source must be one of {', '.join(SPEED_SOURCES)}, got "
                              f"{speed_source!r}")
+        if not (math.isfinite(noisy_wheel_speed_loss_per_tooth_max)
+                and noisy_wheel_speed_loss_per_tooth_max >= 0.0):
+            raise ValueError(f"noisy_wheel_speed_loss_per_tooth_max must be >= 0, got "
+                             f"{noisy_wheel_speed_loss_per_tooth_max}")
         self.controller = controller
         self.wheel_radius_m = wheel_radius_m
+        self.noisy_wheel_speed_loss_per_tooth_max = noisy_wheel_speed_loss_per_tooth_max
         self.settings = settings or PairingSettings()
         self.speed_source = speed_source
         #: Every event counted by kind (also the reference and speed sources), each kind
@@ -439,6 +460,7 @@ class BrakeCommandStage:
         omega_rad_s = sample.omega_rad_s if self._held_wheel_speed is None else \
             self._held_wheel_speed.update(stamp_ns / NS_PER_S, sample.omega_rad_s)
         slip = slip_ratio(vehicle_speed_m_s, omega_rad_s, self.wheel_radius_m)
+        reference = self._sensor_limited(reference, vehicle_speed_m_s, sample.brake_pressure_bar)
         command = self.controller.step(
             slip, reference, vehicle_speed_m_s, dt_s, sample.brake_pressure_bar,
             measured_slip_ratio=slip_ratio(vehicle_speed_m_s, sample.omega_rad_s,
@@ -446,6 +468,27 @@ class BrakeCommandStage:
         self.commands += 1
         return [BrakeCommandOutput(stamp_ns, command, source,
                                    self.controller.diagnostics.last_status, speed_source)]
+
+    def _sensor_limited(self, reference: float | None, vehicle_speed_m_s: float,
+                        brake_pressure_bar: float) -> float | None:
+        """``reference`` lowered to what a noisy toothed wheel reads in time (module
+        docstring); unchanged where that does not apply.
+        """
+        held = self._held_wheel_speed
+        law = self.controller.law
+        if reference is None or held is None or not hasattr(law, "brake_deceleration_rad_s2") \
+                or held.tooth_angle_rad == 0.0 or held.noise_std_rad_s() == 0.0 \
+                or not (math.isfinite(brake_pressure_bar) and vehicle_speed_m_s > 0.0):
+            return reference
+        slowest_rad_s = resolvable_wheel_speed_rad_s(
+            held.tooth_angle_rad, law.brake_deceleration_rad_s2(brake_pressure_bar),
+            self.noisy_wheel_speed_loss_per_tooth_max)
+        floor = self.controller.settings.fallback_slip_ratio
+        limit = max(floor, 1.0 - slowest_rad_s * self.wheel_radius_m / vehicle_speed_m_s)
+        if reference <= limit:
+            return reference
+        self.counts[SENSOR_LIMITED_REFERENCES] += 1
+        return limit
 
     def _reference_for(self, stamp_ns: int) -> tuple[float | None, str]:
         """The reference of this stamp, else the latest earlier one young enough, else None;
@@ -549,6 +592,7 @@ class BrakeCommandStage:
             "duplicate_speed_estimates": self.counts["duplicate_speed_estimate"],
             PROBE_SAMPLES: self.counts[PROBE_SAMPLES],
             "invalid_slip_scales": self.counts["invalid_slip_scale"],
+            SENSOR_LIMITED_REFERENCES: self.counts[SENSOR_LIMITED_REFERENCES],
             "extrapolated_wheel_speeds": (0 if self._held_wheel_speed is None else
                                           self._held_wheel_speed.extrapolated_samples),
             "rejected_samples": diag.rejected_samples,

@@ -37,7 +37,7 @@ from abs_controller.command_stage import (BrakeCommandStage, PairingSettings, SP
                                           SpeedEstimateSample)
 from abs_controller.dafc import DafcGains
 from abs_controller.held_wheel_speed import (ENCODER_TEETH, EXTRAPOLATION_MAX_S, NOISE_SIGMAS,
-                                             SLOPE_WINDOW_S)
+                                             SLOPE_WINDOW_S, SPEED_LOSS_PER_TOOTH_MAX)
 from abs_controller.identification import VehicleBounds
 from abs_controller.laws import CONTROLLER_TYPES, build_command_stage, retune_command_stage
 from abs_controller.slip_control import ActuatorLimits, GuardSettings, VehicleConstants
@@ -92,6 +92,10 @@ PARAMETERS = [
     ("encoder_teeth", ENCODER_TEETH, "teeth of the wheel-speed sensor's toothed wheel: a noisy "
      "held omega lasts at most 1.5 of its tooth intervals; 0: not known, only an exact repeat "
      "is a hold", (0, 1000)),
+    ("noisy_wheel_speed_loss_per_tooth_max", SPEED_LOSS_PER_TOOTH_MAX, "with a noisy toothed "
+     "wheel, the DAFC's slip reference is lowered (not below fallback_slip_ratio) so that the "
+     "brake torque alone (K_b*P/I, identified) takes at most this many times the wheel speed off "
+     "it within one tooth interval: a lock is read in time; 0: off", (0.0, 100.0)),
     ("fallback_slip_ratio", _GUARD.fallback_slip_ratio, "slip ratio tracked with no usable "
      "slip_reference (none yet, too old, NaN/inf or outside [0, 1])", (0.0, 1.0)),
     ("min_control_speed_m_s", _GUARD.min_control_speed_m_s, "below this vehicle speed slip is "

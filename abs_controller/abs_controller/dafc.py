@@ -404,6 +404,12 @@ class DafcSlipLaw:
     def adaptation_norm(self) -> float:
         return _norm(self.consequents)
 
+    def brake_deceleration_rad_s2(self, brake_pressure_bar: float) -> float:
+        """K_b*P/I, rad/s^2: the wheel deceleration the brake torque at ``brake_pressure_bar``
+        (bar) gives alone, from the identified gain constant R*K_b/I (within its bounds).
+        """
+        return self.identifier.gain_constant / self.identifier.radius_m * brake_pressure_bar
+
     def identification_values(self) -> dict[str, float | bool | str]:
         """What was identified, for /diagnostics (units in the names)."""
         ident = self.identifier

@@ -41,6 +41,13 @@ from sample to sample are larger than their own changes is smooth, not noisy (an
 sensor's signal, or a noisy one that moves by more than its noise every sample), and its
 estimate is 0.  Without noise only an exact repeat is a hold, so a signal that changes every
 sample passes unchanged, and a repeated value is used as it is.
+
+With noise the extrapolation is rough, and a light wheel can lock within one tooth interval
+between readings.  :func:`resolvable_wheel_speed_rad_s` is the slowest wheel speed at which it
+cannot: the wheel reading is up to one interval theta/omega old (theta = 2*pi/N), and in that
+time a wheel whose tyre force has collapsed (past the peak) loses up to alpha*theta/omega, with
+alpha = K_b*P/I the deceleration of the brake torque alone.  Keeping that loss at most
+``speed_loss_per_tooth_max`` times omega needs omega >= sqrt(alpha*theta/speed_loss_per_tooth_max).
 """
 
 from __future__ import annotations
@@ -57,12 +64,33 @@ NOISE_SIGMAS = 4.0
 EXTRAPOLATION_MAX_S = 0.02
 #: Default teeth of the toothed wheel (the field car's sensor, as the estimator's default).
 ENCODER_TEETH = 48
+#: Default most wheel speed the brake torque alone may take off within one tooth interval,
+#: in units of the wheel speed (the net loss is a fraction of it: the tyre force falls by tens
+#: of per cent past the peak, not to zero).
+SPEED_LOSS_PER_TOOTH_MAX = 2.0
 #: A noisy hold lasts at most this many tooth intervals.
 HOLD_INTERVALS_MAX = 1.5
 #: Samples the noise estimate is the median over (64 ms at 1 kHz).
 NOISE_WINDOW_SAMPLES = 64
 #: Median of |x| over the standard deviation, for Gaussian x.
 _MEDIAN_ABS_PER_STD = 0.6745
+
+
+def resolvable_wheel_speed_rad_s(tooth_angle_rad: float, brake_deceleration_rad_s2: float,
+                                 speed_loss_per_tooth_max: float) -> float:
+    """The slowest wheel speed, rad/s, at which the brake torque alone takes off at most
+    ``speed_loss_per_tooth_max`` times the speed within one tooth interval (module docstring):
+    sqrt(alpha*theta/loss); 0 for a wheel that is not braked or a loss that is not > 0 (off).
+
+    Args:
+        tooth_angle_rad: theta = 2*pi/N of the toothed wheel, rad.
+        brake_deceleration_rad_s2: alpha = K_b*P/I, the wheel deceleration of the brake torque,
+            rad/s^2.
+        speed_loss_per_tooth_max: the loss allowed, in units of the wheel speed.
+    """
+    if not (speed_loss_per_tooth_max > 0.0 and brake_deceleration_rad_s2 > 0.0):
+        return 0.0
+    return math.sqrt(brake_deceleration_rad_s2 * tooth_angle_rad / speed_loss_per_tooth_max)
 
 
 class HeldWheelSpeed:

@@ -80,7 +80,8 @@ def build_command_stage(values: dict) -> BrakeCommandStage:
                              values["held_wheel_speed_slope_window_s"],
                              values["held_wheel_speed_noise_sigmas"],
                              values["held_wheel_speed_extrapolation_max_s"],
-                             values["encoder_teeth"])
+                             values["encoder_teeth"],
+                             values["noisy_wheel_speed_loss_per_tooth_max"])
 
 
 def retune_command_stage(stage: BrakeCommandStage, values: dict) -> Callable[[], None]:

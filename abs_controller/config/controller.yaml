@@ -14,6 +14,7 @@ controller:
     held_wheel_speed_noise_sigmas: 4.0   # a noisy held omega: within this many noise std (estimated from the signal) of the hold
     held_wheel_speed_extrapolation_max_s: 0.02   # longest extrapolation from an omega update
     encoder_teeth: 48   # teeth of the wheel-speed sensor's toothed wheel (a noisy hold lasts at most 1.5 intervals); 0: not known, exact repeats only
+    noisy_wheel_speed_loss_per_tooth_max: 2.0   # noisy toothed wheel: the DAFC's slip reference lowered so the brake torque alone takes at most this many wheel speeds off per tooth interval; 0: off
     fallback_slip_ratio: 0.08
     min_control_speed_m_s: 1.0
     max_step_s: 0.05

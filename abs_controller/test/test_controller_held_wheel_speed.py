@@ -9,10 +9,11 @@ import math
 import numpy as np
 import pytest
 
+from abs_controller.baselines import PidSlipLaw
 from abs_controller.command_stage import BrakeCommandStage, PairingSettings
 from abs_controller.dafc import DafcSlipLaw
-from abs_controller.held_wheel_speed import HeldWheelSpeed
-from abs_controller.slip_control import SlipController
+from abs_controller.held_wheel_speed import HeldWheelSpeed, resolvable_wheel_speed_rad_s
+from abs_controller.slip_control import GuardSettings, SlipController, VehicleConstants
 
 pytestmark = pytest.mark.unit
 
@@ -220,3 +221,88 @@ def test_the_stage_computes_the_slip_from_the_extrapolated_wheel_speed():
         assert extrapolated == (45 if flag else 0)
     assert commands[True][:11] == commands[False][:11]
     assert sum(commands[True][11:]) < sum(commands[False][11:]) - 5000.0
+
+
+@pytest.mark.parametrize("deceleration_rad_s2, loss", [(1250.0, 2.0), (97.0, 2.0), (500.0, 0.5)])
+def test_at_the_resolvable_wheel_speed_the_brake_takes_the_allowed_share_per_tooth(
+        deceleration_rad_s2, loss):
+    tooth_rad = 2.0 * math.pi / 48
+    omega = resolvable_wheel_speed_rad_s(tooth_rad, deceleration_rad_s2, loss)
+    interval_s = tooth_rad / omega
+    assert deceleration_rad_s2 * interval_s == pytest.approx(loss * omega, rel=1e-12)
+
+
+@pytest.mark.parametrize("deceleration_rad_s2, loss", [(0.0, 2.0), (-50.0, 2.0), (500.0, 0.0)])
+def test_no_resolvable_wheel_speed_without_brake_torque_or_with_the_limit_off(
+        deceleration_rad_s2, loss):
+    assert resolvable_wheel_speed_rad_s(2.0 * math.pi / 48, deceleration_rad_s2, loss) == 0.0
+
+
+LIGHT_WHEEL = VehicleConstants(wheel_radius_m=0.25, brake_gain_nm_per_bar=25.0,
+                               wheel_inertia_kg_m2=1.0)
+
+
+def references_seen(law, noise_std_rad_s: float, pressure_bar: float = 50.0,
+                    loss: float = 2.0, speed_m_s: float = 3.0,
+                    omega_rad_s: float = 8.0) -> tuple[list[float], int]:
+    """The references the controller is given in 100 samples of a wheel at ``omega_rad_s``
+    (8 rad/s: slip 0.33 at 3 m/s) read with ``noise_std_rad_s`` of noise, lambda_d 0.6; and
+    the count of limited ones.
+    """
+    core = BrakeCommandStage(SlipController(law), 0.25, PairingSettings(),
+                             noisy_wheel_speed_loss_per_tooth_max=loss)
+    seen = []
+    step = core.controller.step
+
+    def recording_step(slip, reference, *args, **kwargs):
+        seen.append(reference)
+        return step(slip, reference, *args, **kwargs)
+
+    core.controller.step = recording_step
+    rng = np.random.default_rng(11)
+    for k in range(100):
+        omega = omega_rad_s + noise_std_rad_s * rng.standard_normal()
+        core.on_wheel_state(k * 1_000_000, omega, pressure_bar, speed_m_s, 0.0)
+        core.on_slip_reference(k * 1_000_000, 0.6, 0.0)
+    return seen, core.diagnostic_values()["sensor_limited_references"]
+
+
+def test_a_noisy_toothed_wheel_lowers_the_dafc_reference_to_what_it_reads_in_time():
+    """A light wheel (I 1 kg m^2, K_b*P/I = 1250 rad/s^2 at 50 bar): the slowest wheel read
+    in time is about 9 rad/s, so lambda_d 0.6 at 3 m/s (4.8 rad/s) is lowered to about 0.25.
+    """
+    law = DafcSlipLaw(LIGHT_WHEEL)
+    seen, limited = references_seen(law, noise_std_rad_s=0.05)
+    # The noise is known from 32 samples on; from then on every sample is limited.
+    assert 60 <= limited < 100
+    expected = 1.0 - resolvable_wheel_speed_rad_s(
+        2.0 * math.pi / 48, law.brake_deceleration_rad_s2(50.0), 2.0) * 0.25 / 3.0
+    assert seen[-1] == pytest.approx(expected, rel=1e-12)
+    assert 0.2 < seen[-1] < 0.3
+    assert seen[0] == 0.6
+
+
+@pytest.mark.parametrize("case", ["ideal signal", "pid", "no pressure", "off", "heavy wheel"])
+def test_the_reference_is_kept_where_the_limit_does_not_apply(case):
+    law = PidSlipLaw(LIGHT_WHEEL) if case == "pid" else DafcSlipLaw(
+        VehicleConstants(0.25, 25.0, 12.891) if case == "heavy wheel" else LIGHT_WHEEL)
+    seen, limited = references_seen(
+        law, noise_std_rad_s=0.0 if case == "ideal signal" else 0.05,
+        pressure_bar=math.nan if case == "no pressure" else 50.0,
+        loss=0.0 if case == "off" else 2.0)
+    assert limited == 0
+    assert seen == [0.6] * len(seen)
+
+
+def test_the_limited_reference_is_never_below_the_fallback_slip():
+    """A slow car (1.2 m/s, 4.8 rad/s of wheel speed at no slip): the limit would be < 0."""
+    seen, limited = references_seen(DafcSlipLaw(LIGHT_WHEEL), noise_std_rad_s=0.05,
+                                    speed_m_s=1.2, omega_rad_s=3.5)
+    assert limited > 60
+    assert seen[-1] == GuardSettings().fallback_slip_ratio
+
+
+def test_a_negative_speed_loss_is_refused():
+    with pytest.raises(ValueError, match="noisy_wheel_speed_loss_per_tooth_max"):
+        BrakeCommandStage(SlipController(DafcSlipLaw()), 0.25, PairingSettings(),
+                          noisy_wheel_speed_loss_per_tooth_max=-1.0)
