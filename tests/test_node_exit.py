@@ -121,6 +121,10 @@ from rclpy.task import Future
 from abs_graph import spin
 
 spin.TEARDOWN_TIMEOUT_S = 1.0
+if sys.argv[2] == "no_timer":
+    def no_timer(self):
+        raise OSError("no timer_create here")
+    spin.ExitTimer.arm = no_timer
 
 
 class StuckNode(Node):
@@ -139,19 +143,31 @@ sys.exit(spin.run_node(StuckNode))
 """
 
 
+def run_stuck_teardown(ros_graph, run_exit_code: int, timer: str):
+    import subprocess
+    import sys
+    started = time.monotonic()
+    result = subprocess.run([sys.executable, "-c", STUCK_TEARDOWN, str(run_exit_code), timer],
+                            env=ros_graph.env(), capture_output=True, text=True, timeout=60)
+    return result, time.monotonic() - started
+
+
 @pytest.mark.parametrize("run_exit_code", [0, 3])
 def test_a_teardown_that_never_returns_ends_the_process_with_the_runs_exit_code(
         ros_graph, run_exit_code):
     """destroy_node once hung after a finished run: the traceback is dumped and the process
     ends with the code the run had (a good run stays good)."""
-    import subprocess
-    import sys
     from abs_graph.spin import DUMP_TO_EXIT_S
-    started = time.monotonic()
-    result = subprocess.run([sys.executable, "-c", STUCK_TEARDOWN, str(run_exit_code)],
-                            env=ros_graph.env(), capture_output=True, text=True, timeout=60)
-    elapsed_s = time.monotonic() - started
+    result, elapsed_s = run_stuck_teardown(ros_graph, run_exit_code, "timer")
     assert result.returncode == run_exit_code, result.stderr
     assert "Timeout" in result.stderr and "destroy_node" in result.stderr, result.stderr
     # 1 s of watchdog, the dump-to-exit delay, and the interpreter's start-up
     assert 1.0 + DUMP_TO_EXIT_S < elapsed_s < 15.0, elapsed_s
+
+
+def test_without_a_posix_timer_a_hung_teardown_still_ends_with_code_1(ros_graph):
+    result, elapsed_s = run_stuck_teardown(ros_graph, 0, "no_timer")
+    assert result.returncode == 1, result.stderr
+    assert "no timer_create here" in result.stderr and "destroy_node" in result.stderr, \
+        result.stderr
+    assert elapsed_s < 15.0, elapsed_s

@@ -44,11 +44,16 @@ class _Itimerspec(ctypes.Structure):
 
 
 def _timer_library() -> ctypes.CDLL:
-    """The library that has ``timer_create``: libc (glibc >= 2.34) or librt."""
+    """The library that has ``timer_create``: libc (glibc >= 2.34) or librt; OSError if none
+    has (not Linux/glibc).
+    """
     libc = ctypes.CDLL(None, use_errno=True)
     if hasattr(libc, "timer_create"):
         return libc
-    return ctypes.CDLL(ctypes.util.find_library("rt"), use_errno=True)
+    librt = ctypes.util.find_library("rt")
+    if librt is None:
+        raise OSError("no timer_create: neither libc nor librt has it")
+    return ctypes.CDLL(librt, use_errno=True)
 
 
 class ExitTimer:
@@ -70,7 +75,7 @@ class ExitTimer:
         self._timer: ctypes.c_void_p | None = None
 
     def arm(self) -> None:
-        """Create and start the timer."""
+        """Create and start the timer; OSError if the system cannot."""
         library = _timer_library()
         libc = ctypes.CDLL(None)
         event = _Sigevent(sigev_value=self.exit_code or None, sigev_notify=SIGEV_THREAD,

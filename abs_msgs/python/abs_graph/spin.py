@@ -181,16 +181,24 @@ def run_node(create_node: Callable[[], object], args=None, name: str = "node",
 def tear_down(node, exit_code: int) -> None:
     """Destroy ``node`` (None: none was created) and shut rclpy down, bounded: if that takes
     longer than ``TEARDOWN_TIMEOUT_S``, its traceback goes to stderr and the process ends
-    ``DUMP_TO_EXIT_S`` later with ``exit_code``.
+    ``DUMP_TO_EXIT_S`` later with ``exit_code`` (with code 1 at once where the system has no
+    POSIX timer).
     """
     # _exit flushes nothing: what the node printed must be out before the teardown.
     sys.stdout.flush()
     sys.stderr.flush()
-    faulthandler.dump_traceback_later(TEARDOWN_TIMEOUT_S, exit=False)
+    exit_timer = ExitTimer(TEARDOWN_TIMEOUT_S + DUMP_TO_EXIT_S, exit_code)
     try:
-        with ExitTimer(TEARDOWN_TIMEOUT_S + DUMP_TO_EXIT_S, exit_code):
-            if node is not None:
-                node.destroy_node()
-            rclpy.try_shutdown()
+        exit_timer.arm()
+        faulthandler.dump_traceback_later(TEARDOWN_TIMEOUT_S, exit=False)
+    except OSError as error:
+        # No POSIX timer on this system: the dump's own exit (code 1) bounds the teardown.
+        print(f"teardown watchdog: {error}; a hung teardown exits with code 1", file=sys.stderr)
+        faulthandler.dump_traceback_later(TEARDOWN_TIMEOUT_S, exit=True)
+    try:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
     finally:
         faulthandler.cancel_dump_traceback_later()
+        exit_timer.cancel()
