@@ -35,8 +35,9 @@ def test_a_cancelled_timer_leaves_the_process_alone():
     result, elapsed_s = run_python(
         "import time\n"
         "from abs_graph.exit_timer import ExitTimer\n"
-        "with ExitTimer(0.2, 9):\n"
-        "    pass\n"
+        "timer = ExitTimer(0.2, 9)\n"
+        "timer.arm()\n"
+        "timer.cancel()\n"
         "time.sleep(0.5)\n"
         "print('alive')\n")
     assert result.returncode == 0, result.stderr

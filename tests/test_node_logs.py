@@ -56,3 +56,15 @@ def test_a_hung_teardown_is_told_by_its_watchdog_dump(tmp_path, log, hung):
     node.log_path.write_text(log + "\n")
     assert node.teardown_hung() is hung
     assert NodeProcess("plant", ["plant_node"], tmp_path / "missing.log").teardown_hung() is False
+
+
+@pytest.mark.unit
+def test_a_hung_teardown_is_warned_of_once_with_who_and_after_what(tmp_path, capsys):
+    node = NodeProcess("estimator", ["estimator_node"], tmp_path / "estimator.log")
+    node.log_path.write_text(f"{INFO}\n{TEARDOWN_DUMP}\n")
+    node.warn_if_teardown_hung("resim", "the RunStatus")
+    node.log_path.write_text(f"{INFO}\n")
+    node.warn_if_teardown_hung("resim", "the RunStatus")
+    assert capsys.readouterr().err == (
+        f"resim: warning: node 'estimator' hung in its rclpy teardown after the RunStatus and "
+        f"was ended by its watchdog (log: {node.log_path})\n")

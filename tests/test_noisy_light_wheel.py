@@ -15,8 +15,8 @@ import dataclasses
 import pytest
 
 from abs_plant.road import AccelerometerModel, BrakeModel, SensorModel, load_scenario
+from abs_stack.runs.metrics import summarize
 from abs_stack.runs.one_process import run_stack_loop
-from abs_stack.runs.stops import stop_metrics
 
 pytestmark = pytest.mark.slow
 
@@ -34,10 +34,8 @@ def locked_time_s(speed_loss_per_tooth_max: float) -> float:
         sensors=NOISY_FIELD_SENSORS)
     run = run_stack_loop(scenario, {"controller": {
         "noisy_wheel_speed_loss_per_tooth_max": speed_loss_per_tooth_max}})
-    truth = run.plant_state
     assert run.run_end.reason == "stopped"
-    return stop_metrics(truth.stamp_ns * 1e-9, truth.vehicle_speed_m_s, truth.slip_ratio,
-                        truth.distance_m).locked_time_s
+    return summarize(run, scenario)["locked_time_s"]
 
 
 def test_the_light_wheel_never_locks_above_3_m_s():

@@ -144,14 +144,11 @@ class HeldWheelSpeed:
         self._last_two: deque[float] = deque(maxlen=2)
         # |first| and |second differences| of the latest samples, in arrival order and sorted.
         self._differences = (_RunningMedian(), _RunningMedian())
+        self._noise_std_rad_s = 0.0
 
     def noise_std_rad_s(self) -> float:
-        """The signal's noise standard deviation as estimated now, rad/s."""
-        first, second = (d.median() for d in self._differences)
-        if len(self._differences[1]) < NOISE_WINDOW_SAMPLES // 2 or second == 0.0 \
-                or second < first:
-            return 0.0
-        return second / (_MEDIAN_ABS_PER_STD * math.sqrt(6.0))
+        """The signal's noise standard deviation as estimated at the latest sample, rad/s."""
+        return self._noise_std_rad_s
 
     def update(self, time_s: float, omega_rad_s: float) -> float:
         """The wheel speed, rad/s, for the sample at ``time_s`` (s) whose signal reads
@@ -208,6 +205,11 @@ class HeldWheelSpeed:
             first, second = self._differences
             first.add(abs(omega_rad_s - last_two[1]))
             second.add(abs(omega_rad_s - 2.0 * last_two[1] + last_two[0]))
+            first_median, second_median = first.median(), second.median()
+            counts = len(second) >= NOISE_WINDOW_SAMPLES // 2 and second_median > 0.0 \
+                and second_median >= first_median
+            self._noise_std_rad_s = (second_median / (_MEDIAN_ABS_PER_STD * math.sqrt(6.0))
+                                     if counts else 0.0)
         last_two.append(omega_rad_s)
 
 

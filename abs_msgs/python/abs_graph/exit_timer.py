@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import ctypes
 import ctypes.util
+import functools
 import math
 import os
 
@@ -43,11 +44,17 @@ class _Itimerspec(ctypes.Structure):
     _fields_ = [("it_interval", _Timespec), ("it_value", _Timespec)]
 
 
+@functools.cache
+def _libc() -> ctypes.CDLL:
+    return ctypes.CDLL(None, use_errno=True)
+
+
+@functools.cache
 def _timer_library() -> ctypes.CDLL:
     """The library that has ``timer_create``: libc (glibc >= 2.34) or librt; OSError if none
     has (not Linux/glibc).
     """
-    libc = ctypes.CDLL(None, use_errno=True)
+    libc = _libc()
     if hasattr(libc, "timer_create"):
         return libc
     librt = ctypes.util.find_library("rt")
@@ -58,7 +65,7 @@ def _timer_library() -> ctypes.CDLL:
 
 class ExitTimer:
     """``_exit(exit_code)`` of this process ``delay_s`` seconds (monotonic) after it is armed,
-    unless cancelled first; a context manager that arms on entry and cancels on exit.
+    unless cancelled first.
 
     Args:
         delay_s: seconds from arming to the exit, > 0.
@@ -77,9 +84,8 @@ class ExitTimer:
     def arm(self) -> None:
         """Create and start the timer; OSError if the system cannot."""
         library = _timer_library()
-        libc = ctypes.CDLL(None)
         event = _Sigevent(sigev_value=self.exit_code or None, sigev_notify=SIGEV_THREAD,
-                          sigev_notify_function=ctypes.cast(libc._exit, ctypes.c_void_p).value)
+                          sigev_notify_function=ctypes.cast(_libc()._exit, ctypes.c_void_p).value)
         timer = ctypes.c_void_p()
         if library.timer_create(CLOCK_MONOTONIC, ctypes.byref(event), ctypes.byref(timer)):
             error = ctypes.get_errno()
@@ -97,10 +103,3 @@ class ExitTimer:
         if self._timer is not None:
             _timer_library().timer_delete(self._timer)
             self._timer = None
-
-    def __enter__(self) -> "ExitTimer":
-        self.arm()
-        return self
-
-    def __exit__(self, *exc_info) -> None:
-        self.cancel()

@@ -12,6 +12,7 @@ import os
 import shutil
 import signal
 import subprocess
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -130,6 +131,14 @@ class NodeProcess:
                        for line in self.log_path.read_text(errors="replace").splitlines())
         except OSError:
             return False
+
+    def warn_if_teardown_hung(self, who: str, after: str) -> None:
+        """One warning line on stderr, ``who`` first, if :meth:`teardown_hung`; ``after``
+        says after what ("the run").
+        """
+        if self.teardown_hung():
+            print(f"{who}: warning: node '{self.name}' hung in its rclpy teardown after {after} "
+                  f"and was ended by its watchdog (log: {self.log_path})", file=sys.stderr)
 
     def stop(self) -> None:
         """SIGINT to the group, then SIGTERM, then SIGKILL; returns when it is gone."""

@@ -255,10 +255,7 @@ def supervise(processes: list[NodeProcess],
     if failure:
         stop_all(processes)
     for process in processes:
-        if process.teardown_hung():
-            print(f"run_stack: warning: node '{process.name}' hung in its rclpy teardown after "
-                  f"the run and was ended by its watchdog (log: {process.log_path})",
-                  file=sys.stderr)
+        process.warn_if_teardown_hung("run_stack", "the run")
     return RunResult(EXIT_NODE_FAILED if failure else EXIT_OK, failure)
 
 

@@ -381,9 +381,7 @@ def nodes_exit_failure(nodes: list[NodeProcess]) -> str | None:
         return (f"{', '.join(p.name for p in still_running)} did not exit within "
                 f"{NODE_EXIT_TIMEOUT_S:g} s of the RunStatus")
     for process in nodes:
-        if process.teardown_hung():
-            print(f"resim: warning: {process.name} hung in its rclpy teardown after the RunStatus "
-                  f"and was ended by its watchdog (log: {process.log_path})", file=sys.stderr)
+        process.warn_if_teardown_hung("resim", "the RunStatus")
     failed = [p for p in nodes if p.popen.returncode != 0]
     return "; ".join(f"{p.describe()} after the RunStatus; its log ({p.log_path}) ends:\n    "
                      f"{p.log_tail()}" for p in failed) or None
